@@ -1,0 +1,404 @@
+"""Configuration: defaults, TOML loading, validation, and the commented default file.
+
+The configuration is a small tree of frozen dataclasses. It is read from a TOML file
+(``--config FILE``), optionally patched with ``--set section.key=value`` overrides, and
+validated as a whole: an unknown key, a wrong type or an impossible value raises
+:class:`~zsb_replay.errors.ConfigError` naming the key.
+
+Every default is argued from physics in :data:`DEFAULT_TOML`, which ``zsb-replay config``
+prints.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import tomllib
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Literal
+
+from .errors import ConfigError
+
+__all__ = [
+    "DEFAULT_TOML",
+    "AlignmentConfig",
+    "Config",
+    "HypothesesConfig",
+    "InitConfig",
+    "IsaConfig",
+    "MeasurementConfig",
+    "ProcessNoiseConfig",
+    "load_config",
+    "parse_override",
+]
+
+TimeSource = Literal["header", "log"]
+
+
+@dataclass(frozen=True)
+class HypothesesConfig:
+    """The grid of candidate scale-factor errors.
+
+    Attributes:
+        a_min: Smallest candidate scale-factor error (dimensionless, dT/T).
+        a_max: Largest candidate (dimensionless).
+        count: Number of evenly spaced candidates on [a_min, a_max] (>= 1).
+    """
+
+    a_min: float = -0.05
+    a_max: float = 0.05
+    count: int = 41
+
+
+@dataclass(frozen=True)
+class ProcessNoiseConfig:
+    """Random-walk intensities of the scale factor a and the bias b (algorithm.md §1).
+
+    Attributes:
+        q_a_per_m: Variance of a added per metre flown horizontally (1/m).
+        q_a_per_s: Variance of a added per second (1/s).
+        q_b_per_m: Variance of b added per metre flown horizontally (m^2/m).
+        q_b_per_s: Variance of b added per second (m^2/s).
+    """
+
+    q_a_per_m: float = 1.0e-9
+    q_a_per_s: float = 2.5e-8
+    q_b_per_m: float = 6.4e-4
+    q_b_per_s: float = 0.0178
+
+
+@dataclass(frozen=True)
+class MeasurementConfig:
+    """Sensor noise and the scale reference.
+
+    Attributes:
+        baro_var: Baro noise variance R_o (m^2).
+        gps_var: GPS vertical variance R_ref (m^2) for fixes that carry no accuracy.
+        use_gps_covariance: Use each fix's own vertical variance when the log has one.
+        h0: Altitude (m) the baro scale is referenced to, or ``"auto"``: 0 m for a baro
+            altitude that is ISA pressure altitude, the GPS altitude at the baro's zero for
+            a baro logged relative to the ground.
+    """
+
+    baro_var: float = 0.25
+    gps_var: float = 6.25
+    use_gps_covariance: bool = True
+    h0: float | Literal["auto"] = "auto"
+
+
+@dataclass(frozen=True)
+class InitConfig:
+    """Initial state of the filter.
+
+    Attributes:
+        a: Initial scale-factor error (dimensionless).
+        b: Initial bias (m), or ``"auto"``: taken from the first fix.
+        p_b: Initial bias variance (m^2).
+    """
+
+    a: float = 0.0
+    b: float | Literal["auto"] = "auto"
+    p_b: float = 100.0
+
+
+@dataclass(frozen=True)
+class AlignmentConfig:
+    """How the baro and GPS streams are put on one time axis.
+
+    Attributes:
+        time_source: ``"header"`` (message header stamp) or ``"log"`` (receive time).
+        gps_delay_s: Latency of the GPS altitude (s); fix times are shifted back by it.
+    """
+
+    time_source: TimeSource = "header"
+    gps_delay_s: float = 0.0
+
+
+@dataclass(frozen=True)
+class IsaConfig:
+    """Reference values of the ISA pressure-altitude formula (algorithm.md §1).
+
+    Attributes:
+        p0_pa: Reference pressure (Pa).
+        t0_k: Reference temperature (K).
+        lapse_k_per_m: Temperature lapse rate (K/m).
+        r_j_per_kg_k: Specific gas constant of dry air (J/(kg K)).
+        g_m_per_s2: Gravity (m/s^2).
+    """
+
+    p0_pa: float = 101325.0
+    t0_k: float = 288.15
+    lapse_k_per_m: float = 0.0065
+    r_j_per_kg_k: float = 287.05287
+    g_m_per_s2: float = 9.80665
+
+
+@dataclass(frozen=True)
+class Config:
+    """The whole effective configuration of one replay."""
+
+    hypotheses: HypothesesConfig = field(default_factory=HypothesesConfig)
+    process_noise: ProcessNoiseConfig = field(default_factory=ProcessNoiseConfig)
+    measurement: MeasurementConfig = field(default_factory=MeasurementConfig)
+    init: InitConfig = field(default_factory=InitConfig)
+    alignment: AlignmentConfig = field(default_factory=AlignmentConfig)
+    isa: IsaConfig = field(default_factory=IsaConfig)
+
+    def to_dict(self) -> dict[str, dict[str, Any]]:
+        """Return the configuration as plain nested dicts (JSON/TOML-ready)."""
+        return dataclasses.asdict(self)
+
+    @classmethod
+    def from_mapping(cls, data: Mapping[str, Any], source: Path | None = None) -> Config:
+        """Build and validate a configuration from a nested mapping (a parsed TOML file).
+
+        Missing sections and keys take their defaults.
+
+        Args:
+            data: ``{section: {key: value}}``.
+            source: The file the mapping came from, for error messages.
+
+        Returns:
+            The validated configuration.
+
+        Raises:
+            ConfigError: Unknown section or key, wrong type, or impossible value.
+        """
+        sections: dict[str, Any] = {}
+        known = {f.name: f for f in dataclasses.fields(cls)}
+        for name, value in data.items():
+            if name not in known:
+                raise ConfigError(
+                    f"unknown section; known sections are {', '.join(known)}",
+                    key=name,
+                    source=source,
+                )
+            if not isinstance(value, Mapping):
+                raise ConfigError("must be a table of keys", key=name, source=source)
+            section_type = _SECTION_TYPES[name]
+            sections[name] = _build_section(name, section_type, value, source)
+        config = cls(**sections)
+        config.validate(source)
+        return config
+
+    def with_overrides(self, overrides: Mapping[str, Any], source: Path | None = None) -> Config:
+        """Return a copy with dotted-key overrides applied (``{"hypotheses.count": 81}``).
+
+        Raises:
+            ConfigError: A key is not of the form ``section.key`` or is unknown/invalid.
+        """
+        data = self.to_dict()
+        for dotted, value in overrides.items():
+            section, _, key = dotted.partition(".")
+            if not key or section not in data:
+                raise ConfigError(
+                    "override keys are written section.key, for example hypotheses.count",
+                    key=dotted,
+                )
+            if key not in data[section]:
+                raise ConfigError(
+                    f"unknown key; [{section}] has {', '.join(data[section])}", key=dotted
+                )
+            data[section][key] = value
+        return Config.from_mapping(data, source)
+
+    def validate(self, source: Path | None = None) -> None:
+        """Check every value is possible.
+
+        Raises:
+            ConfigError: Naming the first offending key.
+        """
+
+        def fail(key: str, message: str) -> None:
+            raise ConfigError(message, key=key, source=source)
+
+        hyp = self.hypotheses
+        if hyp.count < 1:
+            fail("hypotheses.count", f"must be at least 1, got {hyp.count}")
+        if hyp.count > 1 and not hyp.a_min < hyp.a_max:
+            fail("hypotheses.a_min", f"must be below a_max ({hyp.a_min} >= {hyp.a_max})")
+        if hyp.count == 1 and hyp.a_min > hyp.a_max:
+            fail("hypotheses.a_min", f"must not exceed a_max ({hyp.a_min} > {hyp.a_max})")
+        if hyp.a_min <= -1.0:
+            fail("hypotheses.a_min", f"must be above -1 (1 + a > 0), got {hyp.a_min}")
+        for name in ("q_a_per_m", "q_a_per_s", "q_b_per_m", "q_b_per_s"):
+            if getattr(self.process_noise, name) < 0:
+                fail(f"process_noise.{name}", "is a variance rate and cannot be negative")
+        meas = self.measurement
+        if meas.baro_var < 0:
+            fail("measurement.baro_var", "is a variance and cannot be negative")
+        if meas.gps_var <= 0:
+            fail("measurement.gps_var", "is a variance and must be positive")
+        if self.init.p_b < 0:
+            fail("init.p_b", "is a variance and cannot be negative")
+        if not -1.0 < self.init.a:
+            fail("init.a", f"must be above -1 (1 + a > 0), got {self.init.a}")
+        if self.alignment.time_source not in ("header", "log"):
+            fail("alignment.time_source", "must be 'header' or 'log'")
+        isa = self.isa
+        for name in ("p0_pa", "t0_k", "lapse_k_per_m", "r_j_per_kg_k", "g_m_per_s2"):
+            if not getattr(isa, name) > 0:
+                fail(f"isa.{name}", "must be positive")
+
+    @property
+    def h0_is_auto(self) -> bool:
+        """Whether the scale reference h0 is chosen from the log (``h0 = "auto"``)."""
+        return self.measurement.h0 == "auto"
+
+
+_SECTION_TYPES: dict[str, type[Any]] = {
+    "hypotheses": HypothesesConfig,
+    "process_noise": ProcessNoiseConfig,
+    "measurement": MeasurementConfig,
+    "init": InitConfig,
+    "alignment": AlignmentConfig,
+    "isa": IsaConfig,
+}
+
+# Keys that accept the string "auto" beside a number.
+_AUTO_KEYS = {("measurement", "h0"), ("init", "b")}
+
+
+def _build_section(
+    section: str, section_type: type[Any], values: Mapping[str, Any], source: Path | None
+) -> Any:
+    fields = {f.name: f for f in dataclasses.fields(section_type)}
+    kwargs: dict[str, Any] = {}
+    for key, value in values.items():
+        dotted = f"{section}.{key}"
+        if key not in fields:
+            raise ConfigError(
+                f"unknown key; [{section}] has {', '.join(fields)}", key=dotted, source=source
+            )
+        default = fields[key].default
+        kwargs[key] = _coerce(dotted, (section, key) in _AUTO_KEYS, default, value, source)
+    return section_type(**kwargs)
+
+
+def _coerce(dotted: str, allow_auto: bool, default: Any, value: Any, source: Path | None) -> Any:
+    if allow_auto and value == "auto":
+        return "auto"
+    if isinstance(default, bool):
+        if not isinstance(value, bool):
+            raise ConfigError(f"must be true or false, got {value!r}", key=dotted, source=source)
+        return value
+    if isinstance(default, int) and not isinstance(default, bool):
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise ConfigError(f"must be an integer, got {value!r}", key=dotted, source=source)
+        return value
+    if isinstance(default, float) or allow_auto:
+        if isinstance(value, bool) or not isinstance(value, int | float):
+            expected = 'a number or "auto"' if allow_auto else "a number"
+            raise ConfigError(f"must be {expected}, got {value!r}", key=dotted, source=source)
+        if not math.isfinite(value):
+            raise ConfigError(f"must be finite, got {value!r}", key=dotted, source=source)
+        return float(value)
+    if isinstance(default, str):
+        if not isinstance(value, str):
+            raise ConfigError(f"must be a string, got {value!r}", key=dotted, source=source)
+        return value
+    raise ConfigError(f"unsupported value {value!r}", key=dotted, source=source)  # pragma: no cover
+
+
+def load_config(path: Path | None = None, overrides: Mapping[str, Any] | None = None) -> Config:
+    """Load the configuration from a TOML file (or the defaults) and apply overrides.
+
+    Args:
+        path: A TOML file, or None for the defaults.
+        overrides: Dotted-key overrides, applied after the file.
+
+    Returns:
+        The validated configuration.
+
+    Raises:
+        ConfigError: The file is missing, not TOML, or holds an invalid value.
+    """
+    config = Config()
+    if path is not None:
+        try:
+            text = path.read_text(encoding="utf-8")
+        except FileNotFoundError:
+            raise ConfigError("config file not found", source=path) from None
+        except (OSError, UnicodeDecodeError) as exc:
+            raise ConfigError(f"cannot read config file: {exc}", source=path) from None
+        try:
+            data = tomllib.loads(text)
+        except tomllib.TOMLDecodeError as exc:
+            raise ConfigError(f"not valid TOML: {exc}", source=path) from None
+        config = Config.from_mapping(data, source=path)
+    if overrides:
+        config = config.with_overrides(overrides, source=path)
+    return config
+
+
+def parse_override(text: str) -> tuple[str, Any]:
+    """Parse one ``section.key=value`` override; the value is read as a TOML value.
+
+    A value that is not valid TOML (``time_source=log``) is taken as a string.
+
+    Raises:
+        ConfigError: No ``=`` in the text.
+    """
+    key, sep, raw = text.partition("=")
+    if not sep or not key.strip():
+        raise ConfigError("overrides are written section.key=value", key=text)
+    raw = raw.strip()
+    try:
+        value = tomllib.loads(f"v = {raw}")["v"]
+    except tomllib.TOMLDecodeError:
+        value = raw
+    return key.strip(), value
+
+
+DEFAULT_TOML = """\
+# zsb-replay configuration. Every key is optional; these are the defaults.
+# Use with: zsb-replay LOG -o OUT.parquet --config this-file.toml
+
+[hypotheses]
+# Candidate scale-factor errors a = dT/T (dimensionless), evenly spaced on [a_min, a_max].
+# 1 % of scale error is about 3 K of mean-column temperature deviation from ISA; +-5 %
+# covers +-15 K, the usual spread of real days around the standard atmosphere.
+a_min = -0.05
+a_max = 0.05
+count = 41          # 41 candidates: 0.25 % spacing
+
+[process_noise]
+# Random-walk variance added between two GPS fixes: Q = q_per_m * distance + q_per_s * time.
+# a: the column temperature changes by about 3 K (1 %) per hour and 1 % per 100 km.
+q_a_per_m = 1.0e-9  # 1/m   ((0.01)^2 per 100 km)
+q_a_per_s = 2.5e-8  # 1/s   ((0.0095)^2 per hour)
+# b: surface pressure drifts about 1 hPa (8 m) per hour (PX4's baro bias noise,
+# 0.13 m/sqrt(s)) and about 1 hPa per 100 km of horizontal gradient.
+q_b_per_m = 6.4e-4  # m^2/m ((8 m)^2 per 100 km)
+q_b_per_s = 0.0178  # m^2/s ((8 m)^2 per hour)
+# With these values sqrt(Q_a) between fixes is far below the grid spacing, so the ZSB
+# transition prior keeps a on its candidate (zsb-replay warns and names both numbers).
+# To let the scale factor move, raise q_a_per_s (for example 1e-6) or refine the grid.
+
+[measurement]
+baro_var = 0.25     # m^2, baro noise R_o: 0.5 m 1-sigma (sensor noise plus dynamic pressure)
+gps_var = 6.25      # m^2, GPS vertical R_ref when a fix carries no accuracy: 2.5 m 1-sigma
+use_gps_covariance = true  # use each fix's own vertical variance where the log has one
+# Altitude (m) the baro scale is referenced to. "auto": 0 m for ISA pressure altitude,
+# the GPS altitude at the baro's zero point for a baro logged relative to the ground.
+h0 = "auto"
+
+[init]
+a = 0.0             # initial scale-factor error
+b = "auto"          # initial bias (m), or "auto": from the first fix
+p_b = 100.0         # m^2, initial bias variance: 10 m 1-sigma
+
+[alignment]
+time_source = "header"  # "header": message header stamp; "log": receive (log) time
+gps_delay_s = 0.0       # s, GPS altitude latency: fix times are shifted back by it
+
+[isa]
+# ISA troposphere: H = (t0 / L) * (1 - (P / p0) ** (R * L / g))
+p0_pa = 101325.0
+t0_k = 288.15
+lapse_k_per_m = 0.0065
+r_j_per_kg_k = 287.05287
+g_m_per_s2 = 9.80665
+"""
