@@ -1,0 +1,171 @@
+"""The reference height of every baro sample (algorithm.md §3), pure numpy.
+
+Each baro row j uses the estimates of the last fix k attached at or before it
+(``fix_row[k] <= j``; the filter is causal). Between fixes a and b are held and their
+variances grow with the time since the fix and the distance flown since it (the speed of
+the last interval with dt > 0, times that time):
+
+    a_var_j = a_var_k + q_a_per_m dl + q_a_per_s dt
+    b_var_j = P_k     + q_b_per_m dl + q_b_per_s dt
+
+and the height and its first-order standard deviation are, with u = z - h0 - b,
+
+    h     = h0 + u / (1 + a)
+    var_h = (b_var + R_o) / (1 + a)^2 + a_var u^2 / (1 + a)^4 + 2 cov_ab u / (1 + a)^3
+
+Everything is vectorised over rows (``np.searchsorted``), no Python loop.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from .zsb import F64, ZsbOutput, ZsbParams
+
+__all__ = ["RowEstimates", "compensate"]
+
+I64 = NDArray[np.int64]
+
+
+@dataclass(frozen=True, eq=False)
+class RowEstimates:
+    """Estimates for every baro row; each array has length n_rows, NaN where none.
+
+    Attributes:
+        a: Scale-factor error used for the row (dimensionless).
+        a_var: Its variance: hypothesis spread at the fix plus Q_a since (dimensionless^2).
+        b_m: Bias used for the row (m).
+        b_var_m2: Its variance: P at the fix plus Q_b since (m^2).
+        h_m: Reference height h0 + (z - h0 - b) / (1 + a) (m).
+        h_std_m: First-order standard deviation of h (m).
+        fix_index: Index of the fix whose estimate the row uses; -1 before the first.
+    """
+
+    a: F64
+    a_var: F64
+    b_m: F64
+    b_var_m2: F64
+    h_m: F64
+    h_std_m: F64
+    fix_index: I64
+
+    def __len__(self) -> int:
+        return int(self.a.size)
+
+
+def _as_1d(name: str, values: F64, n: int | None) -> F64:
+    arr = np.asarray(values, dtype=np.float64)
+    if arr.ndim != 1 or (n is not None and arr.size != n):
+        want = "1-D" if n is None else f"1-D of length {n}"
+        raise ValueError(f"compensate: {name} must be {want}, got shape {arr.shape}")
+    return arr
+
+
+def _last_speed_m_per_s(dt_s: F64, dl_m: F64) -> F64:
+    """Horizontal speed dl/dt of the last interval with dt > 0 up to each fix (0 if none)."""
+    n = dt_s.size
+    moving = dt_s > 0.0
+    idx = np.where(moving, np.arange(n), -1)
+    last = np.maximum.accumulate(idx) if n else idx
+    speed = np.zeros(n, dtype=np.float64)
+    np.divide(dl_m, dt_s, out=speed, where=moving)
+    result: F64 = np.where(last >= 0, speed[np.maximum(last, 0)], 0.0)
+    return result
+
+
+def compensate(  # noqa: PLR0917 (positional by contract)
+    params: ZsbParams,
+    out: ZsbOutput,
+    fix_t_s: F64,
+    fix_row: I64,
+    fix_dt_s: F64,
+    fix_dl_m: F64,
+    row_t_s: F64,
+    row_baro_m: F64,
+) -> RowEstimates:
+    """Compensate every baro sample with the latest ZSB estimates.
+
+    Args:
+        params: The parameters the filter ran with.
+        out: The filter's outputs at the n fixes.
+        fix_t_s: (n,) fix times (s), non-decreasing.
+        fix_row: (n,) index of the first baro row at or after each fix's time
+            (non-decreasing; several fixes may share a row; n_rows for a fix after the
+            last row).
+        fix_dt_s: (n,) time since the previous fix (s), as given to the filter.
+        fix_dl_m: (n,) horizontal distance since the previous fix (m), as given to the filter.
+        row_t_s: (n_rows,) baro sample times (s).
+        row_baro_m: (n_rows,) baro altitudes z (m).
+
+    Returns:
+        The per-row estimates. Rows before the first fix hold the initial values
+        (a_init, variance 0; b_init_m, p_b_init_m2) when b_init_m is given, NaN when it is
+        "auto".
+
+    Raises:
+        ValueError: On arrays of the wrong shape or a decreasing ``fix_row``.
+    """
+    n = len(out)
+    fix_t = _as_1d("fix_t_s", fix_t_s, n)
+    dt_fix = _as_1d("fix_dt_s", fix_dt_s, n)
+    dl_fix = _as_1d("fix_dl_m", fix_dl_m, n)
+    rows = np.asarray(fix_row)
+    if rows.ndim != 1 or rows.size != n or not np.issubdtype(rows.dtype, np.integer):
+        raise ValueError(f"compensate: fix_row must be 1-D integers of length {n}")
+    rows = rows.astype(np.int64)
+    if n > 1 and np.any(np.diff(rows) < 0):
+        raise ValueError("compensate: fix_row must be non-decreasing")
+    t = _as_1d("row_t_s", row_t_s, None)
+    z = _as_1d("row_baro_m", row_baro_m, t.size)
+    n_rows = t.size
+
+    # Row j uses the last fix k with fix_row[k] <= j.
+    k = np.searchsorted(rows, np.arange(n_rows, dtype=np.int64), side="right") - 1
+    has_fix = k >= 0
+    kk = np.maximum(k, 0)
+
+    a = np.full(n_rows, math.nan)
+    a_var = np.full(n_rows, math.nan)
+    b = np.full(n_rows, math.nan)
+    b_var = np.full(n_rows, math.nan)
+    cov = np.zeros(n_rows, dtype=np.float64)
+
+    if n:
+        speed = _last_speed_m_per_s(dt_fix, dl_fix)
+        # Rows are at or after their fix by construction; clip rounding below zero.
+        elapsed = np.maximum(t - fix_t[kk], 0.0)
+        dist = speed[kk] * elapsed
+        grow_a = params.q_a_per_m * dist + params.q_a_per_s * elapsed
+        grow_b = params.q_b_per_m * dist + params.q_b_per_s * elapsed
+        a = np.where(has_fix, out.a[kk], a)
+        a_var = np.where(has_fix, out.a_var[kk] + grow_a, a_var)
+        b = np.where(has_fix, out.b_m[kk], b)
+        b_var = np.where(has_fix, out.p_b_m2[kk] + grow_b, b_var)
+        cov = np.where(has_fix, out.cov_ab_m[kk], cov)
+
+    if params.b_init_m is not None:
+        before = ~has_fix
+        a[before] = params.a_init
+        a_var[before] = 0.0
+        b[before] = params.b_init_m
+        b_var[before] = params.p_b_init_m2
+
+    h0 = float(params.h0_m)
+    g = 1.0 + a
+    u = z - h0 - b
+    h: F64 = h0 + u / g
+    var_h: F64 = (b_var + params.r_o_m2) / (g * g) + a_var * u * u / g**4 + 2.0 * cov * u / g**3
+    h_std: F64 = np.sqrt(np.maximum(var_h, 0.0))  # NaN stays NaN
+    return RowEstimates(
+        a=a,
+        a_var=a_var,
+        b_m=b,
+        b_var_m2=b_var,
+        h_m=h,
+        h_std_m=h_std,
+        fix_index=np.where(has_fix, k, -1).astype(np.int64),
+    )
