@@ -79,6 +79,9 @@ class ReadOptions:
         gps_field: Dotted field path holding the GPS altitude (m) for GPS channels that are
             not NavSatFix-like (no position, no covariance).
         time_source: ``header`` stamp (default) or ``log`` (receive) time.
+        pressure_unit: Unit the log's pressure values are really in (``Pa``, ``hPa``,
+            ``kPa``) when that is not what the message type says; None = as the type says.
+            Applied downstream (in :func:`zsb_replay.align.align`), not by readers.
         csv: CSV column/unit options.
     """
 
@@ -87,6 +90,7 @@ class ReadOptions:
     baro_field: str | None = None
     gps_field: str | None = None
     time_source: TimeSource = "header"
+    pressure_unit: str | None = None
     csv: CsvOptions = field(default_factory=CsvOptions)
 
 

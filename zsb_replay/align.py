@@ -1,0 +1,462 @@
+"""From a reader's raw :class:`~zsb_replay.schema.SensorLog` to the time-aligned table.
+
+This is the one place where data are cleaned, for every format alike:
+
+* baro: pressure-only samples are converted to ISA altitude (algorithm.md §1); samples
+  with NaN, non-positive pressure or a missing value are rejected; samples are sorted by
+  time; exact duplicates dropped; samples with the same time but other values keep the
+  first. Everything rejected or reordered is counted and reported.
+* GPS: no-fix messages and NaN altitudes are rejected; fix times are shifted back by
+  ``alignment.gps_delay_s``; sorted and de-duplicated like the baro; fixes outside the
+  baro's time span (or in a baro gap) cannot be interpolated and are rejected with their
+  reason; R_ref is each fix's own variance where the log has one and
+  ``measurement.use_gps_covariance`` is on, else ``measurement.gps_var``.
+* alignment: every used fix is attached to the first baro row at or after its time (so a
+  row's estimate uses only fixes up to its own time) and carries the baro altitude
+  linearly interpolated to the fix's own time; several fixes may share a row (fast GPS):
+  the filter uses them all, the row shows the last.
+
+The result, :class:`AlignedFlight`, is what the filter, the writers and the report use.
+"""
+
+from __future__ import annotations
+
+import logging
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from .config import Config
+from .errors import DataError
+from .geo import step_distances_m
+from .isa import isa_altitude_m
+from .schema import F64, I64, AuxSeries, SensorLog, validate_sensor_log
+
+__all__ = ["PRESSURE_UNITS", "AlignedFlight", "align"]
+
+logger = logging.getLogger(__name__)
+
+#: Pressure units a log may really be in, with their factor to Pa.
+PRESSURE_UNITS = {"pa": 1.0, "hpa": 100.0, "mbar": 100.0, "kpa": 1000.0}
+
+#: Largest plausible |altitude| (m); beyond it the values are in the wrong unit.
+MAX_PLAUSIBLE_ALT_M = 100_000.0
+
+#: A fix is interpolated only between baro samples at most this far apart: the larger of
+#: this many median baro periods and :data:`MIN_BARO_GAP_S`.
+BARO_GAP_PERIODS = 10.0
+MIN_BARO_GAP_S = 1.0
+
+
+@dataclass
+class AlignedFlight:
+    """The time-aligned baro/GPS table: one row per baro sample, plus the fixes.
+
+    Row arrays (length n, ascending unique ``t_ns``):
+
+    Attributes:
+        t_ns: Baro sample times (ns).
+        baro_alt_m: Baro altitude as logged, or ISA altitude from pressure (m).
+        baro_pressure_pa: Pressure (Pa) where the log carries it, else None.
+        row_gps_alt_m: Altitude of the last fix attached to the row, NaN where none (m).
+        row_gps_var_m2: R_ref of that fix, NaN where none (m^2).
+        aux: Auxiliary columns interpolated to the rows (``h_true_m`` ...).
+        fix_t_ns: Used fix times after the GPS delay shift (ns), ascending.
+        fix_row: Index of the first baro row at or after each fix (non-decreasing).
+        fix_baro_m: Baro altitude interpolated to each fix's time, on the filter's datum (m).
+        fix_gps_alt_m: GPS altitude of each fix (m).
+        fix_var_m2: R_ref used for each fix (m^2).
+        fix_dt_s: Time since the previous used fix (s), 0 for the first.
+        fix_dl_m: Horizontal distance since the previous used fix (m), 0 for the first.
+        h0_m: Scale reference altitude h0 the filter uses (m).
+        baro_datum_m: Offset added to a relative baro altitude to put it on the GPS datum
+            (m); 0 for a pressure-altitude baro.
+        baro_relative: Whether the log's baro altitude is relative to a ground datum.
+        counts: What was read, used, rejected (by reason) and reordered.
+        warnings: Recoverable problems, one line each.
+    """
+
+    t_ns: I64
+    baro_alt_m: F64
+    baro_pressure_pa: F64 | None
+    row_gps_alt_m: F64
+    row_gps_var_m2: F64
+    aux: dict[str, F64]
+    fix_t_ns: I64
+    fix_row: I64
+    fix_baro_m: F64
+    fix_gps_alt_m: F64
+    fix_var_m2: F64
+    fix_dt_s: F64
+    fix_dl_m: F64
+    h0_m: float
+    baro_datum_m: float = 0.0
+    baro_relative: bool = False
+    counts: dict[str, Any] = field(default_factory=dict)
+    warnings: list[str] = field(default_factory=list)
+
+    @property
+    def n_rows(self) -> int:
+        """Number of baro rows."""
+        return int(self.t_ns.shape[0])
+
+    @property
+    def n_fixes(self) -> int:
+        """Number of fixes the filter uses."""
+        return int(self.fix_t_ns.shape[0])
+
+    @property
+    def t0_ns(self) -> int:
+        """Time of the first baro sample (ns)."""
+        return int(self.t_ns[0])
+
+    @property
+    def t_s(self) -> F64:
+        """Row times in seconds since the first baro sample."""
+        return (self.t_ns - self.t_ns[0]).astype(np.float64) * 1e-9
+
+    @property
+    def fix_t_s(self) -> F64:
+        """Fix times in seconds since the first baro sample."""
+        return (self.fix_t_ns - self.t_ns[0]).astype(np.float64) * 1e-9
+
+    @property
+    def filter_baro_m(self) -> F64:
+        """Row baro altitudes on the filter's datum (relative baro shifted by the datum)."""
+        return self.baro_alt_m + self.baro_datum_m
+
+
+def _sort_dedupe(
+    t_ns: I64, values: list[F64], what: str, counts: dict[str, Any], warnings: list[str]
+) -> tuple[I64, list[F64]]:
+    """Sort by time; drop exact duplicates; keep the first of conflicting same-time samples."""
+    n = t_ns.shape[0]
+    out_of_order = int(np.count_nonzero(t_ns[1:] < t_ns[:-1])) if n > 1 else 0
+    if out_of_order:
+        order = np.argsort(t_ns, kind="stable")
+        t_ns = t_ns[order]
+        values = [v[order] for v in values]
+        counts[f"{what}_out_of_order"] = out_of_order
+        warnings.append(
+            f"{what}: {out_of_order} sample(s) were out of time order and have been sorted"
+        )
+    if n > 1:
+        same_t = np.flatnonzero(t_ns[1:] == t_ns[:-1]) + 1
+        if same_t.shape[0]:
+            identical = np.ones(same_t.shape[0], dtype=bool)
+            for v in values:
+                a, b = v[same_t], v[same_t - 1]
+                identical &= (a == b) | (np.isnan(a) & np.isnan(b))
+            dup = int(np.count_nonzero(identical))
+            conflict = int(same_t.shape[0] - dup)
+            keep = np.ones(n, dtype=bool)
+            keep[same_t] = False
+            t_ns = t_ns[keep]
+            values = [v[keep] for v in values]
+            rejected = counts.setdefault(f"{what}_rejected", {})
+            if dup:
+                rejected["duplicate"] = dup
+                warnings.append(f"{what}: {dup} exact duplicate sample(s) dropped")
+            if conflict:
+                rejected["duplicate_time"] = conflict
+                warnings.append(
+                    f"{what}: {conflict} sample(s) share a time stamp with another sample but "
+                    "differ in value; the first of each was kept"
+                )
+    return t_ns, values
+
+
+def _count_reject(
+    counts: dict[str, Any], what: str, reason: str, mask: np.ndarray[Any, Any]
+) -> int:
+    k = int(np.count_nonzero(mask))
+    if k:
+        rejected = counts.setdefault(f"{what}_rejected", {})
+        rejected[reason] = rejected.get(reason, 0) + k
+    return k
+
+
+def _clean_baro(
+    log: SensorLog, config: Config, pressure_factor: float, counts: dict[str, Any],
+    warnings: list[str],
+) -> tuple[I64, F64, F64 | None]:
+    baro = log.baro
+    path = log.source.path
+    topic = log.source.baro_channel.topic if log.source.baro_channel else "baro"
+    n_read = len(baro)
+    counts["baro_read"] = n_read
+    if n_read == 0:
+        raise DataError(path, f"baro channel {topic} has no samples")
+    pressure = baro.pressure_pa
+    from_pressure = pressure is not None and bool(np.all(np.isnan(baro.alt_m)))
+    if pressure is not None:
+        pressure = pressure * pressure_factor
+    if from_pressure:
+        assert pressure is not None
+        finite = np.isfinite(pressure)
+        _count_reject(counts, "baro", "nan", ~finite)
+        nonpos = finite & (pressure <= 0)
+        _count_reject(counts, "baro", "non_positive_pressure", nonpos)
+        keep = finite & ~nonpos
+        if np.any(keep):
+            p_max = float(np.max(pressure[keep]))
+            if p_max < 1100.0 and pressure_factor == 1.0:
+                unit = "hPa" if p_max > 110.0 else "kPa"
+                raise DataError(
+                    path,
+                    f"baro pressure on {topic} peaks at {p_max:.6g}, which looks like {unit}, "
+                    f"not Pa; if the log really is in {unit}, pass --pressure-unit {unit}",
+                )
+        alt = np.full(n_read, np.nan)
+        alt[keep] = isa_altitude_m(pressure[keep], config.isa)
+    else:
+        alt = baro.alt_m
+        keep = np.isfinite(alt)
+        _count_reject(counts, "baro", "nan", ~keep)
+        if pressure is not None:
+            pressure = np.where(np.isfinite(pressure) & (pressure > 0), pressure, np.nan)
+    if not np.any(keep):
+        rejected = counts.get("baro_rejected", {})
+        why = ", ".join(f"{v} {k.replace('_', ' ')}" for k, v in rejected.items())
+        raise DataError(
+            path, f"baro channel {topic} has no valid sample ({n_read} read: {why})"
+        )
+    n_bad = n_read - int(np.count_nonzero(keep))
+    if n_bad:
+        warnings.append(f"baro: {n_bad} of {n_read} sample(s) rejected (NaN or bad pressure)")
+    t_ns = baro.t_ns[keep]
+    alt = alt[keep]
+    med = float(np.median(np.abs(alt)))
+    if med > MAX_PLAUSIBLE_ALT_M:
+        raise DataError(
+            path,
+            f"baro altitude on {topic} has median magnitude {med:.6g} m, not a plausible "
+            "altitude: check the unit (mm? ft?) or the field named with --baro-field",
+        )
+    cols = [alt] if pressure is None else [alt, pressure[keep]]
+    t_ns, cols = _sort_dedupe(t_ns, cols, "baro", counts, warnings)
+    counts["baro_samples"] = int(t_ns.shape[0])
+    return t_ns, cols[0], (cols[1] if pressure is not None else None)
+
+
+def _aux_to_rows(aux: AuxSeries, t_ns: I64, t0_ns: int) -> F64:
+    order = np.argsort(aux.t_ns, kind="stable")
+    at = (aux.t_ns[order] - t0_ns).astype(np.float64)
+    av = aux.values[order]
+    good = np.isfinite(av)
+    at, av = at[good], av[good]
+    rt = (t_ns - t0_ns).astype(np.float64)
+    if at.shape[0] == 0:
+        return np.full(t_ns.shape[0], np.nan)
+    if aux.interpolate:
+        return np.interp(rt, at, av, left=np.nan, right=np.nan)
+    idx = np.searchsorted(at, rt, side="right") - 1
+    out = np.where(idx >= 0, av[np.clip(idx, 0, None)], np.nan)
+    return np.asarray(out, dtype=np.float64)
+
+
+def align(log: SensorLog, config: Config, *, pressure_unit: str | None = None) -> AlignedFlight:
+    """Clean a reader's output and build the time-aligned baro/GPS table.
+
+    Args:
+        log: What a reader returned.
+        config: The effective configuration (alignment, measurement, ISA sections).
+        pressure_unit: The unit the log's pressures are really in (``Pa``, ``hPa``,
+            ``kPa``), when not the message type's Pa.
+
+    Returns:
+        The aligned flight.
+
+    Raises:
+        DataError: No valid baro sample, no valid fix, values in an implausible unit.
+        ConfigError: Unknown pressure unit.
+    """
+    validate_sensor_log(log)
+    path = log.source.path
+    counts: dict[str, Any] = {}
+    warnings: list[str] = []
+    factor = 1.0
+    if pressure_unit is not None:
+        key = pressure_unit.lower()
+        if key not in PRESSURE_UNITS:
+            from .errors import ConfigError
+
+            raise ConfigError(
+                f"unknown pressure unit {pressure_unit!r}; use Pa, hPa or kPa",
+                key="--pressure-unit",
+            )
+        factor = PRESSURE_UNITS[key]
+
+    t_ns, baro_alt, baro_p = _clean_baro(log, config, factor, counts, warnings)
+    t0 = int(t_ns[0])
+    rel_s = (t_ns - t0).astype(np.float64) * 1e-9
+
+    # --- GPS ---------------------------------------------------------------------------
+    gps = log.gps
+    gps_topic = log.source.gps_channel.topic if log.source.gps_channel else "GPS"
+    g_read = len(gps)
+    counts["gps_read"] = g_read
+    no_fix = ~gps.fix_ok
+    _count_reject(counts, "fixes", "no_fix", no_fix)
+    nan_alt = gps.fix_ok & ~np.isfinite(gps.alt_m)
+    _count_reject(counts, "fixes", "nan", nan_alt)
+    ok = gps.fix_ok & np.isfinite(gps.alt_m)
+    implausible = ok & (np.abs(gps.alt_m) > MAX_PLAUSIBLE_ALT_M)
+    if np.any(ok) and np.count_nonzero(implausible) > 0.5 * np.count_nonzero(ok):
+        med = float(np.median(np.abs(gps.alt_m[ok])))
+        raise DataError(
+            path,
+            f"GPS altitude on {gps_topic} has median magnitude {med:.6g} m, not a plausible "
+            "altitude: check the unit (mm?) or the field named with --gps-field",
+        )
+    _count_reject(counts, "fixes", "implausible_altitude", implausible)
+    ok &= ~implausible
+
+    delay_ns = round(config.alignment.gps_delay_s * 1e9)
+    f_t = gps.t_ns[ok] - delay_ns
+    f_alt = gps.alt_m[ok]
+    f_var_log = gps.var_m2[ok]
+    f_lat = gps.lat_deg[ok]
+    f_lon = gps.lon_deg[ok]
+    f_t, (f_alt, f_var_log, f_lat, f_lon) = _sort_dedupe(
+        f_t, [f_alt, f_var_log, f_lat, f_lon], "fixes", counts, warnings
+    )
+
+    # Fixes must lie inside the baro span, away from baro gaps, to be interpolated.
+    before = f_t < t_ns[0]
+    after = f_t > t_ns[-1]
+    _count_reject(counts, "fixes", "before_first_baro", before)
+    _count_reject(counts, "fixes", "after_last_baro", after)
+    inside = ~before & ~after
+    fix_row_all = np.searchsorted(t_ns, f_t, side="left")
+    gap_ok = np.ones(f_t.shape[0], dtype=bool)
+    if t_ns.shape[0] > 1:
+        periods = np.diff(rel_s)
+        max_gap_s = max(MIN_BARO_GAP_S, BARO_GAP_PERIODS * float(np.median(periods)))
+        row = np.clip(fix_row_all, 1, t_ns.shape[0] - 1)
+        exact = t_ns[np.clip(fix_row_all, 0, t_ns.shape[0] - 1)] == f_t
+        span_s = rel_s[row] - rel_s[row - 1]
+        gap_ok = exact | (span_s <= max_gap_s)
+    in_gap = inside & ~gap_ok
+    _count_reject(counts, "fixes", "in_baro_gap", in_gap)
+    use = inside & gap_ok
+
+    f_t, f_alt, f_var_log = f_t[use], f_alt[use], f_var_log[use]
+    f_lat, f_lon = f_lat[use], f_lon[use]
+    fix_row = fix_row_all[use].astype(np.int64)
+    k = int(f_t.shape[0])
+    counts["fixes_used"] = k
+    rejected = counts.get("fixes_rejected", {})
+    if k == 0:
+        why = ", ".join(f"{v} {r.replace('_', ' ')}" for r, v in rejected.items()) or "none"
+        raise DataError(
+            path,
+            f"GPS channel {gps_topic} never has a usable fix ({g_read} messages; rejected: "
+            f"{why}); a replay needs at least one fix inside the baro's time span",
+        )
+    n_rej = sum(rejected.values())
+    if n_rej:
+        parts = ", ".join(f"{v} {r.replace('_', ' ')}" for r, v in rejected.items())
+        warnings.append(f"GPS: {n_rej} of {g_read} message(s) not used ({parts})")
+
+    # R_ref per fix.
+    meas = config.measurement
+    have_var = np.isfinite(f_var_log) & (f_var_log > 0)
+    bad_var = np.isfinite(f_var_log) & (f_var_log <= 0)
+    if np.any(bad_var):
+        counts["fixes_bad_variance"] = int(np.count_nonzero(bad_var))
+        warnings.append(
+            f"GPS: {counts['fixes_bad_variance']} fix(es) report a non-positive vertical "
+            f"variance; the default measurement.gps_var = {meas.gps_var} m^2 was used"
+        )
+    use_log_var = have_var if meas.use_gps_covariance else np.zeros(k, dtype=bool)
+    f_var = np.where(use_log_var, f_var_log, meas.gps_var)
+    counts["fixes_default_variance"] = int(k - np.count_nonzero(use_log_var))
+
+    # Baro at each fix's own time.
+    f_rel_s = (f_t - t0).astype(np.float64) * 1e-9
+    f_baro = np.interp(f_rel_s, rel_s, baro_alt)
+
+    # Time and distance between consecutive fixes.
+    f_dt = np.zeros(k)
+    f_dt[1:] = np.diff(f_rel_s)
+    positioned = np.isfinite(f_lat) & np.isfinite(f_lon)
+    f_dl = step_distances_m(f_lat, f_lon)
+    if not np.all(positioned):
+        missing = int(k - np.count_nonzero(positioned))
+        counts["fixes_without_position"] = missing
+        if missing == k:
+            warnings.append(
+                "GPS: the log has no horizontal position, so the distance flown is taken as "
+                "0 and only the per-second process noise (q_*_per_s) applies"
+            )
+        else:
+            warnings.append(
+                f"GPS: {missing} fix(es) have no horizontal position; the distance across "
+                "them is counted at the next fix with one"
+            )
+    shared = int(np.count_nonzero(fix_row[1:] == fix_row[:-1])) if k > 1 else 0
+    if shared:
+        counts["fixes_sharing_a_row"] = shared
+
+    # Rows show the last fix attached to them.
+    n = int(t_ns.shape[0])
+    row_gps = np.full(n, np.nan)
+    row_var = np.full(n, np.nan)
+    last = np.ones(k, dtype=bool)
+    last[:-1] = fix_row[1:] != fix_row[:-1]
+    row_gps[fix_row[last]] = f_alt[last]
+    row_var[fix_row[last]] = f_var[last]
+
+    # Datum and scale reference.
+    relative = log.baro.relative
+    datum = 0.0
+    if relative:
+        datum = _relative_baro_datum(f_alt, f_baro)
+        warnings.append(
+            f"baro altitude is relative to the ground at calibration; its datum was set to "
+            f"{datum:.2f} m from the GPS altitude where the baro reads about 0"
+        )
+    if config.measurement.h0 == "auto":
+        h0 = datum if relative else 0.0
+    else:
+        h0 = float(config.measurement.h0)
+
+    aux = {name: _aux_to_rows(series, t_ns, t0) for name, series in log.aux.items()}
+
+    for line in warnings:
+        logger.warning("%s: %s", path, line)
+    return AlignedFlight(
+        t_ns=t_ns,
+        baro_alt_m=baro_alt,
+        baro_pressure_pa=baro_p,
+        row_gps_alt_m=row_gps,
+        row_gps_var_m2=row_var,
+        aux=aux,
+        fix_t_ns=f_t,
+        fix_row=fix_row,
+        fix_baro_m=f_baro + datum,
+        fix_gps_alt_m=f_alt,
+        fix_var_m2=f_var,
+        fix_dt_s=f_dt,
+        fix_dl_m=f_dl,
+        h0_m=h0,
+        baro_datum_m=datum,
+        baro_relative=relative,
+        counts=counts,
+        warnings=warnings,
+    )
+
+
+def _relative_baro_datum(gps_alt_m: F64, baro_rel_m: F64) -> float:
+    """The GPS altitude where a relative baro reads zero (its ground at calibration).
+
+    Uses the fixes whose baro reading is within 1 m of zero (the vehicle on the ground);
+    if there are none, the median over the first ten fixes of ``gps - baro``.
+    """
+    near_zero = np.abs(baro_rel_m) < 1.0
+    if np.count_nonzero(near_zero) >= 3:
+        return float(np.median(gps_alt_m[near_zero] - baro_rel_m[near_zero]))
+    first = slice(0, min(10, gps_alt_m.shape[0]))
+    return float(np.median(gps_alt_m[first] - baro_rel_m[first]))

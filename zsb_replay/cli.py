@@ -1,0 +1,423 @@
+"""The ``zsb-replay`` command line: a thin layer over :mod:`zsb_replay.pipeline`.
+
+``zsb-replay LOG -o OUT.parquet`` is the main job (the same as ``zsb-replay run ...``).
+Heavy modules are imported inside the commands, so ``--help`` starts fast.
+"""
+
+from __future__ import annotations
+
+import functools
+import json
+import logging
+import sys
+import traceback
+from collections.abc import Callable, Sequence
+from pathlib import Path
+from typing import TYPE_CHECKING, Any, TypeVar
+
+import click
+
+from . import __version__
+from .errors import EXIT_INTERNAL, EXIT_INTERRUPTED, ConfigError, ZsbError
+
+if TYPE_CHECKING:
+    from .config import Config
+    from .readers.base import ReadOptions
+
+__all__ = ["main"]
+
+F = TypeVar("F", bound=Callable[..., Any])
+
+logger = logging.getLogger("zsb_replay")
+
+
+class _DefaultGroup(click.Group):
+    """A group whose unknown first word is a log path for the default ``run`` command."""
+
+    def resolve_command(
+        self, ctx: click.Context, args: list[str]
+    ) -> tuple[str | None, click.Command | None, list[str]]:
+        if args and args[0] not in self.commands and not args[0].startswith("-"):
+            return "run", self.commands["run"], args
+        return super().resolve_command(ctx, args)
+
+    def format_usage(self, ctx: click.Context, formatter: click.HelpFormatter) -> None:
+        formatter.write_usage(ctx.command_path, "[OPTIONS] LOG -o OUT.parquet [RUN OPTIONS]")
+        formatter.write_usage(ctx.command_path, "[OPTIONS] COMMAND [ARGS]...", prefix="       ")
+
+
+class _LevelFormatter(logging.Formatter):
+    def format(self, record: logging.LogRecord) -> str:
+        return f"zsb-replay: {record.levelname.lower()}: {record.getMessage()}"
+
+
+def _setup_logging(verbose: int, quiet: int) -> None:
+    level = logging.WARNING - 10 * verbose + 10 * quiet
+    root = logging.getLogger("zsb_replay")
+    root.setLevel(max(logging.DEBUG, min(level, logging.CRITICAL)))
+    if not any(getattr(h, "_zsb", False) for h in root.handlers):
+        handler = logging.StreamHandler(sys.stderr)
+        handler.setFormatter(_LevelFormatter())
+        handler._zsb = True  # type: ignore[attr-defined]
+        root.addHandler(handler)
+    root.propagate = False
+
+
+def _handle_errors(func: F) -> F:
+    """Turn ZsbError into one line and its exit code; bugs into exit 70."""
+
+    @functools.wraps(func)
+    def wrapper(*args: Any, **kwargs: Any) -> Any:
+        ctx = click.get_current_context()
+        try:
+            return func(*args, **kwargs)
+        except ZsbError as exc:
+            click.echo(f"zsb-replay: error: {exc}", err=True)
+            ctx.exit(exc.exit_code)
+        except KeyboardInterrupt:
+            click.echo("zsb-replay: interrupted; no partial output was left", err=True)
+            ctx.exit(EXIT_INTERRUPTED)
+        except (click.exceptions.Exit, click.ClickException, click.Abort):
+            raise
+        except Exception as exc:
+            if logger.isEnabledFor(logging.DEBUG) or ctx.find_root().meta.get("verbose"):
+                traceback.print_exc()
+            click.echo(
+                f"zsb-replay: internal error: {type(exc).__name__}: {exc} (this is a bug in "
+                "zsb-replay; rerun with -v for the traceback and please report it)",
+                err=True,
+            )
+            ctx.exit(EXIT_INTERNAL)
+
+    return wrapper  # type: ignore[return-value]
+
+
+def _pairs(values: Sequence[str], option: str) -> dict[str, str]:
+    out: dict[str, str] = {}
+    for text in values:
+        key, sep, value = text.partition("=")
+        if not sep or not key.strip() or not value.strip():
+            raise ConfigError(f"expected ROLE=VALUE, got {text!r}", key=option)
+        out[key.strip()] = value.strip()
+    return out
+
+
+def _read_options(kw: dict[str, Any]) -> ReadOptions:
+    from .readers.base import CsvOptions, ReadOptions
+
+    csv = CsvOptions(
+        columns=_pairs(kw.pop("csv_column"), "--csv-column"),
+        units=_pairs(kw.pop("csv_unit"), "--csv-unit"),
+        header=kw.pop("csv_header"),
+        delimiter=kw.pop("csv_delimiter"),
+        time_format=kw.pop("csv_time_format"),
+    )
+    return ReadOptions(
+        baro_topic=kw.pop("baro_topic"),
+        gps_topic=kw.pop("gps_topic"),
+        baro_field=kw.pop("baro_field"),
+        gps_field=kw.pop("gps_field"),
+        time_source=kw.get("time_source") or "header",
+        pressure_unit=kw.pop("pressure_unit"),
+        csv=csv,
+    )
+
+
+def _config(kw: dict[str, Any]) -> Config:
+    from .config import load_config, parse_override
+
+    overrides = dict(parse_override(text) for text in kw.pop("set_values"))
+    time_source = kw.pop("time_source")
+    if time_source is not None:
+        overrides["alignment.time_source"] = time_source
+    path = kw.pop("config_path")
+    return load_config(Path(path) if path else None, overrides)
+
+
+def _reading_options(func: F) -> F:
+    options = [
+        click.option("--baro-topic", metavar="TOPIC", help="Use this baro channel."),
+        click.option("--gps-topic", metavar="TOPIC", help="Use this GPS channel."),
+        click.option(
+            "--baro-field",
+            metavar="FIELD",
+            help="Dotted field holding an altitude in m (e.g. data, point.z, amsl) for baro "
+            "topics of an altitude-carrying type.",
+        ),
+        click.option(
+            "--gps-field", metavar="FIELD", help="Dotted field holding the GPS altitude (m)."
+        ),
+        click.option(
+            "--time-source",
+            type=click.Choice(["header", "log"]),
+            default=None,
+            help="Header stamps (default) or log (receive) times.",
+        ),
+        click.option(
+            "--pressure-unit",
+            type=click.Choice(["Pa", "hPa", "kPa"], case_sensitive=False),
+            default=None,
+            help="Unit the log's pressures are really in, when not Pa.",
+        ),
+        click.option(
+            "--csv-column",
+            "csv_column",
+            multiple=True,
+            metavar="ROLE=COL",
+            help="CSV: column (header name or 1-based number) for a role: time, date, "
+            "baro_alt, baro_pressure, gps_alt, gps_var, gps_std, lat, lon, gps_fix.",
+        ),
+        click.option(
+            "--csv-unit",
+            "csv_unit",
+            multiple=True,
+            metavar="ROLE=UNIT",
+            help="CSV: unit for a role: time s|ms|us|ns|iso, altitudes m|ft, pressure "
+            "Pa|hPa|kPa.",
+        ),
+        click.option(
+            "--csv-header/--csv-no-header",
+            "csv_header",
+            default=None,
+            help="CSV: the first row is (not) a header (default: detect).",
+        ),
+        click.option("--csv-delimiter", metavar="CHAR", help="CSV: field delimiter."),
+        click.option(
+            "--csv-time-format", metavar="FMT", help="CSV: strptime format of text times."
+        ),
+    ]
+    for option in reversed(options):
+        func = option(func)
+    return func
+
+
+def _config_options(func: F) -> F:
+    func = click.option(
+        "--set",
+        "set_values",
+        multiple=True,
+        metavar="SECTION.KEY=VALUE",
+        help="Override one config value (repeatable), e.g. --set hypotheses.count=81.",
+    )(func)
+    return click.option(
+        "--config",
+        "config_path",
+        type=click.Path(dir_okay=False),
+        metavar="FILE",
+        help="TOML config file (see 'zsb-replay config').",
+    )(func)
+
+
+@click.group(cls=_DefaultGroup, invoke_without_command=True)
+@click.option("-v", "--verbose", count=True, help="More log output (-vv for debug).")
+@click.option("-q", "--quiet", count=True, help="Less log output (errors only).")
+@click.version_option(__version__, prog_name="zsb-replay")
+@click.pass_context
+def main(ctx: click.Context, verbose: int, quiet: int) -> None:
+    """Replay UAV flight logs through the Zero-Scan-Back baro/GPS filter.
+
+    The main job: zsb-replay LOG -o OUT.parquet (the same as 'zsb-replay run').
+    LOG is an MCAP file, a ROS 1 bag, a ROS 2 bag directory or a CSV file.
+    """
+    _setup_logging(verbose, quiet)
+    ctx.meta["verbose"] = verbose > 0
+    ctx.meta["quiet"] = quiet > 0
+    if ctx.invoked_subcommand is None:
+        click.echo(ctx.get_help())
+
+
+@main.command()
+@click.argument("log", type=click.Path(path_type=Path))
+@click.option(
+    "-o", "--output", type=click.Path(path_type=Path), required=True, help="Parquet file to write."
+)
+@click.option("--force", is_flag=True, help="Replace an existing output.")
+@_config_options
+@_reading_options
+@_handle_errors
+def run(log: Path, output: Path, force: bool, **kw: Any) -> None:
+    """Replay LOG and write the compensated height to a Parquet file."""
+    from .pipeline import run as run_pipeline
+
+    config = _config(kw)
+    options = _read_options(kw)
+    result = run_pipeline(log, output, config, options, force=force)
+    if not click.get_current_context().find_root().meta.get("quiet"):
+        counts = result.counts()
+        rejected = sum(counts.get("fixes_rejected", {}).values())
+        fin = result.final_estimates()
+        click.echo(
+            f"zsb-replay: wrote {output}: {result.flight.n_rows} rows, "
+            f"{result.flight.n_fixes} fixes used ({rejected} not used), "
+            f"a = {fin['a']:.4f} +- {fin['a_std']:.4f}, "
+            f"b = {fin['b_m']:.2f} +- {fin['b_std_m']:.2f} m, "
+            f"{len(result.warnings)} warning(s)",
+            err=True,
+        )
+
+
+def _fmt_time(t_ns: int | None) -> str:
+    if t_ns is None:
+        return "-"
+    import datetime as dt
+
+    return dt.datetime.fromtimestamp(t_ns / 1e9, tz=dt.UTC).strftime("%Y-%m-%dT%H:%M:%S.%fZ")[
+        :-4
+    ] + "Z"
+
+
+@main.command()
+@click.argument("log", type=click.Path(path_type=Path))
+@click.option("--json", "as_json", is_flag=True, help="Machine-readable JSON on stdout.")
+@_reading_options
+@_handle_errors
+def inspect(log: Path, as_json: bool, **kw: Any) -> None:
+    """List LOG's channels and which baro and GPS channels a replay would use."""
+    from .errors import ChannelError
+    from .readers import open_log
+    from .readers.base import choose_channel
+
+    options = _read_options(kw)
+    reader = open_log(log, options)
+    channels = reader.channels()
+    reasons: list[str] = []
+    chosen: dict[str, Any] = {}
+    problems: list[str] = []
+    for role, requested in (("baro", options.baro_topic), ("gps", options.gps_topic)):
+        field = options.baro_field if role == "baro" else options.gps_field
+        try:
+            ch = choose_channel(
+                log,
+                channels,
+                role,
+                requested,
+                usable=(lambda c, r=role: c.role == r) if field is None else None,
+                reasons=reasons,
+            )
+            chosen[role] = ch.to_dict()
+        except ChannelError as exc:
+            chosen[role] = None
+            problems.append(exc.detail)
+    if as_json:
+        doc = {
+            "path": str(log),
+            "format": reader.format,
+            "channels": [c.to_dict() for c in channels],
+            "baro": chosen["baro"],
+            "gps": chosen["gps"],
+            "selection": reasons,
+            "problems": problems,
+        }
+        click.echo(json.dumps(doc, indent=2))
+        return
+    click.echo(f"{log}: {reader.format}, {len(channels)} channel(s)")
+    header = ("topic", "type", "encoding", "count", "rate", "start (UTC)", "end (UTC)", "role")
+    table = [header]
+    for c in channels:
+        rate = f"{c.rate_hz:.2f} Hz" if c.rate_hz else "-"
+        table.append(
+            (c.topic, c.msgtype, c.encoding, str(c.count), rate, _fmt_time(c.t_start_ns),
+             _fmt_time(c.t_end_ns), c.role or "-")
+        )
+    widths = [max(len(row[i]) for row in table) for i in range(len(header))]
+    for row in table:
+        click.echo("  " + "  ".join(cell.ljust(w) for cell, w in zip(row, widths, strict=True)))
+    for line in reasons:
+        click.echo(f"uses {line}")
+    for line in problems:
+        click.echo(f"problem: {line}")
+
+
+@main.command("config")
+@click.option(
+    "--check",
+    "check_path",
+    type=click.Path(dir_okay=False, path_type=Path),
+    help="Validate this config file instead of printing the defaults.",
+)
+@_handle_errors
+def config_cmd(check_path: Path | None) -> None:
+    """Print the default configuration as commented TOML (or check a file)."""
+    from .config import DEFAULT_TOML, load_config
+
+    if check_path is None:
+        click.echo(DEFAULT_TOML, nl=False)
+        return
+    load_config(check_path)
+    click.echo(f"{check_path}: ok")
+
+
+@main.command()
+@click.option(
+    "-o", "--output", type=click.Path(path_type=Path), required=True,
+    help="Log to write (file, or directory for ROS 2 bags).",
+)
+@click.option(
+    "--format", "fmt",
+    type=click.Choice(["mcap", "mcap-ros1", "ros1", "ros2", "ros2-mcap", "csv"]),
+    default=None,
+    help="Container (default: from the suffix: .mcap, .bag, .csv, none = ROS 2 bag dir).",
+)
+@click.option("--duration-s", type=float, default=600.0, show_default=True, help="Flight length.")
+@click.option("--baro-rate-hz", type=float, default=20.0, show_default=True)
+@click.option("--gps-rate-hz", type=float, default=5.0, show_default=True)
+@click.option("--seed", type=int, default=0, show_default=True, help="Random seed.")
+@click.option(
+    "--outage", "outages", multiple=True, metavar="START:END",
+    help="GPS outage from START to END seconds (repeatable), e.g. 600:900.",
+)
+@click.option("--a0", type=float, default=None, help="Initial true scale-factor error.")
+@click.option("--b0-m", type=float, default=None, help="Initial true bias (m).")
+@click.option("--gps-std-m", type=float, default=None, help="Typical GPS vertical 1-sigma (m).")
+@click.option(
+    "--no-gps-variance", is_flag=True, help="Fixes report no vertical accuracy."
+)
+@click.option("--force", is_flag=True, help="Replace an existing output.")
+@_config_options
+@_handle_errors
+def simulate(
+    output: Path, fmt: str | None, duration_s: float, baro_rate_hz: float, gps_rate_hz: float,
+    seed: int, outages: tuple[str, ...], a0: float | None, b0_m: float | None,
+    gps_std_m: float | None, no_gps_variance: bool, force: bool, **kw: Any,
+) -> None:
+    """Write a simulated flight (with its truth) from the paper's error model.
+
+    The process noise of the true a and b random walks is the config's [process_noise].
+    """
+    import dataclasses
+
+    from .simulate import SimulationParams, parse_outage, simulate_flight
+    from .writers import format_for_path, write_flight
+
+    kw["time_source"] = None
+    config = _config(kw)
+    pn = config.process_noise
+    changes: dict[str, Any] = {
+        "duration_s": duration_s,
+        "baro_rate_hz": baro_rate_hz,
+        "gps_rate_hz": gps_rate_hz,
+        "outages": tuple(parse_outage(o) for o in outages),
+        "q_a_per_m": pn.q_a_per_m,
+        "q_a_per_s": pn.q_a_per_s,
+        "q_b_per_m": pn.q_b_per_m,
+        "q_b_per_s": pn.q_b_per_s,
+        "gps_reports_variance": not no_gps_variance,
+    }
+    for name, value in (("a0", a0), ("b0_m", b0_m), ("gps_std_m", gps_std_m)):
+        if value is not None:
+            changes[name] = value
+    params = dataclasses.replace(SimulationParams(), **changes)
+    flight = simulate_flight(params, seed=seed)
+    fmt = fmt or format_for_path(output)
+    write_flight(output, flight.streams, fmt, force=force)
+    if not click.get_current_context().find_root().meta.get("quiet"):
+        s = flight.streams
+        click.echo(
+            f"zsb-replay: wrote {output} ({fmt}): {len(s.baro_t_ns)} baro, "
+            f"{len(s.gps_t_ns)} GPS messages, {duration_s:g} s, seed {seed}",
+            err=True,
+        )
+
+
+if __name__ == "__main__":  # pragma: no cover
+    main()

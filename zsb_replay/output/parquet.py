@@ -1,0 +1,169 @@
+"""The Parquet output: the contract of :data:`zsb_replay.schema.OUTPUT_COLUMNS`.
+
+One row per baro sample, ascending time; the contract columns first, in order, then the
+auxiliary columns the log carried (truth, autopilot estimates). File metadata key
+``zsb_replay`` holds a JSON object (tool version, effective config, hypothesis grid,
+source, counts, warnings). Float columns are written with zstd, no dictionary and
+byte-stream-split encoding (several times faster than pyarrow's defaults for float data,
+and smaller). Readable directly by pandas, polars and DuckDB.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+from ..atomic import atomic_output
+from ..errors import LogError
+from ..schema import AUX_COLUMNS, F64, OUTPUT_COLUMNS
+
+if TYPE_CHECKING:
+    import pyarrow as pa
+
+    from ..pipeline import ReplayResult
+
+__all__ = ["METADATA_KEY", "build_table", "read_output", "write_parquet"]
+
+#: The Parquet schema metadata key holding the run's JSON metadata.
+METADATA_KEY = b"zsb_replay"
+
+
+def _f64(values: F64, *, nullable: bool) -> pa.Array:
+    import pyarrow as pa
+
+    values = np.ascontiguousarray(values, dtype=np.float64)
+    if not nullable:
+        return pa.array(values, type=pa.float64())
+    mask = np.isnan(values)
+    return pa.array(values, type=pa.float64(), mask=mask if mask.any() else None)
+
+
+def _per_row(values: F64, row_fix: np.ndarray[Any, Any]) -> F64:
+    """Per-fix values shown on the row each fix is attached to (NaN elsewhere)."""
+    out = np.full(row_fix.shape[0], np.nan)
+    has = row_fix >= 0
+    out[has] = values[row_fix[has]]
+    return out
+
+
+def build_table(result: ReplayResult) -> pa.Table:
+    """The output table of one replay, with its metadata.
+
+    Args:
+        result: A replay result.
+
+    Returns:
+        A pyarrow Table whose schema carries the ``zsb_replay`` metadata.
+    """
+    import pyarrow as pa
+
+    flight, rows, zsb = result.flight, result.rows, result.zsb
+    row_fix = result.row_fix
+    n = flight.n_rows
+    m = int(result.params.a_grid.shape[0])
+    has_fix = row_fix >= 0
+
+    pressure = flight.baro_pressure_pa if flight.baro_pressure_pa is not None else np.full(n, np.nan)
+    alpha_vals = np.zeros((n, m), dtype=np.float32)
+    alpha_vals[has_fix] = zsb.alpha[row_fix[has_fix]].astype(np.float32)
+    alpha = pa.FixedSizeListArray.from_arrays(
+        pa.array(alpha_vals.reshape(-1), type=pa.float32()),
+        m,
+        mask=pa.array(~has_fix) if not has_fix.all() else None,
+    )
+    columns: dict[str, pa.Array] = {
+        "timestamp": pa.array(flight.t_ns, type=pa.timestamp("ns", tz="UTC")),
+        "t_s": _f64(flight.t_s, nullable=False),
+        "baro_alt_m": _f64(flight.baro_alt_m, nullable=False),
+        "baro_pressure_pa": _f64(pressure, nullable=True),
+        "gps_alt_m": _f64(flight.row_gps_alt_m, nullable=True),
+        "gps_var_m2": _f64(flight.row_gps_var_m2, nullable=True),
+        "a_zsb": _f64(rows.a, nullable=True),
+        "a_var_zsb": _f64(rows.a_var, nullable=True),
+        "b_zsb_m": _f64(rows.b_m, nullable=True),
+        "b_var_zsb_m2": _f64(rows.b_var_m2, nullable=True),
+        "h_zsb_m": _f64(rows.h_m, nullable=True),
+        "h_std_zsb_m": _f64(rows.h_std_m, nullable=True),
+        "innovation_m": _f64(_per_row(zsb.innovation_m, row_fix), nullable=True),
+        "innovation_var_m2": _f64(_per_row(zsb.innovation_var_m2, row_fix), nullable=True),
+        "nis": _f64(_per_row(zsb.nis, row_fix), nullable=True),
+        "n_eff": _f64(_per_row(zsb.n_eff, row_fix), nullable=True),
+        "alpha": alpha,
+    }
+    assert list(columns) == [c.name for c in OUTPUT_COLUMNS]
+    known_aux = [c.name for c in AUX_COLUMNS]
+    for name in sorted(flight.aux, key=lambda x: (known_aux.index(x) if x in known_aux else 99, x)):
+        columns[name] = _f64(flight.aux[name], nullable=True)
+    meta = json.dumps(result.metadata(), allow_nan=False, default=_json_default)
+    table = pa.table(columns)
+    return table.replace_schema_metadata({METADATA_KEY: meta.encode()})
+
+
+def _json_default(obj: object) -> object:
+    if isinstance(obj, np.generic):
+        return obj.item()
+    raise TypeError(f"not JSON serialisable: {type(obj).__name__}")  # pragma: no cover
+
+
+def write_parquet(result: ReplayResult, path: Path, *, force: bool = False) -> None:
+    """Write a replay's table to Parquet, atomically (temp file, then rename).
+
+    Args:
+        result: The replay result.
+        path: The output file.
+        force: Replace an existing output.
+
+    Raises:
+        OutputError: The output exists (without ``force``) or cannot be written.
+    """
+    import pyarrow.parquet as pq
+
+    table = build_table(result)
+    floats = [f.name for f in table.schema if str(f.type) in ("double", "float")]
+    with atomic_output(path, force=force) as tmp:
+        pq.write_table(
+            table,
+            tmp,
+            compression="zstd",
+            use_dictionary=False,
+            use_byte_stream_split=floats,
+            write_statistics=True,
+        )
+
+
+def read_output(path: Path) -> tuple[pa.Table, dict[str, Any]]:
+    """Read a zsb-replay Parquet file and its metadata, checking it is one.
+
+    Args:
+        path: A file written by :func:`write_parquet`.
+
+    Returns:
+        The table and the decoded ``zsb_replay`` metadata.
+
+    Raises:
+        LogError: Missing file, not Parquet, not written by zsb-replay, or missing
+            contract columns.
+    """
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    if not path.exists():
+        raise LogError(path, "no such file; give a Parquet file written by zsb-replay")
+    try:
+        table = pq.read_table(path)
+    except (pa.ArrowException, OSError) as exc:
+        raise LogError(path, f"not a readable Parquet file ({exc})") from None
+    raw = (table.schema.metadata or {}).get(METADATA_KEY)
+    if raw is None:
+        raise LogError(path, "not a zsb-replay output (no 'zsb_replay' metadata); run zsb-replay LOG -o OUT.parquet first")
+    try:
+        meta = json.loads(raw)
+    except ValueError:
+        raise LogError(path, "the 'zsb_replay' metadata is not valid JSON") from None
+    missing = [c.name for c in OUTPUT_COLUMNS if c.name not in table.column_names]
+    if missing:
+        raise LogError(path, f"not a complete zsb-replay output: missing column(s) {', '.join(missing)}")
+    return table, meta

@@ -1,0 +1,244 @@
+"""The whole job: read a log, align it, run the ZSB filter, compensate every baro sample.
+
+>>> from zsb_replay.pipeline import replay, run
+>>> result = replay("flight.mcap")                          # doctest: +SKIP
+>>> run("flight.mcap", "flight.parquet")                    # doctest: +SKIP
+
+:func:`replay` returns a :class:`ReplayResult` in memory; :func:`run` also writes the
+Parquet file (atomically). The CLI is a thin layer over these two functions.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import logging
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from . import __version__
+from .align import AlignedFlight, align
+from .config import Config
+from .errors import LogError
+from .filter import FixInputs, RowEstimates, ZsbOutput, ZsbParams, compensate, zsb_filter
+from .readers import ReadOptions, open_log
+from .schema import I64, SourceInfo
+
+__all__ = ["ReplayResult", "file_sha256", "make_params", "replay", "run"]
+
+logger = logging.getLogger(__name__)
+
+
+@dataclass
+class ReplayResult:
+    """Everything one replay produced.
+
+    Attributes:
+        flight: The aligned baro/GPS table.
+        source: Where the data came from, channels, reader diagnostics.
+        config: The effective configuration.
+        params: The filter parameters derived from it.
+        zsb: The filter's per-fix outputs.
+        rows: The per-baro-sample estimates (compensated height and its 1-sigma).
+        warnings: Every warning of the run (reader, alignment, filter), one line each.
+        timings_s: Wall time of each stage (s).
+    """
+
+    flight: AlignedFlight
+    source: SourceInfo
+    config: Config
+    params: ZsbParams
+    zsb: ZsbOutput
+    rows: RowEstimates
+    warnings: list[str] = field(default_factory=list)
+    timings_s: dict[str, float] = field(default_factory=dict)
+
+    @property
+    def row_fix(self) -> I64:
+        """Per row, the index of the last fix attached to it, or -1."""
+        f = self.flight
+        out = np.full(f.n_rows, -1, dtype=np.int64)
+        if f.n_fixes:
+            last = np.ones(f.n_fixes, dtype=bool)
+            last[:-1] = f.fix_row[1:] != f.fix_row[:-1]
+            out[f.fix_row[last]] = np.flatnonzero(last)
+        return out
+
+    def counts(self) -> dict[str, Any]:
+        """Reader and alignment counts, merged."""
+        merged: dict[str, Any] = dict(self.source.counts)
+        merged.update(self.flight.counts)
+        return merged
+
+    def final_estimates(self) -> dict[str, float]:
+        """The estimates after the last fix: a, b and their 1-sigma."""
+        z = self.zsb
+        return {
+            "a": float(z.a[-1]),
+            "a_std": float(np.sqrt(max(z.a_var[-1], 0.0))),
+            "b_m": float(z.b_m[-1]),
+            "b_std_m": float(np.sqrt(max(z.p_b_m2[-1], 0.0))),
+        }
+
+    def metadata(self) -> dict[str, Any]:
+        """The JSON object stored under the Parquet metadata key ``zsb_replay``."""
+        return {
+            "tool": "zsb-replay",
+            "version": __version__,
+            "config": self.config.to_dict(),
+            "hypothesis_grid": [float(a) for a in self.params.a_grid],
+            "h0_m": self.flight.h0_m,
+            "baro_relative": self.flight.baro_relative,
+            "baro_datum_m": self.flight.baro_datum_m,
+            "source": self.source.to_dict(),
+            "counts": self.counts(),
+            "final": self.final_estimates(),
+            "warnings": list(self.warnings),
+            "completeness": self.source.completeness,
+        }
+
+
+def file_sha256(path: Path) -> str:
+    """SHA-256 of a log's bytes (for a directory: of its files, in sorted path order)."""
+    digest = hashlib.sha256()
+    files = sorted(p for p in path.rglob("*") if p.is_file()) if path.is_dir() else [path]
+    for p in files:
+        if path.is_dir():
+            digest.update(p.relative_to(path).as_posix().encode())
+        with p.open("rb") as fh:
+            while chunk := fh.read(1 << 20):
+                digest.update(chunk)
+    return digest.hexdigest()
+
+
+def make_params(config: Config, h0_m: float) -> ZsbParams:
+    """Filter parameters from the configuration and the flight's scale reference."""
+    hyp, pn, meas, init = config.hypotheses, config.process_noise, config.measurement, config.init
+    return ZsbParams(
+        a_grid=ZsbParams.make_grid(hyp.a_min, hyp.a_max, hyp.count),
+        q_a_per_m=pn.q_a_per_m,
+        q_a_per_s=pn.q_a_per_s,
+        q_b_per_m=pn.q_b_per_m,
+        q_b_per_s=pn.q_b_per_s,
+        r_o_m2=meas.baro_var,
+        h0_m=h0_m,
+        a_init=init.a,
+        b_init_m=None if init.b == "auto" else float(init.b),
+        p_b_init_m2=init.p_b,
+    )
+
+
+def replay(
+    path: Path | str, config: Config | None = None, read_options: ReadOptions | None = None
+) -> ReplayResult:
+    """Replay one log through the ZSB filter, in memory.
+
+    Args:
+        path: The log (file, or ROS 2 bag directory).
+        config: The configuration (defaults if None). ``alignment.time_source`` decides
+            the time stamps used, whatever ``read_options.time_source`` says.
+        read_options: Channel choice and format options.
+
+    Returns:
+        The result.
+
+    Raises:
+        ZsbError: Any problem with the log or the configuration.
+    """
+    path = Path(path)
+    config = config or Config()
+    options = dataclasses.replace(
+        read_options or ReadOptions(), time_source=config.alignment.time_source
+    )
+    timings: dict[str, float] = {}
+    t = time.perf_counter()
+    reader = open_log(path, options)
+    log = reader.read()
+    timings["read_s"] = time.perf_counter() - t
+    try:
+        log.source.sha256 = file_sha256(path)
+    except OSError as exc:
+        raise LogError(path, f"cannot read the file: {exc.strerror or exc}") from None
+    for line in log.source.warnings:
+        logger.warning("%s: %s", path, line)
+
+    t = time.perf_counter()
+    flight = align(log, config, pressure_unit=options.pressure_unit)
+    timings["align_s"] = time.perf_counter() - t
+
+    t = time.perf_counter()
+    params = make_params(config, flight.h0_m)
+    fixes = FixInputs(
+        z_baro_m=flight.fix_baro_m,
+        z_ref_m=flight.fix_gps_alt_m,
+        r_ref_m2=flight.fix_var_m2,
+        dt_s=flight.fix_dt_s,
+        dl_m=flight.fix_dl_m,
+    )
+    zsb = zsb_filter(params, fixes)
+    rows = compensate(
+        params,
+        zsb,
+        flight.fix_t_s,
+        flight.fix_row,
+        flight.fix_dt_s,
+        flight.fix_dl_m,
+        flight.t_s,
+        flight.filter_baro_m,
+    )
+    timings["filter_s"] = time.perf_counter() - t
+    for line in zsb.warnings:
+        logger.warning("%s: %s", path, line)
+    warnings = [*log.source.warnings, *flight.warnings, *zsb.warnings]
+    return ReplayResult(
+        flight=flight,
+        source=log.source,
+        config=config,
+        params=params,
+        zsb=zsb,
+        rows=rows,
+        warnings=warnings,
+        timings_s=timings,
+    )
+
+
+def run(
+    path: Path | str,
+    output: Path | str,
+    config: Config | None = None,
+    read_options: ReadOptions | None = None,
+    *,
+    force: bool = False,
+) -> ReplayResult:
+    """Replay a log and write the Parquet output atomically.
+
+    Args:
+        path: The log.
+        output: The Parquet file to write.
+        config: The configuration (defaults if None).
+        read_options: Channel choice and format options.
+        force: Replace an existing output.
+
+    Returns:
+        The result that was written.
+
+    Raises:
+        OutputError: The output exists (without ``force``) or cannot be written; this is
+            checked before the log is read, so no work is wasted.
+        ZsbError: Any problem with the log or the configuration.
+    """
+    from .atomic import check_output_path
+    from .output.parquet import write_parquet
+
+    output = Path(output)
+    check_output_path(output, force=force)
+    result = replay(path, config, read_options)
+    t = time.perf_counter()
+    write_parquet(result, output, force=force)
+    result.timings_s["write_s"] = time.perf_counter() - t
+    return result
+
