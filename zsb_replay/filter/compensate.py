@@ -26,7 +26,14 @@ from numpy.typing import NDArray
 
 from .zsb import F64, ZsbOutput, ZsbParams
 
-__all__ = ["RowEstimates", "compensate"]
+__all__ = [
+    "FixEstimates",
+    "RowEstimates",
+    "check_row_inputs",
+    "compensate",
+    "hold_rows",
+    "row_heights",
+]
 
 I64 = NDArray[np.int64]
 
@@ -109,7 +116,43 @@ def compensate(  # noqa: PLR0917 (positional by contract)
     Raises:
         ValueError: On arrays of the wrong shape or a decreasing ``fix_row``.
     """
-    n = len(out)
+    prior = None
+    if params.b_init_m is not None:
+        prior = (float(params.a_init), 0.0, float(params.b_init_m), float(params.p_b_init_m2))
+    return hold_rows(
+        params,
+        (out.a, out.a_var, out.b_m, out.p_b_m2, out.cov_ab_m),
+        fix_t_s,
+        fix_row,
+        fix_dt_s,
+        fix_dl_m,
+        row_t_s,
+        row_baro_m,
+        prior=prior,
+    )
+
+
+#: Per-fix estimates (a, a_var, b_m, b_var_m2, cov_ab_m), each (n,) float64.
+FixEstimates = tuple[F64, F64, F64, F64, F64]
+
+
+def check_row_inputs(  # noqa: PLR0917 (positional by contract)
+    n: int,
+    fix_t_s: F64,
+    fix_row: I64,
+    fix_dt_s: F64,
+    fix_dl_m: F64,
+    row_t_s: F64,
+    row_baro_m: F64,
+) -> tuple[F64, I64, F64, F64, F64, F64]:
+    """Validate and convert the per-fix and per-row arrays of :func:`compensate`.
+
+    Returns:
+        (fix_t_s, fix_row, fix_dt_s, fix_dl_m, row_t_s, row_baro_m) as float64 / int64.
+
+    Raises:
+        ValueError: On arrays of the wrong shape or a decreasing ``fix_row``.
+    """
     fix_t = _as_1d("fix_t_s", fix_t_s, n)
     dt_fix = _as_1d("fix_dt_s", fix_dt_s, n)
     dl_fix = _as_1d("fix_dl_m", fix_dl_m, n)
@@ -121,6 +164,69 @@ def compensate(  # noqa: PLR0917 (positional by contract)
         raise ValueError("compensate: fix_row must be non-decreasing")
     t = _as_1d("row_t_s", row_t_s, None)
     z = _as_1d("row_baro_m", row_baro_m, t.size)
+    return fix_t, rows, dt_fix, dl_fix, t, z
+
+
+def row_heights(  # noqa: PLR0917 (positional by contract)
+    params: ZsbParams, z_m: F64, a: F64, a_var: F64, b_m: F64, b_var_m2: F64, cov_ab_m: F64
+) -> tuple[F64, F64]:
+    """Reference height and its first-order 1-sigma from per-row estimates.
+
+    With u = z - h0 - b: h = h0 + u / (1 + a) and
+    var_h = (b_var + R_o) / (1 + a)^2 + a_var u^2 / (1 + a)^4 + 2 cov_ab u / (1 + a)^3.
+
+    Returns:
+        (h_m, h_std_m), NaN where an input is NaN.
+    """
+    h0 = float(params.h0_m)
+    g = 1.0 + a
+    u = z_m - h0 - b_m
+    h: F64 = h0 + u / g
+    var_h: F64 = (
+        (b_var_m2 + params.r_o_m2) / (g * g) + a_var * u * u / g**4 + (2.0 * cov_ab_m * u / g**3)
+    )
+    h_std: F64 = np.sqrt(np.maximum(var_h, 0.0))  # NaN stays NaN
+    return h, h_std
+
+
+def hold_rows(  # noqa: PLR0917 (positional by contract)
+    params: ZsbParams,
+    est: FixEstimates,
+    fix_t_s: F64,
+    fix_row: I64,
+    fix_dt_s: F64,
+    fix_dl_m: F64,
+    row_t_s: F64,
+    row_baro_m: F64,
+    *,
+    prior: tuple[float, float, float, float] | None,
+) -> RowEstimates:
+    """Causal per-row estimates from any per-fix (a, a_var, b, b_var, cov_ab) estimates.
+
+    The body of :func:`compensate`, for any estimator with those five per-fix outputs.
+
+    Args:
+        params: The parameters the estimator ran with (process noise, R_o, h0).
+        est: (a, a_var, b_m, b_var_m2, cov_ab_m) at the n fixes.
+        fix_t_s: As :func:`compensate`.
+        fix_row: As :func:`compensate`.
+        fix_dt_s: As :func:`compensate`.
+        fix_dl_m: As :func:`compensate`.
+        row_t_s: As :func:`compensate`.
+        row_baro_m: As :func:`compensate`.
+        prior: (a, a_var, b_m, b_var_m2) for rows before the first fix, or None for NaN.
+
+    Returns:
+        The per-row estimates.
+
+    Raises:
+        ValueError: On arrays of the wrong shape or a decreasing ``fix_row``.
+    """
+    est_a, est_a_var, est_b, est_b_var, est_cov = est
+    n = int(np.asarray(est_a).size)
+    fix_t, rows, dt_fix, dl_fix, t, z = check_row_inputs(
+        n, fix_t_s, fix_row, fix_dt_s, fix_dl_m, row_t_s, row_baro_m
+    )
     n_rows = t.size
 
     # Row j uses the last fix k with fix_row[k] <= j.
@@ -141,25 +247,17 @@ def compensate(  # noqa: PLR0917 (positional by contract)
         dist = speed[kk] * elapsed
         grow_a = params.q_a_per_m * dist + params.q_a_per_s * elapsed
         grow_b = params.q_b_per_m * dist + params.q_b_per_s * elapsed
-        a = np.where(has_fix, out.a[kk], a)
-        a_var = np.where(has_fix, out.a_var[kk] + grow_a, a_var)
-        b = np.where(has_fix, out.b_m[kk], b)
-        b_var = np.where(has_fix, out.p_b_m2[kk] + grow_b, b_var)
-        cov = np.where(has_fix, out.cov_ab_m[kk], cov)
+        a = np.where(has_fix, est_a[kk], a)
+        a_var = np.where(has_fix, est_a_var[kk] + grow_a, a_var)
+        b = np.where(has_fix, est_b[kk], b)
+        b_var = np.where(has_fix, est_b_var[kk] + grow_b, b_var)
+        cov = np.where(has_fix, est_cov[kk], cov)
 
-    if params.b_init_m is not None:
+    if prior is not None:
         before = ~has_fix
-        a[before] = params.a_init
-        a_var[before] = 0.0
-        b[before] = params.b_init_m
-        b_var[before] = params.p_b_init_m2
+        a[before], a_var[before], b[before], b_var[before] = prior
 
-    h0 = float(params.h0_m)
-    g = 1.0 + a
-    u = z - h0 - b
-    h: F64 = h0 + u / g
-    var_h: F64 = (b_var + params.r_o_m2) / (g * g) + a_var * u * u / g**4 + 2.0 * cov * u / g**3
-    h_std: F64 = np.sqrt(np.maximum(var_h, 0.0))  # NaN stays NaN
+    h, h_std = row_heights(params, z, a, a_var, b, b_var, cov)
     return RowEstimates(
         a=a,
         a_var=a_var,
