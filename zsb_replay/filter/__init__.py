@@ -3,6 +3,9 @@
 * :func:`zsb_filter` / :class:`ZsbFilter` / :func:`zsb_step`: the recursion over GPS epochs.
 * :func:`compensate`: the reference height of every baro sample from those estimates.
 * :func:`grid_pinning_warning`: says when the transition prior pins the scale factor.
+* :func:`zsb_smooth` / :func:`smooth_rows`: forward-backward smoothing (algorithm.md §4).
+* :func:`kf2_filter` / :func:`kf2_rts` / :func:`kf2_rows`: two-state Kalman comparator.
+* :func:`imm_filter` / :func:`imm_rows`: the reference [1] style IMM comparator.
 
 This package imports only numpy and the standard library, so it can be used, tested and
 compiled alone.
@@ -11,6 +14,9 @@ compiled alone.
 from __future__ import annotations
 
 from .compensate import RowEstimates, compensate
+from .imm import ImmOutput, imm_filter, imm_rows
+from .kf2 import Kf2Output, kf2_filter, kf2_rows, kf2_rts
+from .smoother import SmootherOutput, smooth_rows, zsb_smooth
 from .zsb import (
     F64,
     PINNING_SPACING_FACTOR,
@@ -31,7 +37,10 @@ __all__ = [
     "F64",
     "PINNING_SPACING_FACTOR",
     "FixInputs",
+    "ImmOutput",
+    "Kf2Output",
     "RowEstimates",
+    "SmootherOutput",
     "ZsbFilter",
     "ZsbOutput",
     "ZsbParams",
@@ -39,8 +48,15 @@ __all__ = [
     "ZsbStep",
     "compensate",
     "grid_pinning_warning",
+    "imm_filter",
+    "imm_rows",
     "initial_state",
+    "kf2_filter",
+    "kf2_rows",
+    "kf2_rts",
     "process_noise",
+    "smooth_rows",
     "zsb_filter",
+    "zsb_smooth",
     "zsb_step",
 ]
