@@ -12,7 +12,8 @@
 * **Barometer.** The scale-factor error ``a`` and bias ``b`` are random walks per baro
   sample with variance increments ``q_per_m * dl + q_per_s * dt`` (eqs. 4-7); the baro
   altitude is ``z = h0 + (1 + a) (H - h0) + b + v`` and the logged quantity is the
-  pressure that the ISA formula maps to ``z`` (inverse of eq. 1), in Pa.
+  pressure that the ISA formula maps to ``z``
+  (:func:`zsb_replay.isa.isa_pressure_pa`, the inverse of eq. 1), in Pa.
 * **GPS.** Fixes at their own times (half a baro period after the baro grid), altitude
   ``H + w`` with a per-fix 1-sigma that wanders smoothly in [0.6, 1.6] times
   ``gps_std_m``; the fix reports that sigma squared as its vertical variance (or NaN).
@@ -35,13 +36,13 @@ from numpy.typing import NDArray
 
 from .config import IsaConfig, ProcessNoiseConfig
 from .errors import ConfigError
+from .isa import isa_pressure_pa
 from .writers.streams import FlightStreams
 
 __all__ = [
     "SimulatedFlight",
     "SimulationParams",
     "parse_outage",
-    "pressure_from_altitude_pa",
     "simulate_flight",
 ]
 
@@ -61,6 +62,7 @@ _GROUND_S = 5.0  # s on the ground before take-off and after landing
 _CLIMB_M_S = 3.0  # nominal climb rate after take-off
 _DESCENT_M_S = 2.0  # nominal descent rate before landing
 _LEVEL_CHANGE_M_S = 2.5  # nominal rate of the cruise climbs and descents
+_LEVEL_CHANGE_ACC_M_S2 = 0.5  # peak vertical acceleration of the cruise level changes
 _TURN_DEG_S = 15.0  # nominal turn rate
 _LEVEL_MIN, _LEVEL_MAX = 0.4, 1.5  # cruise levels, as a share of cruise_agl_m
 _MAX_ALTITUDE_M = 11_000.0  # ISA troposphere top: the simulator stays below it
@@ -255,25 +257,6 @@ def parse_outage(text: str) -> tuple[float, float]:
     return start_s, end_s
 
 
-def pressure_from_altitude_pa(altitude_m: F64, isa: IsaConfig | None = None) -> F64:
-    """Static pressure (Pa) at ISA pressure altitudes (m): the inverse of eq. 1.
-
-    ``P = p0 * (1 - L z / t0) ** (g / (R L))``, so that
-    ``(t0 / L) * (1 - (P / p0) ** (R L / g))`` gives ``z`` back.
-
-    Args:
-        altitude_m: Pressure altitude (m), below t0 / L (44 km for ISA).
-        isa: Reference values (standard ISA when None).
-
-    Returns:
-        Pressure (Pa), float64.
-    """
-    isa = isa or IsaConfig()
-    exponent = isa.g_m_per_s2 / (isa.r_j_per_kg_k * isa.lapse_k_per_m)
-    base = 1.0 - np.asarray(altitude_m, dtype=np.float64) * (isa.lapse_k_per_m / isa.t0_k)
-    return np.asarray(isa.p0_pa * base**exponent, dtype=np.float64)
-
-
 def _sample_count(span_s: float, rate_hz: float) -> int:
     """Number of samples k >= 0 with k / rate < span (at least 1)."""
     return max(1, math.ceil(span_s * rate_hz - 1e-9))
@@ -345,7 +328,11 @@ def _make_profile(params: SimulationParams, rng: np.random.Generator) -> _Profil
     heights = [0.0, 0.0, agl]
     for i in range(1, n_segments):  # one iteration per cruise segment, not per sample
         seg_start_s = cruise_start_s + i * seg_len_s
-        change_s = min(abs(levels[i] - levels[i - 1]) / _LEVEL_CHANGE_M_S, 0.5 * seg_len_s)
+        dh_m = abs(float(levels[i] - levels[i - 1]))
+        # Long enough for the rate and for the smootherstep's peak acceleration,
+        # 5.77 dh / T^2, to stay below _LEVEL_CHANGE_ACC_M_S2.
+        change_s = max(dh_m / _LEVEL_CHANGE_M_S, math.sqrt(5.78 * dh_m / _LEVEL_CHANGE_ACC_M_S2))
+        change_s = min(change_s, 0.5 * seg_len_s)
         knots += [seg_start_s, seg_start_s + change_s]
         heights += [float(levels[i - 1]), float(levels[i])]
     knots += [cruise_end_s, total_s - ground_s, total_s]
@@ -480,7 +467,7 @@ def simulate_flight(params: SimulationParams, seed: int = 0) -> SimulatedFlight:
     v_m = rng.standard_normal(n_baro) * params.baro_noise_m
     h0 = params.h0_m
     z_baro_m = h0 + (1.0 + a_true) * (h_true_m - h0) + b_true_m + v_m
-    pressure_pa = pressure_from_altitude_pa(z_baro_m, isa)
+    pressure_pa = isa_pressure_pa(z_baro_m, isa)
 
     # GPS: per-fix sigma wandering smoothly in [0.6, 1.6] x gps_std_m.
     periods_s = rng.uniform(60.0, 900.0, 3)
@@ -510,7 +497,7 @@ def simulate_flight(params: SimulationParams, seed: int = 0) -> SimulatedFlight:
     lon_deg[no_fix] = np.nan
 
     # Pressure noise for FluidPressure.variance: dP/dz = -P g / (R T) at the ground.
-    p_ground = float(pressure_from_altitude_pa(np.array([params.ground_alt_m]), isa)[0])
+    p_ground = float(isa_pressure_pa(np.array([params.ground_alt_m]), isa)[0])
     t_ground = isa.t0_k - isa.lapse_k_per_m * params.ground_alt_m
     dp_dz = p_ground * isa.g_m_per_s2 / (isa.r_j_per_kg_k * t_ground)
     baro_var_pa2 = float((params.baro_noise_m * dp_dz) ** 2)
