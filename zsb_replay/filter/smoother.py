@@ -142,7 +142,9 @@ def fuse(x_f: F64, v_f: F64, x_b: F64, v_b: F64) -> tuple[F64, F64, F64]:
     safe = np.where(both_zero, 1.0, total)
     w: F64 = np.where(both_zero, 0.5, v_b / safe)
     x: F64 = w * x_f + (1.0 - w) * x_b
-    v: F64 = np.where(both_zero, 0.0, v_f * v_b / safe)
+    # w v_f and (1 - w) v_b are equal in exact arithmetic; the smaller one keeps the
+    # fused variance at or below both inputs after rounding.
+    v: F64 = np.minimum(w * v_f, (1.0 - w) * v_b)
     return x, v, w
 
 
