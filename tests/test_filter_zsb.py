@@ -497,6 +497,15 @@ def test_q_a_zero_keeps_a_on_the_candidate_nearest_a_init() -> None:
     )
 
 
+def test_point_mass_takes_the_first_candidate_on_a_tie() -> None:
+    grid = np.array([-0.5, 0.0, 0.5])
+    for q_a_per_s in (0.0, 1e-320):  # explicit Q_a = 0, and the all -inf fallback
+        params = make_params(a_grid=grid, q_a_per_s=q_a_per_s, q_a_per_m=0.0, a_init=0.25)
+        _, step = zsb_step(params, initial_state(params), 420.0, 400.0, 4.0, 1.0, 0.0)
+        np.testing.assert_array_equal(step.alpha, [0.0, 1.0, 0.0])
+        assert step.a == 0.0
+
+
 def test_b_auto_and_given_first_epoch() -> None:
     fixes = simulate(31, 5)
     auto = zsb_filter(make_params(a_init=0.01, q_a_per_s=0.0, q_a_per_m=0.0), fixes)
