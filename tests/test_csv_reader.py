@@ -156,6 +156,30 @@ def test_writer_truth_columns_and_duplicate_and_unsorted_stamps(tmp_path):
     assert np.array_equal(log.aux["h_true_m"].values, [10.0, 11.0])
 
 
+def test_writer_floats_round_trip_bit_for_bit(tmp_path):
+    rng = np.random.default_rng(17)
+    n = 5000
+    values = rng.normal(size=n) * 10.0 ** rng.integers(-300, 300, n)
+    values[:6] = [5e-324, -0.0, 0.1 + 0.2, 1e16, 2.0**53 + 2, -1.7976931348623157e308]
+    t = np.arange(n, dtype=np.int64) * 10
+    s = _streams(
+        baro_t_ns=t,
+        baro_pressure_pa=values,
+        gps_t_ns=t + 5,
+        gps_alt_m=values[::-1].copy(),
+        gps_var_m2=np.abs(values),
+        gps_lat_deg=values,
+        gps_lon_deg=values,
+        gps_fix_ok=np.ones(n, dtype=bool),
+    )
+    path = tmp_path / "floats.csv"
+    write_csv(path, s)
+    log = _read(path)
+    assert np.array_equal(_bits(log.baro.pressure_pa), _bits(values))
+    assert np.array_equal(_bits(log.gps.alt_m), _bits(values[::-1]))
+    assert np.signbit(log.baro.pressure_pa[1])
+
+
 def test_writer_refuses_existing_output_unless_forced(tmp_path):
     path = tmp_path / "out.csv"
     path.write_text("old")
@@ -576,6 +600,12 @@ def test_empty_and_header_only_files(tmp_path):
         _read(_write(tmp_path, "\n\n  \n", "blank.csv"))
     with pytest.raises(DataError, match="header but no data rows"):
         _read(_write(tmp_path, "timestamp_ns,baro_alt_m,gps_alt_m\n", "header.csv"))
+
+
+def test_header_narrower_than_every_row(tmp_path):
+    path = _write(tmp_path, "t_s,baro_alt_m\n1,2,3\n4,5,6\n")
+    with pytest.raises(DataError, match="every data row has more fields than the header"):
+        _read(path)
 
 
 def test_no_usable_timestamp_at_all(tmp_path):

@@ -619,6 +619,12 @@ class CsvReader(LogReader):
     def _read_columns(self, sniff: _Sniff, columns: dict[str, _Column]) -> _Loaded:
         table, counts = _read_table(self.path, sniff, columns)
         n_rows = table.num_rows
+        if n_rows == 0 and counts.get("long_rows"):
+            raise DataError(
+                self.path,
+                f"every data row has more fields than the header ({sniff.width}); check the "
+                "delimiter (--csv-delimiter) or the header (--csv-no-header)",
+            )
         if n_rows == 0:
             raise DataError(self.path, "no data rows (only a header?); nothing to replay")
         warnings: list[str] = []
