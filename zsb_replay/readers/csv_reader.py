@@ -424,9 +424,9 @@ class CsvReader(LogReader):
         by_role = {c.role: c for c in infos}
         warnings = list(loaded.warnings)
         if len(baro) == 0:
-            warnings.append(f"{self.path}: the baro columns have no value in any timed row")
+            warnings.append("the baro columns have no value in any timed row")
         if len(gps) == 0:
-            warnings.append(f"{self.path}: the GPS columns have no value in any timed row")
+            warnings.append("the GPS columns have no value in any timed row")
         source = SourceInfo(
             path=str(self.path),
             format="csv",
@@ -642,8 +642,7 @@ class CsvReader(LogReader):
             if bad:
                 bad_cells += bad
                 warnings.append(
-                    f"{self.path}: {bad} cell(s) of column {col.label} ({role}) are not "
-                    "numbers; read as empty"
+                    f"{bad} cell(s) of column {col.label} ({role}) are not numbers; read as empty"
                 )
             scale = _SCALE.get(col.unit or "", 1.0)
             if role == "gps_std":
@@ -659,7 +658,7 @@ class CsvReader(LogReader):
             if bad:
                 bad_cells += bad
                 warnings.append(
-                    f"{self.path}: {bad} cell(s) of fix column {columns['gps_fix'].label} are "
+                    f"{bad} cell(s) of fix column {columns['gps_fix'].label} are "
                     "neither 0/1 nor true/false; read as unknown"
                 )
 
@@ -676,7 +675,7 @@ class CsvReader(LogReader):
             counts["no_timestamp"] = missing
             if missing:
                 warnings.append(
-                    f"{self.path}: {missing} of {n_rows} rows have no usable time stamp in "
+                    f"{missing} of {n_rows} rows have no usable time stamp in "
                     f"column {tcol.label}; they were dropped"
                 )
             if tcol.unit == "iso":
@@ -687,16 +686,17 @@ class CsvReader(LogReader):
         counts["unparseable_cells"] = bad_cells
         if counts.get("short_rows"):
             warnings.append(
-                f"{self.path}: {counts['short_rows']} rows have fewer fields than "
+                f"{counts['short_rows']} rows have fewer fields than "
                 f"{sniff.width}; their missing trailing fields were read as empty"
             )
         if counts.get("long_rows"):
             warnings.append(
-                f"{self.path}: {counts['long_rows']} rows have more fields than the header "
+                f"{counts['long_rows']} rows have more fields than the header "
                 f"({sniff.width}); they were skipped"
             )
         for message in warnings:
-            logger.warning("%s", message)
+            # Stored in SourceInfo.warnings; the pipeline logs those as warnings.
+            logger.debug("%s: %s", self.path, message)
         return _Loaded(
             columns=columns,
             n_rows=n_rows,
