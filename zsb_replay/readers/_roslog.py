@@ -1,0 +1,453 @@
+"""What every ROS container reader shares once the raw messages are collected.
+
+A container reader (MCAP, ROS 1 bag, ROS 2 bag) produces a :class:`Scan`: every channel with
+its counts and time span, the raw payloads of the channels that could be needed (see
+:func:`wanted_channel`), the message definitions the log carries, and what went wrong while
+reading (truncation, damaged records). :func:`build_sensor_log` turns a scan into a
+:class:`~zsb_replay.schema.SensorLog`: it chooses the baro and GPS channels, checks the
+``--baro-field`` / ``--gps-field`` options against the types, decodes column-wise
+(:func:`~zsb_replay.readers._rosmsg.decode_fields`), picks header or log times and fills in
+:class:`~zsb_replay.schema.SourceInfo`.
+"""
+
+# Heavy third-party modules are imported where they are used (fast CLI start).
+
+from __future__ import annotations
+
+import logging
+from collections.abc import Callable, Iterable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from ..errors import ChannelError, CorruptLogError, DataError
+from ..schema import AuxSeries, BaroSeries, ChannelInfo, GpsSeries, SensorLog, SourceInfo
+from ..writers.streams import TRUTH_TOPIC
+from . import _rosmsg as rm
+from .base import ReadOptions, choose_channel
+
+if TYPE_CHECKING:
+    from rosbags.typesys.store import Typestore
+
+__all__ = ["Scan", "ScanChannel", "build_sensor_log", "merge_channels", "wanted_channel"]
+
+logger = logging.getLogger(__name__)
+
+
+@dataclass
+class ScanChannel:
+    """One channel of a scanned log.
+
+    Attributes:
+        topic: Topic name.
+        msgtype: Message type as the log spells it.
+        encoding: Message encoding (``cdr``, ``ros1``, or something not decoded).
+        count: Number of messages found.
+        t_start_ns: First log time (ns), None when unknown or no messages.
+        t_end_ns: Last log time (ns), None when unknown or no messages.
+        raw: The collected payloads, or None when they were not collected.
+    """
+
+    topic: str
+    msgtype: str
+    encoding: str
+    count: int
+    t_start_ns: int | None = None
+    t_end_ns: int | None = None
+    raw: rm.RawMessages | None = None
+
+    def info(self) -> ChannelInfo:
+        """The listing entry (with the role)."""
+        return rm.channel_info(
+            self.topic,
+            self.msgtype,
+            self.encoding,
+            count=self.count,
+            t_start_ns=self.t_start_ns,
+            t_end_ns=self.t_end_ns,
+        )
+
+
+@dataclass
+class Scan:
+    """A read pass over a ROS container.
+
+    Attributes:
+        path: The log.
+        format: ``mcap``, ``ros1`` or ``ros2``.
+        channels: Every channel.
+        definitions: Message definitions by encoding (``cdr`` / ``ros1``).
+        truncated: Whether the log was cut off (power loss, full disk).
+        completeness: Share of the file's bytes that were read (1.0 for a whole file).
+        warnings: Recoverable problems met while reading.
+        counts: Reader-level counts (``messages_read`` ...).
+    """
+
+    path: Path
+    format: str
+    channels: list[ScanChannel]
+    definitions: dict[str, list[rm.TypeDefinition]] = field(default_factory=dict)
+    truncated: bool = False
+    completeness: float = 1.0
+    warnings: list[str] = field(default_factory=list)
+    counts: dict[str, int] = field(default_factory=dict)
+
+    def infos(self) -> list[ChannelInfo]:
+        """Every channel's listing entry."""
+        return [c.info() for c in self.channels]
+
+
+def wanted_channel(options: ReadOptions) -> Callable[[str, str, str], bool]:
+    """The predicate a scan uses to decide whose payloads to keep.
+
+    A channel is kept when it has a role (baro, GPS, truth type) or is named by
+    ``--baro-topic`` / ``--gps-topic``.
+    """
+    named = {t for t in (options.baro_topic, options.gps_topic) if t is not None}
+
+    def wanted(topic: str, msgtype: str, encoding: str) -> bool:
+        if encoding not in rm.SUPPORTED_ENCODINGS:
+            return False
+        return topic in named or rm.channel_role(topic, msgtype, encoding) is not None
+
+    return wanted
+
+
+def merge_channels(channels: Iterable[ScanChannel]) -> list[ScanChannel]:
+    """Merge channels with the same topic, type and encoding (split files, re-registrations)."""
+    out: dict[tuple[str, str, str], ScanChannel] = {}
+    for ch in channels:
+        key = (ch.topic, rm.ros2_name(ch.msgtype), ch.encoding)
+        have = out.get(key)
+        if have is None:
+            out[key] = ch
+            continue
+        starts = [t for t in (have.t_start_ns, ch.t_start_ns) if t is not None]
+        ends = [t for t in (have.t_end_ns, ch.t_end_ns) if t is not None]
+        raw = have.raw
+        if have.raw is not None and ch.raw is not None:
+            raw = _concat_raw([have.raw, ch.raw])
+        elif ch.raw is not None:
+            raw = ch.raw
+        out[key] = ScanChannel(
+            have.topic,
+            have.msgtype,
+            have.encoding,
+            have.count + ch.count,
+            min(starts) if starts else None,
+            max(ends) if ends else None,
+            raw,
+        )
+    return list(out.values())
+
+
+def _concat_raw(parts: list[rm.RawMessages]) -> rm.RawMessages:
+    offsets = np.cumsum([0] + [p.data.shape[0] for p in parts[:-1]])
+    return rm.RawMessages(
+        data=np.concatenate([p.data for p in parts]),
+        starts=np.concatenate([p.starts + int(o) for p, o in zip(parts, offsets, strict=True)]),
+        lengths=np.concatenate([p.lengths for p in parts]),
+        log_t_ns=np.concatenate([p.log_t_ns for p in parts]),
+    )
+
+
+# --------------------------------------------------------------------------- building
+
+
+class _Context:
+    """Typestores (built on demand) and the running warnings of one read."""
+
+    def __init__(self, scan: Scan, options: ReadOptions) -> None:
+        self.scan = scan
+        self.options = options
+        self.path = scan.path
+        self.warnings: list[str] = list(scan.warnings)
+        self.errors = 0
+        self._stores: dict[str, Typestore] = {}
+        self._needed: dict[str, set[str]] = {}
+        for ch in scan.channels:
+            if ch.encoding in rm.SUPPORTED_ENCODINGS and ch.msgtype:
+                self._needed.setdefault(ch.encoding, set()).add(rm.ros2_name(ch.msgtype))
+
+    def store(self, encoding: str) -> Typestore:
+        if encoding not in self._stores:
+            self._stores[encoding] = rm.build_typestore(
+                self.scan.definitions.get(encoding, []),
+                encoding,
+                needed=self._needed.get(encoding, ()),
+                warnings=self.warnings,
+            )
+        return self._stores[encoding]
+
+
+def _fields_text(fields: Iterable[str]) -> str:
+    names = list(fields)
+    if not names:
+        return "none"
+    shown = ", ".join(names[:24])
+    return shown + (f", ... ({len(names)} in all)" if len(names) > 24 else "")
+
+
+def _check_value_field(ctx: _Context, ch: ScanChannel, dotted: str, role: str, flag: str) -> None:
+    store = ctx.store(ch.encoding)
+    name = rm.ros2_name(ch.msgtype)
+    if name not in store.fielddefs:
+        raise ChannelError(
+            ctx.path,
+            f"{role} topic {ch.topic!r} has type {ch.msgtype}, whose definition is neither in "
+            f"the log nor among the bundled ROS types; {flag} cannot be read from it",
+        )
+    issue = rm.check_field(store, name, dotted)
+    if issue is None:
+        return
+    what = "is not a field of" if issue.reason == "missing" else "is not a number in"
+    raise ChannelError(
+        ctx.path,
+        f"{role} field {dotted!r} (from {flag}) {what} {ch.msgtype} on topic {ch.topic!r}; "
+        f"its numeric fields are: {_fields_text(issue.fields)}",
+    )
+
+
+def _choose(
+    ctx: _Context,
+    infos: list[ChannelInfo],
+    role: str,
+    requested: str | None,
+    *,
+    usable: Callable[[ChannelInfo], bool],
+    reasons: list[str],
+) -> ChannelInfo:
+    scan = ctx.scan
+    try:
+        return choose_channel(ctx.path, infos, role, requested, usable=usable, reasons=reasons)
+    except ChannelError:
+        if not scan.truncated:
+            raise
+        exists = requested is not None and any(c.topic == requested for c in infos)
+        if exists:
+            raise
+        what = f"{role} topic {requested!r}" if requested else f"{role} message"
+        raise CorruptLogError(
+            ctx.path,
+            f"log is truncated before any {what} (read {100 * scan.completeness:.1f} % of "
+            "the file); nothing to replay. Check the recording (disk full, power loss)",
+        ) from None
+
+
+def _decode(
+    ctx: _Context, ch: ScanChannel, fields: list[str], role: str
+) -> tuple[rm.Decoded, NDArray[np.int64], str]:
+    """Decode ``fields`` (plus stamps when wanted); returns (decoded, times, time source)."""
+    raw = ch.raw if ch.raw is not None else rm.RawMessages.empty()
+    if len(raw) == 0:
+        if ctx.scan.truncated:
+            raise CorruptLogError(
+                ctx.path,
+                f"log is truncated before any {role} message on {ch.topic!r} (read "
+                f"{100 * ctx.scan.completeness:.1f} % of the file); nothing to replay",
+            )
+        raise DataError(
+            ctx.path,
+            f"{role} topic {ch.topic!r} has no messages; name another with --{role}-topic",
+        )
+    store = ctx.store(ch.encoding)
+    name = rm.ros2_name(ch.msgtype)
+    want_header = ctx.options.time_source == "header"
+    header = want_header and rm.has_header(store, name)
+    all_fields = list(fields) + (list(rm.STAMP_FIELDS) if header else [])
+    enc: rm.Encoding = "ros1" if ch.encoding == "ros1" else "cdr"
+    dec = rm.decode_fields(raw, store, name, enc, all_fields)
+    ctx.errors += dec.errors
+    if dec.errors:
+        first = f" (first error: {dec.first_error})" if dec.first_error else ""
+        ctx.warnings.append(
+            f"{dec.errors} of {len(raw)} messages on {ch.topic!r} could not be decoded and "
+            f"were skipped{first}"
+        )
+    if dec.keep.size == 0:
+        raise DataError(
+            ctx.path,
+            f"none of the {len(raw)} messages on {role} topic {ch.topic!r} ({ch.msgtype}) "
+            f"could be decoded{': ' + dec.first_error if dec.first_error else ''}",
+        )
+    source = "log"
+    times = dec.log_t_ns
+    if want_header and not header:
+        ctx.warnings.append(
+            f"{role} topic {ch.topic!r} ({ch.msgtype}) has no header stamp; using the log "
+            "(receive) time for it"
+        )
+    elif header:
+        sec = dec.values.pop(rm.STAMP_FIELDS[0]).astype(np.int64)
+        nsec = dec.values.pop(rm.STAMP_FIELDS[1]).astype(np.int64)
+        stamps = sec * 1_000_000_000 + nsec
+        if not stamps.any():
+            ctx.warnings.append(
+                f"header stamps of {role} topic {ch.topic!r} are all zero; using the log "
+                "(receive) time for it"
+            )
+        else:
+            times = stamps
+            source = "header"
+    return dec, np.ascontiguousarray(times, dtype=np.int64), source
+
+
+def _f64(values: NDArray[Any]) -> NDArray[np.float64]:
+    return np.ascontiguousarray(values, dtype=np.float64)
+
+
+def build_sensor_log(scan: Scan, options: ReadOptions) -> SensorLog:
+    """Choose, decode and time-stamp the baro, GPS and truth channels of a scan.
+
+    Args:
+        scan: The container reader's scan (with payloads of the wanted channels).
+        options: Reading options.
+
+    Returns:
+        The sensor log (values as logged, not cleaned or sorted).
+
+    Raises:
+        ChannelError: No usable baro/GPS channel, an unknown topic, or a bad field option.
+        CorruptLogError: The log is truncated before any baro/GPS message.
+        DataError: A chosen channel has no decodable messages.
+    """
+    ctx = _Context(scan, options)
+    by_info: dict[int, ScanChannel] = {}
+    infos: list[ChannelInfo] = []
+    for ch in scan.channels:
+        info = ch.info()
+        by_info[id(info)] = ch
+        infos.append(info)
+    reasons: list[str] = []
+
+    def precheck(requested: str | None, role: str) -> None:
+        if requested is None:
+            return
+        for info in infos:
+            if info.topic == requested and info.encoding not in rm.SUPPORTED_ENCODINGS:
+                raise ChannelError(
+                    ctx.path,
+                    f"{role} topic {requested!r} has encoding {info.encoding!r}, which "
+                    "zsb-replay does not decode (it reads cdr and ros1 messages)",
+                )
+
+    def usable_baro(info: ChannelInfo) -> bool:
+        if options.baro_field is not None:
+            return info.encoding in rm.SUPPORTED_ENCODINGS
+        return rm.ros2_name(info.msgtype) == rm.FLUID_PRESSURE
+
+    def usable_gps(info: ChannelInfo) -> bool:
+        if options.gps_field is not None:
+            return info.encoding in rm.SUPPORTED_ENCODINGS
+        return rm.ros2_name(info.msgtype) == rm.NAV_SAT_FIX
+
+    precheck(options.baro_topic, "baro")
+    precheck(options.gps_topic, "gps")
+    baro_info = _choose(ctx, infos, "baro", options.baro_topic, usable=usable_baro, reasons=reasons)
+    gps_info = _choose(ctx, infos, "gps", options.gps_topic, usable=usable_gps, reasons=reasons)
+    baro_ch = by_info[id(baro_info)]
+    gps_ch = by_info[id(gps_info)]
+    if options.baro_field is not None:
+        _check_value_field(ctx, baro_ch, options.baro_field, "baro", "--baro-field")
+    if options.gps_field is not None:
+        _check_value_field(ctx, gps_ch, options.gps_field, "gps", "--gps-field")
+
+    # ---- baro
+    if options.baro_field is not None:
+        dec, baro_t, baro_src = _decode(ctx, baro_ch, [options.baro_field], "baro")
+        baro = BaroSeries(t_ns=baro_t, alt_m=_f64(dec.values[options.baro_field]), pressure_pa=None)
+    else:
+        dec, baro_t, baro_src = _decode(ctx, baro_ch, ["fluid_pressure"], "baro")
+        baro = BaroSeries(
+            t_ns=baro_t,
+            alt_m=np.full(baro_t.shape[0], np.nan),
+            pressure_pa=_f64(dec.values["fluid_pressure"]),
+        )
+
+    # ---- gps
+    navsat = rm.ros2_name(gps_ch.msgtype) == rm.NAV_SAT_FIX
+    if navsat:
+        fields = [
+            "altitude",
+            "latitude",
+            "longitude",
+            "position_covariance.8",
+            "position_covariance_type",
+            "status.status",
+        ]
+        if options.gps_field is not None and options.gps_field not in fields:
+            fields.append(options.gps_field)
+        dec, gps_t, gps_src = _decode(ctx, gps_ch, fields, "gps")
+        v = dec.values
+        cov_type = v["position_covariance_type"]
+        alt_key = options.gps_field if options.gps_field is not None else "altitude"
+        gps = GpsSeries(
+            t_ns=gps_t,
+            alt_m=_f64(v[alt_key]),
+            var_m2=np.where(cov_type != 0, _f64(v["position_covariance.8"]), np.nan),
+            lat_deg=_f64(v["latitude"]),
+            lon_deg=_f64(v["longitude"]),
+            fix_ok=np.ascontiguousarray(v["status.status"] >= 0, dtype=np.bool_),
+        )
+    else:
+        assert options.gps_field is not None  # usable_gps guarantees it
+        dec, gps_t, gps_src = _decode(ctx, gps_ch, [options.gps_field], "gps")
+        k = gps_t.shape[0]
+        gps = GpsSeries(
+            t_ns=gps_t,
+            alt_m=_f64(dec.values[options.gps_field]),
+            var_m2=np.full(k, np.nan),
+            lat_deg=np.full(k, np.nan),
+            lon_deg=np.full(k, np.nan),
+            fix_ok=np.ones(k, dtype=np.bool_),
+        )
+
+    # ---- truth (simulated logs)
+    aux: dict[str, AuxSeries] = {}
+    truths = [by_info[id(i)] for i in infos if i.role == "truth" and i.count > 0]
+    truths = [c for c in truths if c.raw is not None and len(c.raw) > 0]
+    if truths:
+        tch = max(truths, key=lambda c: c.count)
+        try:
+            tdec, truth_t, _src = _decode(ctx, tch, ["point.x", "point.y", "point.z"], "truth")
+        except DataError as exc:
+            ctx.warnings.append(f"truth topic {TRUTH_TOPIC!r} ignored: {exc.detail}")
+        else:
+            for key, col in (
+                ("h_true_m", "point.x"),
+                ("a_true", "point.y"),
+                ("b_true_m", "point.z"),
+            ):
+                aux[key] = AuxSeries(truth_t, _f64(tdec.values[col]), interpolate=True)
+
+    if baro_src == gps_src:
+        time_source = baro_src
+    else:
+        time_source = "mixed"
+        ctx.warnings.append(
+            f"baro times come from the {baro_src} clock and GPS times from the {gps_src} "
+            "clock; check that they agree (or use --time-source log)"
+        )
+    counts = dict(scan.counts)
+    counts["decode_errors"] = counts.get("decode_errors", 0) + ctx.errors
+    counts["baro_messages"] = len(baro)
+    counts["gps_messages"] = len(gps)
+    source = SourceInfo(
+        path=str(scan.path),
+        format=scan.format,
+        channels=infos,
+        baro_channel=baro_info,
+        gps_channel=gps_info,
+        selection=reasons,
+        time_source=time_source,
+        time_is_utc=True,
+        completeness=scan.completeness,
+        counts=counts,
+        warnings=ctx.warnings,
+    )
+    for w in ctx.warnings:
+        logger.warning("%s: %s", scan.path, w)
+    return SensorLog(baro=baro, gps=gps, source=source, aux=aux)
