@@ -82,15 +82,20 @@ def transition_matrix(grid: F64, q_a: float) -> F64:
         (m, m) T with T[i, j] proportional to N(a_j - a_i; Q_a), each row summing to 1;
         the identity when Q_a is 0.
     """
-    m = grid.size
-    if not q_a > 0.0:
-        return np.eye(m, dtype=np.float64)
     d = grid[None, :] - grid[:, None]
+    return _transition(d * d, q_a)
+
+
+def _transition(d2: F64, q_a: float) -> F64:
+    """:func:`transition_matrix` from the squared candidate differences d2[i, j]."""
     with np.errstate(over="ignore"):
-        log_t = -0.5 * (d * d) / q_a  # the row maximum is 0, at j = i
-    t = np.exp(log_t)
-    result: F64 = t / np.sum(t, axis=1, keepdims=True)
-    return result
+        scale = -0.5 / q_a if q_a > 0.0 else -math.inf
+    if not math.isfinite(scale):  # Q_a = 0 (or so small that 1 / Q_a overflows)
+        return np.eye(d2.shape[0], dtype=np.float64)
+    with np.errstate(over="ignore"):
+        t = np.exp(d2 * scale)  # the row maximum is 1, at j = i
+    t /= np.sum(t, axis=1, keepdims=True)
+    return t
 
 
 def _first_prior(grid: F64, a_init: float, q_a: float) -> F64:
@@ -144,6 +149,8 @@ def imm_filter(params: ZsbParams, fixes: FixInputs) -> ImmOutput:
     cov_col = np.empty(n, dtype=np.float64)
     mu_out = np.empty((n, m), dtype=np.float64)
 
+    diff = grid[None, :] - grid[:, None]
+    d2 = diff * diff
     cache: dict[float, F64] = {}
     b = np.zeros(m, dtype=np.float64)
     p = np.zeros(m, dtype=np.float64)
@@ -165,14 +172,18 @@ def imm_filter(params: ZsbParams, fixes: FixInputs) -> ImmOutput:
             if t is None:
                 if len(cache) >= _T_CACHE_SIZE:
                     cache.pop(next(iter(cache)))
-                t = cache[qa_k] = transition_matrix(grid, qa_k)
-            joint = t * mu[:, None]  # T_ij mu_i
-            c = np.sum(joint, axis=0)
+                t = cache[qa_k] = _transition(d2, qa_k)
+            joint = t * mu[:, None]  # T_ij mu_i; mu_i|j = joint_ij / c_j
+            c = mu @ t
             reach = c > 0.0
-            w = joint / np.where(reach, c, 1.0)  # mu_i|j, columns summing to 1
-            b_mix = np.where(reach, w.T @ b, b)
+            c_safe = np.where(reach, c, 1.0)
+            b_mix = np.where(reach, (b @ joint) / c_safe, b)
+            # P_0j = sum_i mu_i|j (P_i + (b_i - b_0j)^2), without the cancellation of
+            # E[b^2] - E[b]^2.
             spread = b[:, None] - b_mix[None, :]
-            p_mix = np.where(reach, np.sum(w * (p[:, None] + spread * spread), axis=0), p)
+            spread *= spread
+            spread += p[:, None]
+            p_mix = np.where(reach, np.einsum("ij,ij->j", joint, spread) / c_safe, p)
 
         p_pred = p_mix + float(q_b[k])
         r_meas = r_o + one_plus_a * one_plus_a * float(fixes.r_ref_m2[k])
