@@ -32,7 +32,6 @@ have ``BARO`` and ``BAR2`` (the second barometer), ``GPS`` and ``GPS2``.
 """
 
 # Heavy libraries (pymavlink) are imported where a log is read, so --help stays fast.
-# ruff: noqa: PLC0415
 
 from __future__ import annotations
 
@@ -522,7 +521,7 @@ class DataflashReader(LogReader):
             if np.any(valid):
                 utc = gps_to_utc_ns(week[valid], ms[valid])
                 diff = utc - g_t[valid]
-                shift_ns = int(np.median(diff))
+                shift_ns = _median_int(diff)
                 spread_ms = float(np.median(np.abs(diff - shift_ns))) * 1e-6
                 leap = int(
                     leap_seconds_at_gps_ns(week[valid][:1] * _WEEK_NS + ms[valid][:1] * 1_000_000)[
@@ -640,3 +639,11 @@ def _match_nearest(t: I64, ref_t: I64) -> tuple[I64, float]:
     dist = np.minimum(d_left, d_right)
     out = np.where(dist <= tol_ns, order[best], -1).astype(np.int64)
     return out, tol_s
+
+
+def _median_int(values: I64) -> int:
+    """Exact median of int64 values (np.median goes through float64: 256 ns steps at 1e18)."""
+    s = np.sort(values)
+    k = s.shape[0]
+    lo, hi = int(s[(k - 1) // 2]), int(s[k // 2])
+    return lo + (hi - lo) // 2

@@ -46,7 +46,6 @@ corrupt messages is read up to / around the damage with a warning.
 """
 
 # Heavy libraries (pyulog) are imported where a log is read, so --help stays fast.
-# ruff: noqa: PLC0415
 
 from __future__ import annotations
 
@@ -474,7 +473,7 @@ class UlogReader(LogReader):
         shift_ns = 0
         if np.any(valid):
             diff = utc_us[valid] - gps_t_us[valid]
-            offset_us = int(np.median(diff))
+            offset_us = _median_int(diff)
             spread_ms = float(np.median(np.abs(diff - offset_us))) * 1e-3
             shift_ns = offset_us * 1000
             time_is_utc = True
@@ -740,3 +739,11 @@ def _baro_minus_gps_m(baro: BaroSeries, gps: GpsSeries) -> float | None:
     if not np.any(np.isfinite(diff)):
         return None
     return float(np.nanmedian(diff))
+
+
+def _median_int(values: I64) -> int:
+    """Exact median of int64 values (np.median goes through float64: 256 ns steps at 1e18)."""
+    s = np.sort(values)
+    k = s.shape[0]
+    lo, hi = int(s[(k - 1) // 2]), int(s[k // 2])
+    return lo + (hi - lo) // 2
