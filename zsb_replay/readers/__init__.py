@@ -24,7 +24,7 @@ __all__ = ["CsvOptions", "LogReader", "ReadOptions", "detect_reader", "open_log"
 
 def _register_builtin() -> None:
     # Imported for their registration side effect; order is detection priority.
-    from . import csv_reader, mcap_reader, rosbag_reader  # noqa: F401
+    from . import csv_reader, dataflash_reader, mcap_reader, rosbag_reader, ulog_reader  # noqa: F401
 
 
 def detect_reader(path: Path) -> type[LogReader]:
