@@ -51,8 +51,10 @@ __all__ = [
 F64 = NDArray[np.float64]
 
 #: The pinning warning fires when the median sqrt(Q_a) per fix is below the grid spacing
-#: divided by this factor: the transition prior then holds ``a`` on its candidate.
-PINNING_SPACING_FACTOR = 10.0
+#: divided by this factor: the transition prior then holds ``a`` on its candidate. Measured
+#: on simulated flights with 1000 m climbs (41 candidates, 0.0025 spacing): ``a`` never left
+#: its candidate while sqrt(Q_a) stayed below about a quarter of the spacing.
+PINNING_SPACING_FACTOR = 4.0
 
 _LOG_2PI = math.log(2.0 * math.pi)
 

@@ -165,9 +165,9 @@ def choose_channel(
     """Pick the channel for a role (``baro`` or ``gps``), deterministically.
 
     With ``requested`` the channel of that topic is used (whatever its role mark, as
-    long as ``usable`` accepts it). Otherwise among the channels marked with ``role``,
-    the one with the most messages wins, ties broken by topic name. The reason is
-    appended to ``reasons``.
+    long as ``usable`` accepts it). Otherwise among the channels marked with ``role``
+    that have messages, the one with the most messages wins, ties broken by topic name.
+    The reason is appended to ``reasons``.
 
     Args:
         path: The log, for error messages.
@@ -187,7 +187,8 @@ def choose_channel(
         match = [c for c in channels if c.topic == requested]
         if not match:
             raise ChannelError(
-                path, f"{role} topic {requested!r} (from {flag}) not in the log; channels: {listing}"
+                path,
+                f"{role} topic {requested!r} (from {flag}) not in the log; channels: {listing}",
             )
         chosen = match[0]
         if usable is not None and not usable(chosen):
@@ -200,7 +201,7 @@ def choose_channel(
         if reasons is not None:
             reasons.append(f"{role}: {chosen.topic} ({chosen.msgtype}), named with {flag}")
         return chosen
-    candidates = [c for c in channels if c.role == role]
+    candidates = [c for c in channels if c.role == role and c.count > 0]
     if not candidates:
         raise ChannelError(
             path,
