@@ -142,7 +142,8 @@ def test_new_layout_instances_accuracy_fix_and_utc(tmp_path: Path) -> None:
     assert chans["BARO[1]"].role == "baro"
     assert chans["GPS[0]"].role == "gps"
     assert chans["ATT"].role is None
-    assert chans["BARO[1]"].t_start_ns == 1_000_001_000
+    offset = _utc_ns(WEEK_NEW, GMS0 + 3 * 200, 18) - 1_600_000 * 1000  # UTC - boot
+    assert chans["BARO[1]"].t_start_ns == 1_000_001_000 + offset  # spans on read()'s clock
     assert chans["BARO[1]"].encoding == "dataflash"
 
     log = _read(path)
@@ -257,7 +258,8 @@ def test_old_layout_timems_t_bar2_and_ubx3(tmp_path: Path) -> None:
     path = b.write(tmp_path / "old.bin")
     chans = {c.topic: c for c in DataflashReader(path, ReadOptions()).channels()}
     assert {"BARO", "BAR2", "GPS", "UBX3"} <= set(chans)
-    assert chans["GPS"].t_start_ns == 11_007 * 1_000_000  # T, not TimeMS (time of week)
+    # Boot time from T (not TimeMS, the time of week), shifted to UTC like read().
+    assert chans["GPS"].t_start_ns == _utc_ns(WEEK_OLD, 604_000_000 + 2 * 200, 17) - 400 * 10**6
     log = _read(path)
     assert log.source.baro_channel is not None
     assert log.source.baro_channel.topic == "BARO"  # the first baro, not BAR2 by name
@@ -277,6 +279,8 @@ def test_old_gps_without_boot_time_is_not_a_gps_channel(tmp_path: Path) -> None:
     b = DfBuilder()
     _old_layout(b, gps_has_t=False)
     path = b.write(tmp_path / "nogpst.bin")
+    chans = {c.topic: c for c in DataflashReader(path, ReadOptions()).channels()}
+    assert chans["BARO"].t_start_ns == 11_000 * 10**6  # no usable GPS: boot time
     with pytest.raises(ChannelError, match="no gps channel found"):
         _read(path)
     with pytest.raises(ChannelError, match="does not read as gps"):

@@ -246,6 +246,8 @@ def test_new_gps_field_names_sensor_gps_boot_time(tmp_path: Path) -> None:
     assert log.gps.fix_ok.tolist() == [True, True, True, False, True, True, True, True]
     assert not log.source.time_is_utc
     assert int(log.gps.t_ns[0]) == 2_100_000 * 1000  # timestamp_sample 0 -> timestamp
+    chans = {c.topic: c for c in log.source.channels}
+    assert chans["sensor_gps"].t_start_ns == 2_100_000 * 1000  # boot time, like the series
     assert log.source.gps_channel is not None
     assert log.source.gps_channel.msgtype == "sensor_gps"
 
@@ -317,8 +319,9 @@ def test_instances_channels_and_topic_notations(tmp_path: Path) -> None:
     assert chans["sensor_baro.1"].role == "baro"
     assert chans["vehicle_gps_position"].role == "gps"
     assert chans["cpuload"].role is None
-    assert chans["cpuload"].t_start_ns == 5000
-    assert chans["sensor_baro"].t_end_ns == 5_000_000_000
+    # Spans on the clock read() returns: UTC from the GPS (UTC0 + 7 ms offset).
+    assert chans["cpuload"].t_start_ns == (UTC0_US + 7_000 + 5) * 1000
+    assert chans["sensor_baro"].t_end_ns == (UTC0_US + 7_000 + 5_000_000) * 1000
     for name in ("sensor_baro.1", "sensor_baro_1"):
         log = _read(path, baro_topic=name)
         assert log.source.baro_channel.topic == "sensor_baro.1"

@@ -337,6 +337,7 @@ class DataflashReader(LogReader):
         self._index: _Index | None = None
         self._decoder: _Decoder | None = None
         self._chans: list[_Chan] | None = None
+        self._shift_ns: int | None = None
 
     @classmethod
     def detect(cls, path: Path, head: bytes) -> bool:
@@ -393,10 +394,55 @@ class DataflashReader(LogReader):
     def channels(self) -> list[ChannelInfo]:
         """Every message type (baro/GPS types per instance) with count, span and role.
 
+        The spans are on the clock :meth:`read` returns: UTC when the GPS gives it, else
+        boot time.
+
         Raises:
             CorruptLogError: The file cannot be indexed as a DataFlash log.
         """
-        return [c.info for c in self._all_chans()]
+        if self._shift_ns is None:
+            self._shift_ns = 0
+            try:
+                gps_c = self._choose("gps", self.options.gps_topic, self.options.gps_field, [])
+                g_t = self._times_ns(gps_c)
+            except ChannelError:
+                gps_c = None
+            if gps_c is not None:
+                _, dec = self._get_index()
+                fix_ok = (
+                    dec.int64(gps_c.fmt, "Status", gps_c.rows) >= FIX_3D
+                    if "Status" in gps_c.fmt.columns
+                    else np.ones(g_t.shape[0], dtype=bool)
+                )
+                found = self._utc_offset(gps_c, g_t, fix_ok)
+                self._shift_ns = 0 if found is None else found[0]
+        return _shift_channels([c.info for c in self._all_chans()], self._shift_ns)
+
+    def _utc_offset(
+        self, gps_c: _Chan, g_t: I64, fix_ok: np.ndarray[Any, Any]
+    ) -> tuple[int, str] | None:
+        """Median UTC - boot offset (ns) over 3D fixes with a GPS week, and how it was got."""
+        _, dec = self._get_index()
+        g_fmt, g_rows = gps_c.fmt, gps_c.rows
+        week_col, ms_col = ("GWk", "GMS") if "GWk" in g_fmt.columns else ("Week", "TimeMS")
+        if week_col not in g_fmt.columns or ms_col not in g_fmt.columns:
+            return None
+        week = dec.int64(g_fmt, week_col, g_rows)
+        ms = dec.int64(g_fmt, ms_col, g_rows)
+        valid = fix_ok & (week > 0)
+        if not np.any(valid):
+            return None
+        utc = gps_to_utc_ns(week[valid], ms[valid])
+        diff = utc - g_t[valid]
+        shift_ns = _median_int(diff)
+        spread_ms = float(np.median(np.abs(diff - shift_ns))) * 1e-6
+        first_gps_ns = week[valid][:1] * _WEEK_NS + ms[valid][:1] * 1_000_000
+        leap = int(leap_seconds_at_gps_ns(first_gps_ns)[0])
+        note = (
+            f"the median offset of the GPS clock ({week_col}/{ms_col}, {leap} leap seconds) "
+            f"over {int(np.count_nonzero(valid))} 3D fixes (median deviation {spread_ms:.1f} ms)"
+        )
+        return shift_ns, note
 
     def _choose(
         self, role: str, requested: str | None, field_name: str | None, reasons: list[str]
@@ -511,30 +557,13 @@ class DataflashReader(LogReader):
         )
 
         # --- UTC
+        found = self._utc_offset(gps_c, g_t, fix_ok)
         shift_ns = 0
-        week_col, ms_col = ("GWk", "GMS") if "GWk" in g_fmt.columns else ("Week", "TimeMS")
-        time_is_utc = False
-        if week_col in g_fmt.columns and ms_col in g_fmt.columns:
-            week = dec.int64(g_fmt, week_col, g_rows)
-            ms = dec.int64(g_fmt, ms_col, g_rows)
-            valid = fix_ok & (week > 0)
-            if np.any(valid):
-                utc = gps_to_utc_ns(week[valid], ms[valid])
-                diff = utc - g_t[valid]
-                shift_ns = _median_int(diff)
-                spread_ms = float(np.median(np.abs(diff - shift_ns))) * 1e-6
-                leap = int(
-                    leap_seconds_at_gps_ns(week[valid][:1] * _WEEK_NS + ms[valid][:1] * 1_000_000)[
-                        0
-                    ]
-                )
-                time_is_utc = True
-                reasons.append(
-                    f"time: boot time shifted to UTC by the median offset of the GPS clock "
-                    f"({week_col}/{ms_col}, {leap} leap seconds) over "
-                    f"{int(np.count_nonzero(valid))} 3D fixes (median deviation "
-                    f"{spread_ms:.1f} ms)"
-                )
+        time_is_utc = found is not None
+        if found is not None:
+            shift_ns, note = found
+            reasons.append(f"time: boot time shifted to UTC by {note}")
+        self._shift_ns = shift_ns
         if not time_is_utc:
             reasons.append("time: boot time (no 3D fix with a GPS week in the log)")
         if shift_ns:
@@ -556,21 +585,12 @@ class DataflashReader(LogReader):
         if index.chatter:
             logger.debug("%s: pymavlink said: %s", self.path, index.chatter)
 
-        def shifted(c: ChannelInfo) -> ChannelInfo:
-            if not shift_ns:
-                return c
-            return replace(
-                c,
-                t_start_ns=None if c.t_start_ns is None else c.t_start_ns + shift_ns,
-                t_end_ns=None if c.t_end_ns is None else c.t_end_ns + shift_ns,
-            )
-
         source = SourceInfo(
             path=str(self.path),
             format=self.format,
-            channels=[shifted(c) for c in self.channels()],
-            baro_channel=shifted(baro_c.info),
-            gps_channel=shifted(gps_c.info),
+            channels=self.channels(),
+            baro_channel=_shift_channels([baro_c.info], shift_ns)[0],
+            gps_channel=_shift_channels([gps_c.info], shift_ns)[0],
             selection=reasons,
             time_source="file",
             time_is_utc=time_is_utc,
@@ -647,3 +667,17 @@ def _median_int(values: I64) -> int:
     k = s.shape[0]
     lo, hi = int(s[(k - 1) // 2]), int(s[k // 2])
     return lo + (hi - lo) // 2
+
+
+def _shift_channels(channels: list[ChannelInfo], shift_ns: int) -> list[ChannelInfo]:
+    """The channels with their time spans moved by ``shift_ns``."""
+    if not shift_ns:
+        return list(channels)
+    return [
+        replace(
+            c,
+            t_start_ns=None if c.t_start_ns is None else c.t_start_ns + shift_ns,
+            t_end_ns=None if c.t_end_ns is None else c.t_end_ns + shift_ns,
+        )
+        for c in channels
+    ]

@@ -60,7 +60,7 @@ from typing import Any
 
 import numpy as np
 
-from ..errors import CorruptLogError, LogError
+from ..errors import ChannelError, CorruptLogError, LogError
 from ..isa import isa_altitude_m
 from ..schema import (
     F64,
@@ -299,6 +299,7 @@ class UlogReader(LogReader):
         self._scan: _Scan | None = None
         self._channels: list[ChannelInfo] | None = None
         self._by_topic: dict[str, _Topic] = {}
+        self._shift_ns: int | None = None
 
     @classmethod
     def detect(cls, path: Path, head: bytes) -> bool:
@@ -312,11 +313,35 @@ class UlogReader(LogReader):
         return self._scan
 
     def channels(self) -> list[ChannelInfo]:
-        """Every topic instance, with count, boot-time span (ns) and role.
+        """Every topic instance, with count, time span (ns) and role.
+
+        The spans are on the clock :meth:`read` returns: UTC when the GPS messages give
+        it (one extra pass over the file, for the GPS topic only), else boot time.
 
         Raises:
             CorruptLogError: The file is not a readable ULog file.
         """
+        return _shift_channels(self._log_channels(), self._utc_shift_ns())
+
+    def _utc_shift_ns(self) -> int:
+        if self._shift_ns is None:
+            self._shift_ns = 0
+            try:
+                gps_ch = self._choose("gps", self.options.gps_topic, self.options.gps_field, [])
+            except ChannelError:
+                return 0
+            ulog = self._load([gps_ch.msgtype])
+            for d in ulog.data_list:
+                if _topic_label(d.name, d.multi_id) == gps_ch.topic:
+                    _, t_us, utc_us = self._read_gps(gps_ch, d.data, [])
+                    fix = np.asarray(d.data["fix_type"]) >= FIX_3D if "fix_type" in d.data else None
+                    if fix is not None:
+                        found = _utc_offset_us(fix, utc_us, t_us)
+                        self._shift_ns = 0 if found is None else found[0] * 1000
+        return self._shift_ns
+
+    def _log_channels(self) -> list[ChannelInfo]:
+        """The channels with boot-time spans, from the header scan."""
         if self._channels is None:
             scan = self._get_scan()
             out: list[ChannelInfo] = []
@@ -342,7 +367,7 @@ class UlogReader(LogReader):
         """Accept ``name.0`` and ``name_N`` for the channel ``name`` / ``name.N``."""
         if requested is None:
             return None
-        labels = {c.topic for c in self.channels()}
+        labels = {c.topic for c in self._log_channels()}
         if requested in labels:
             return requested
         base, dot, inst = requested.rpartition(".")
@@ -360,7 +385,7 @@ class UlogReader(LogReader):
     def _choose(
         self, role: str, requested: str | None, field_name: str | None, reasons: list[str]
     ) -> ChannelInfo:
-        channels = self.channels()
+        channels = self._log_channels()
         scan = self._get_scan()
         requested = self._normalise_topic(requested)
         if requested is not None:
@@ -440,7 +465,9 @@ class UlogReader(LogReader):
         opts = self.options
         baro_ch = self._choose("baro", opts.baro_topic, opts.baro_field, reasons)
         gps_ch = self._choose("gps", opts.gps_topic, opts.gps_field, reasons)
-        bias_chs = [c for c in self.channels() if c.msgtype == BIAS_MESSAGE and c.role == "aux"]
+        bias_chs = [
+            c for c in self._log_channels() if c.msgtype == BIAS_MESSAGE and c.role == "aux"
+        ]
         names = sorted({baro_ch.msgtype, gps_ch.msgtype, BIAS_MESSAGE, "vehicle_local_position"})
         ulog = self._load(names)
 
@@ -465,21 +492,21 @@ class UlogReader(LogReader):
         aux: dict[str, AuxSeries] = {}
         if bias_chs:
             bias_ch = self._pick_bias(bias_chs, datasets, baro_dev)
-            aux = self._read_bias(bias_ch, data_of(bias_ch), datasets, baro, gps, reasons)
+            aux = self._read_bias(
+                bias_ch, data_of(bias_ch), datasets=datasets, baro=baro, gps=gps, reasons=reasons
+            )
 
         # Time base: boot time, or UTC from the GPS clock.
         time_is_utc = False
-        valid = gps.fix_ok & (utc_us > 0)
         shift_ns = 0
-        if np.any(valid):
-            diff = utc_us[valid] - gps_t_us[valid]
-            offset_us = _median_int(diff)
-            spread_ms = float(np.median(np.abs(diff - offset_us))) * 1e-3
+        found = _utc_offset_us(gps.fix_ok, utc_us, gps_t_us)
+        if found is not None:
+            offset_us, n_valid, spread_ms = found
             shift_ns = offset_us * 1000
             time_is_utc = True
             reasons.append(
                 f"time: boot time shifted to UTC by the median time_utc_usec - timestamp "
-                f"over {int(np.count_nonzero(valid))} 3D fixes ({offset_us * 1e-6:.6f} s; "
+                f"over {n_valid} 3D fixes ({offset_us * 1e-6:.6f} s; "
                 f"median deviation {spread_ms:.1f} ms)"
             )
         else:
@@ -492,6 +519,7 @@ class UlogReader(LogReader):
             else "timestamp (publication time)"
         )
         reasons.append(f"time stamps: {which}")
+        self._shift_ns = shift_ns
         if shift_ns:
             baro = replace(baro, t_ns=baro.t_ns + shift_ns)
             gps = replace(gps, t_ns=gps.t_ns + shift_ns)
@@ -513,21 +541,12 @@ class UlogReader(LogReader):
                 f"{scan.skipped_bytes} bytes skipped); the messages around them were read"
             )
 
-        def shifted(c: ChannelInfo) -> ChannelInfo:
-            if not shift_ns:
-                return c
-            return replace(
-                c,
-                t_start_ns=None if c.t_start_ns is None else c.t_start_ns + shift_ns,
-                t_end_ns=None if c.t_end_ns is None else c.t_end_ns + shift_ns,
-            )
-
         source = SourceInfo(
             path=str(self.path),
             format=self.format,
-            channels=[shifted(c) for c in self.channels()],
-            baro_channel=shifted(baro_ch),
-            gps_channel=shifted(gps_ch),
+            channels=self.channels(),
+            baro_channel=_shift_channels([baro_ch], shift_ns)[0],
+            gps_channel=_shift_channels([gps_ch], shift_ns)[0],
             selection=reasons,
             time_source=opts.time_source,
             time_is_utc=time_is_utc,
@@ -670,10 +689,11 @@ class UlogReader(LogReader):
                     return c
         return sorted(chans, key=lambda c: c.topic)[0]
 
-    def _read_bias(  # noqa: PLR0917 (private helper)
+    def _read_bias(
         self,
         ch: ChannelInfo,
         data: Mapping[str, Any],
+        *,
         datasets: Mapping[str, Any],
         baro: BaroSeries,
         gps: GpsSeries,
@@ -747,3 +767,30 @@ def _median_int(values: I64) -> int:
     k = s.shape[0]
     lo, hi = int(s[(k - 1) // 2]), int(s[k // 2])
     return lo + (hi - lo) // 2
+
+
+def _utc_offset_us(
+    fix_ok: np.ndarray[Any, Any], utc_us: I64, t_us: I64
+) -> tuple[int, int, float] | None:
+    """Median UTC - boot offset (us) over 3D fixes with a UTC time, their count, spread (ms)."""
+    valid = fix_ok & (utc_us > 0)
+    if not np.any(valid):
+        return None
+    diff = utc_us[valid] - t_us[valid]
+    offset_us = _median_int(diff)
+    spread_ms = float(np.median(np.abs(diff - offset_us))) * 1e-3
+    return offset_us, int(np.count_nonzero(valid)), spread_ms
+
+
+def _shift_channels(channels: list[ChannelInfo], shift_ns: int) -> list[ChannelInfo]:
+    """The channels with their time spans moved by ``shift_ns``."""
+    if not shift_ns:
+        return list(channels)
+    return [
+        replace(
+            c,
+            t_start_ns=None if c.t_start_ns is None else c.t_start_ns + shift_ns,
+            t_end_ns=None if c.t_end_ns is None else c.t_end_ns + shift_ns,
+        )
+        for c in channels
+    ]
