@@ -258,6 +258,10 @@ def test_old_layout_timems_t_bar2_and_ubx3(tmp_path: Path) -> None:
     path = b.write(tmp_path / "old.bin")
     chans = {c.topic: c for c in DataflashReader(path, ReadOptions()).channels()}
     assert {"BARO", "BAR2", "GPS", "UBX3"} <= set(chans)
+    reasons: list[str] = []
+    chosen = DataflashReader(path, ReadOptions()).choose("baro", reasons)
+    assert chosen.topic == "BARO"  # what read() uses, not BAR2 by name
+    assert "first baro" in reasons[0]
     # Boot time from T (not TimeMS, the time of week), shifted to UTC like read().
     assert chans["GPS"].t_start_ns == _utc_ns(WEEK_OLD, 604_000_000 + 2 * 200, 17) - 400 * 10**6
     log = _read(path)

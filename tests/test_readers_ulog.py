@@ -344,7 +344,10 @@ def test_air_data_preferred_over_more_frequent_sensor_baro(tmp_path: Path) -> No
         {"timestamp": t, "timestamp_sample": t, "pressure": np.full(40, 95_000.0)},
     )
     _gps_old(b)
-    log = _read(b.write(tmp_path / "p.ulg"))
+    path = b.write(tmp_path / "p.ulg")
+    assert UlogReader(path, ReadOptions()).choose("baro").topic == "vehicle_air_data"
+    log = _read(path)
+    assert log.source.baro_channel is not None
     assert log.source.baro_channel.topic == "vehicle_air_data"
     assert any("preferred" in line for line in log.source.selection)
 

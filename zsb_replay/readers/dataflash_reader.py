@@ -444,6 +444,23 @@ class DataflashReader(LogReader):
         )
         return shift_ns, note
 
+    def choose(self, role: str, reasons: list[str] | None = None) -> ChannelInfo:
+        """The channel :meth:`read` uses for a role (``baro`` or ``gps``), as in the options.
+
+        This reader's automatic choice is by message type (see the module documentation),
+        not :func:`~zsb_replay.readers.base.choose_channel`'s "most messages"; callers
+        that show the choice (``zsb-replay inspect``) should ask here.
+
+        Raises:
+            ChannelError: No channel for the role, or a named one that is unusable.
+        """
+        opts = self.options
+        requested = opts.baro_topic if role == "baro" else opts.gps_topic
+        field_name = opts.baro_field if role == "baro" else opts.gps_field
+        return self._choose(
+            role, requested, field_name, reasons if reasons is not None else []
+        ).info
+
     def _choose(
         self, role: str, requested: str | None, field_name: str | None, reasons: list[str]
     ) -> _Chan:
