@@ -232,16 +232,29 @@ def main(ctx: click.Context, verbose: int, quiet: int) -> None:
     "-o", "--output", type=click.Path(path_type=Path), required=True, help="Parquet file to write."
 )
 @click.option("--force", is_flag=True, help="Replace an existing output.")
+@click.option(
+    "--smooth", is_flag=True, help="Also write the forward-backward smoothed estimates."
+)
+@click.option(
+    "--compare",
+    metavar="NAMES",
+    default="",
+    help="Comparator estimators beside the ZSB, comma-separated: kf2, imm.",
+)
 @_config_options
 @_reading_options
 @_handle_errors
-def run(log: Path, output: Path, force: bool, **kw: Any) -> None:
+def run(log: Path, output: Path, force: bool, smooth: bool, compare: str, **kw: Any) -> None:
     """Replay LOG and write the compensated height to a Parquet file."""
+    from .pipeline import parse_compare
     from .pipeline import run as run_pipeline
 
     config = _config(kw)
     options = _read_options(kw)
-    result = run_pipeline(log, output, config, options, force=force)
+    names = parse_compare(compare)
+    result = run_pipeline(
+        log, output, config, options, force=force, smooth=smooth, compare=names
+    )
     if not click.get_current_context().find_root().meta.get("quiet"):
         counts = result.counts()
         rejected = sum(counts.get("fixes_rejected", {}).values())

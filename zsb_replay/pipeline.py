@@ -24,11 +24,33 @@ from . import __version__
 from .align import AlignedFlight, align
 from .config import Config
 from .errors import LogError
-from .filter import FixInputs, RowEstimates, ZsbOutput, ZsbParams, compensate, zsb_filter
+from .errors import ConfigError
+from .filter import (
+    FixInputs,
+    RowEstimates,
+    SmootherOutput,
+    ZsbOutput,
+    ZsbParams,
+    compensate,
+    imm_filter,
+    imm_rows,
+    kf2_filter,
+    kf2_rows,
+    kf2_rts,
+    smooth_rows,
+    zsb_filter,
+    zsb_smooth,
+)
 from .readers import ReadOptions, open_log
 from .schema import I64, SourceInfo
 
-__all__ = ["ReplayResult", "file_sha256", "make_params", "replay", "run"]
+__all__ = ["COMPARATORS", "ReplayResult", "file_sha256", "make_params", "parse_compare", "replay", "run"]
+
+#: Comparator estimators for ``--compare``: name -> description.
+COMPARATORS = {
+    "kf2": "two-state linear Kalman filter on [a, b] (with its RTS smoother under --smooth)",
+    "imm": "the paper's reference [1] IMM over the same hypothesis grid",
+}
 
 logger = logging.getLogger(__name__)
 
@@ -44,6 +66,9 @@ class ReplayResult:
         params: The filter parameters derived from it.
         zsb: The filter's per-fix outputs.
         rows: The per-baro-sample estimates (compensated height and its 1-sigma).
+        smoother: The forward-backward smoother's per-fix output (``smooth=True``).
+        estimators: Per-row estimates of the other estimators, by name: ``smooth``,
+            ``kf2``, ``kf2_smooth``, ``imm`` (those that were run).
         warnings: Every warning of the run (reader, alignment, filter), one line each.
         timings_s: Wall time of each stage (s).
     """
@@ -54,6 +79,8 @@ class ReplayResult:
     params: ZsbParams
     zsb: ZsbOutput
     rows: RowEstimates
+    smoother: SmootherOutput | None = None
+    estimators: dict[str, RowEstimates] = field(default_factory=dict)
     warnings: list[str] = field(default_factory=list)
     timings_s: dict[str, float] = field(default_factory=dict)
 
@@ -97,6 +124,7 @@ class ReplayResult:
             "source": self.source.to_dict(),
             "counts": self.counts(),
             "final": self.final_estimates(),
+            "estimators": ["zsb", *self.estimators],
             "warnings": list(self.warnings),
             "completeness": self.source.completeness,
         }
@@ -132,8 +160,29 @@ def make_params(config: Config, h0_m: float) -> ZsbParams:
     )
 
 
+def parse_compare(text: str | None) -> tuple[str, ...]:
+    """``"kf2,imm"`` -> ``("kf2", "imm")``; empty or None -> ``()``.
+
+    Raises:
+        ConfigError: An unknown comparator name.
+    """
+    names = tuple(dict.fromkeys(n.strip().lower() for n in (text or "").split(",") if n.strip()))
+    unknown = [n for n in names if n not in COMPARATORS]
+    if unknown:
+        raise ConfigError(
+            f"unknown comparator {', '.join(unknown)}; choose from {', '.join(COMPARATORS)}",
+            key="--compare",
+        )
+    return names
+
+
 def replay(
-    path: Path | str, config: Config | None = None, read_options: ReadOptions | None = None
+    path: Path | str,
+    config: Config | None = None,
+    read_options: ReadOptions | None = None,
+    *,
+    smooth: bool = False,
+    compare: tuple[str, ...] = (),
 ) -> ReplayResult:
     """Replay one log through the ZSB filter, in memory.
 
@@ -142,6 +191,8 @@ def replay(
         config: The configuration (defaults if None). ``alignment.time_source`` decides
             the time stamps used, whatever ``read_options.time_source`` says.
         read_options: Channel choice and format options.
+        smooth: Also run the forward-backward smoother (and KF2's RTS smoother).
+        compare: Comparator estimators to run beside the ZSB (names of :data:`COMPARATORS`).
 
     Returns:
         The result.
@@ -151,6 +202,7 @@ def replay(
     """
     path = Path(path)
     config = config or Config()
+    compare = parse_compare(",".join(compare))
     options = dataclasses.replace(
         read_options or ReadOptions(), time_source=config.alignment.time_source
     )
@@ -180,9 +232,7 @@ def replay(
         dl_m=flight.fix_dl_m,
     )
     zsb = zsb_filter(params, fixes)
-    rows = compensate(
-        params,
-        zsb,
+    grid = (
         flight.fix_t_s,
         flight.fix_row,
         flight.fix_dt_s,
@@ -190,7 +240,25 @@ def replay(
         flight.t_s,
         flight.filter_baro_m,
     )
+    rows = compensate(params, zsb, *grid)
     timings["filter_s"] = time.perf_counter() - t
+
+    t = time.perf_counter()
+    smoother: SmootherOutput | None = None
+    estimators: dict[str, RowEstimates] = {}
+    if smooth:
+        smoother = zsb_smooth(params, fixes, zsb)
+        estimators["smooth"] = smooth_rows(params, smoother, *grid)
+    if "kf2" in compare:
+        kf2 = kf2_filter(params, fixes)
+        estimators["kf2"] = kf2_rows(params, kf2, *grid, causal=True)
+        if smooth:
+            rts = kf2_rts(params, fixes, kf2)
+            estimators["kf2_smooth"] = kf2_rows(params, rts, *grid, causal=False)
+    if "imm" in compare:
+        estimators["imm"] = imm_rows(params, imm_filter(params, fixes), *grid)
+    if smooth or compare:
+        timings["estimators_s"] = time.perf_counter() - t
     for line in zsb.warnings:
         logger.warning("%s: %s", path, line)
     warnings = [*log.source.warnings, *flight.warnings, *zsb.warnings]
@@ -201,6 +269,8 @@ def replay(
         params=params,
         zsb=zsb,
         rows=rows,
+        smoother=smoother,
+        estimators=estimators,
         warnings=warnings,
         timings_s=timings,
     )
@@ -213,6 +283,8 @@ def run(
     read_options: ReadOptions | None = None,
     *,
     force: bool = False,
+    smooth: bool = False,
+    compare: tuple[str, ...] = (),
 ) -> ReplayResult:
     """Replay a log and write the Parquet output atomically.
 
@@ -222,6 +294,8 @@ def run(
         config: The configuration (defaults if None).
         read_options: Channel choice and format options.
         force: Replace an existing output.
+        smooth: Also run the forward-backward smoother.
+        compare: Comparator estimators to run (names of :data:`COMPARATORS`).
 
     Returns:
         The result that was written.
@@ -236,7 +310,7 @@ def run(
 
     output = Path(output)
     check_output_path(output, force=force)
-    result = replay(path, config, read_options)
+    result = replay(path, config, read_options, smooth=smooth, compare=compare)
     t = time.perf_counter()
     write_parquet(result, output, force=force)
     result.timings_s["write_s"] = time.perf_counter() - t

@@ -32,6 +32,7 @@ from numpy.typing import NDArray
 
 __all__ = [
     "ALIGNED_COLUMNS",
+    "ESTIMATOR_COLUMNS",
     "AUX_COLUMNS",
     "OUTPUT_COLUMNS",
     "AuxSeries",
@@ -319,4 +320,24 @@ OUTPUT_COLUMNS: tuple[ColumnSpec, ...] = (
     ColumnSpec(
         "alpha", "fixed_size_list<float32>[m]", True, "-", "hypothesis probabilities after fix"
     ),
+)
+
+# Optional columns of the estimators beside the ZSB (``--smooth``, ``--compare kf2,imm``) and
+# of an autopilot's own estimate carried by the log; after the contract columns and the truth.
+ESTIMATOR_COLUMNS: tuple[ColumnSpec, ...] = (
+    ColumnSpec("a_smooth", "float64", True, "-", "forward-backward smoothed a (--smooth)"),
+    ColumnSpec("a_var_smooth", "float64", True, "-", "its variance"),
+    ColumnSpec("b_smooth_m", "float64", True, "m", "smoothed b"),
+    ColumnSpec("b_var_smooth_m2", "float64", True, "m^2", "its variance"),
+    ColumnSpec("h_smooth_m", "float64", True, "m", "smoothed reference height"),
+    ColumnSpec("h_std_smooth_m", "float64", True, "m", "its 1-sigma"),
+    ColumnSpec("a_kf2", "float64", True, "-", "two-state Kalman filter a (--compare kf2)"),
+    ColumnSpec("b_kf2_m", "float64", True, "m", "two-state Kalman filter b"),
+    ColumnSpec("h_kf2_m", "float64", True, "m", "its reference height"),
+    ColumnSpec("h_kf2_smooth_m", "float64", True, "m", "its RTS-smoothed height (with --smooth)"),
+    ColumnSpec("a_imm", "float64", True, "-", "IMM (paper ref. [1]) a (--compare imm)"),
+    ColumnSpec("b_imm_m", "float64", True, "m", "IMM b"),
+    ColumnSpec("h_imm_m", "float64", True, "m", "its reference height"),
+    ColumnSpec("b_px4_m", "float64", True, "m", "PX4's own baro bias (estimator_baro_bias)"),
+    ColumnSpec("b_var_px4_m2", "float64", True, "m^2", "its variance"),
 )

@@ -18,7 +18,7 @@ import numpy as np
 
 from ..atomic import atomic_output
 from ..errors import LogError
-from ..schema import AUX_COLUMNS, F64, OUTPUT_COLUMNS
+from ..schema import AUX_COLUMNS, ESTIMATOR_COLUMNS, F64, OUTPUT_COLUMNS
 
 if TYPE_CHECKING:
     import pyarrow as pa
@@ -94,9 +94,23 @@ def build_table(result: ReplayResult) -> pa.Table:
         "alpha": alpha,
     }
     assert list(columns) == [c.name for c in OUTPUT_COLUMNS]
-    known_aux = [c.name for c in AUX_COLUMNS]
-    for name in sorted(flight.aux, key=lambda x: (known_aux.index(x) if x in known_aux else 99, x)):
-        columns[name] = _f64(flight.aux[name], nullable=True)
+    known = [c.name for c in (*AUX_COLUMNS, *ESTIMATOR_COLUMNS)]
+    extra: dict[str, F64] = dict(flight.aux)
+    est = result.estimators
+    if "smooth" in est:
+        sm = est["smooth"]
+        extra.update(
+            a_smooth=sm.a, a_var_smooth=sm.a_var, b_smooth_m=sm.b_m,
+            b_var_smooth_m2=sm.b_var_m2, h_smooth_m=sm.h_m, h_std_smooth_m=sm.h_std_m,
+        )
+    if "kf2" in est:
+        extra.update(a_kf2=est["kf2"].a, b_kf2_m=est["kf2"].b_m, h_kf2_m=est["kf2"].h_m)
+    if "kf2_smooth" in est:
+        extra["h_kf2_smooth_m"] = est["kf2_smooth"].h_m
+    if "imm" in est:
+        extra.update(a_imm=est["imm"].a, b_imm_m=est["imm"].b_m, h_imm_m=est["imm"].h_m)
+    for name in sorted(extra, key=lambda x: (known.index(x) if x in known else len(known), x)):
+        columns[name] = _f64(extra[name], nullable=True)
     meta = json.dumps(result.metadata(), allow_nan=False, default=_json_default)
     table = pa.table(columns)
     return table.replace_schema_metadata({METADATA_KEY: meta.encode()})

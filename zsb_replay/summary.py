@@ -1,0 +1,201 @@
+"""Summary figures of one replay, computed from its Parquet table and metadata.
+
+The report's summary table and the batch summary use the same numbers, computed here once:
+counts, outages, final estimates, RMS of (h - GPS) at the fixes for every height column
+present (raw baro, ZSB, smoother, comparators), RMS against the truth where the log carries
+it, and NIS consistency (mean, share inside the 95 % chi-square(1) bound).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass, field
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+from .schema import F64
+
+if TYPE_CHECKING:
+    import pyarrow as pa
+
+__all__ = ["CHI2_1_95", "HEIGHT_COLUMNS", "Outage", "Summary", "find_outages", "summarize"]
+
+#: 95 % quantile of the chi-square distribution with one degree of freedom.
+CHI2_1_95 = 3.841458820694124
+
+#: Height columns that get RMS figures, with the label the report and batch use.
+HEIGHT_COLUMNS: dict[str, str] = {
+    "baro_alt_m": "raw baro",
+    "h_zsb_m": "ZSB",
+    "h_smooth_m": "ZSB smoothed",
+    "h_kf2_m": "KF2",
+    "h_kf2_smooth_m": "KF2 RTS",
+    "h_imm_m": "IMM",
+}
+
+#: A gap between used fixes longer than this many median fix intervals (and at least
+#: :data:`MIN_OUTAGE_S`) is a GPS outage.
+OUTAGE_INTERVALS = 5.0
+MIN_OUTAGE_S = 2.0
+
+
+@dataclass(frozen=True)
+class Outage:
+    """A stretch of the flight without a used GPS fix.
+
+    Attributes:
+        start_s: Last fix before it (s since the first baro sample).
+        end_s: First fix after it, or the end of the log (s).
+    """
+
+    start_s: float
+    end_s: float
+
+    @property
+    def duration_s(self) -> float:
+        """Length (s)."""
+        return self.end_s - self.start_s
+
+
+@dataclass
+class Summary:
+    """The summary figures of one replay.
+
+    Attributes:
+        path: Source log path.
+        format: Source format.
+        baro_channel: Baro topic used.
+        gps_channel: GPS topic used.
+        duration_s: Time from the first to the last baro sample (s).
+        baro_samples: Rows.
+        fixes_used: Fixes the filter used.
+        fixes_rejected: Fixes not used, by reason.
+        outages: GPS outages.
+        final_a: Scale factor after the last fix.
+        final_a_std: Its 1-sigma.
+        final_b_m: Bias after the last fix (m).
+        final_b_std_m: Its 1-sigma (m).
+        rms_vs_gps_m: RMS of (h - GPS) at the fixes, by height column.
+        rms_vs_truth_m: RMS of (h - truth) over all rows, by height column (if truth).
+        nis_mean: Mean NIS over the fixes.
+        nis_inside_95: Share of fixes with NIS inside the 95 % chi-square(1) bound.
+        completeness: Share of the log's bytes read.
+        warnings: Warnings of the run.
+    """
+
+    path: str
+    format: str
+    baro_channel: str | None
+    gps_channel: str | None
+    duration_s: float
+    baro_samples: int
+    fixes_used: int
+    fixes_rejected: dict[str, int]
+    outages: list[Outage]
+    final_a: float
+    final_a_std: float
+    final_b_m: float
+    final_b_std_m: float
+    rms_vs_gps_m: dict[str, float] = field(default_factory=dict)
+    rms_vs_truth_m: dict[str, float] = field(default_factory=dict)
+    nis_mean: float = math.nan
+    nis_inside_95: float = math.nan
+    completeness: float = 1.0
+    warnings: list[str] = field(default_factory=list)
+
+    @property
+    def longest_outage_s(self) -> float:
+        """Duration of the longest outage (s), 0 without outages."""
+        return max((o.duration_s for o in self.outages), default=0.0)
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-ready view (outages as [start_s, end_s] pairs)."""
+        d = asdict(self)
+        d["outages"] = [[o.start_s, o.end_s] for o in self.outages]
+        d["outage_count"] = len(self.outages)
+        d["longest_outage_s"] = self.longest_outage_s
+        return d
+
+
+def find_outages(fix_t_s: F64, end_s: float) -> list[Outage]:
+    """GPS outages: gaps between used fixes (and after the last) that are too long.
+
+    Args:
+        fix_t_s: Times of the used fixes (s), ascending.
+        end_s: Time of the last baro sample (s).
+
+    Returns:
+        The outages, in time order.
+    """
+    if fix_t_s.shape[0] == 0:
+        return [Outage(0.0, end_s)] if end_s > 0 else []
+    gaps = np.diff(fix_t_s)
+    typical = float(np.median(gaps)) if gaps.shape[0] else 0.0
+    limit = max(MIN_OUTAGE_S, OUTAGE_INTERVALS * typical)
+    out = [
+        Outage(float(fix_t_s[i]), float(fix_t_s[i + 1])) for i in np.flatnonzero(gaps > limit)
+    ]
+    if end_s - float(fix_t_s[-1]) > limit:
+        out.append(Outage(float(fix_t_s[-1]), end_s))
+    return out
+
+
+def _col(table: pa.Table, name: str) -> F64:
+    return np.asarray(table.column(name).to_numpy(zero_copy_only=False), dtype=np.float64)
+
+
+def _rms(x: F64) -> float:
+    x = x[np.isfinite(x)]
+    return float(np.sqrt(np.mean(x**2))) if x.shape[0] else math.nan
+
+
+def summarize(table: pa.Table, meta: dict[str, Any]) -> Summary:
+    """Summary figures from a zsb-replay output table and its metadata.
+
+    Args:
+        table: The Parquet table (as read by :func:`zsb_replay.output.parquet.read_output`).
+        meta: Its ``zsb_replay`` metadata.
+
+    Returns:
+        The summary.
+    """
+    t_s = _col(table, "t_s")
+    gps = _col(table, "gps_alt_m")
+    at_fix = np.isfinite(gps)
+    names = table.column_names
+    rms_gps = {
+        col: _rms(_col(table, col)[at_fix] - gps[at_fix]) for col in HEIGHT_COLUMNS if col in names
+    }
+    rms_truth: dict[str, float] = {}
+    if "h_true_m" in names:
+        truth = _col(table, "h_true_m")
+        rms_truth = {col: _rms(_col(table, col) - truth) for col in HEIGHT_COLUMNS if col in names}
+    nis = _col(table, "nis")
+    nis = nis[np.isfinite(nis)]
+    source = meta.get("source", {})
+    counts = meta.get("counts", {})
+    final = meta.get("final", {})
+    fix_t = t_s[at_fix]
+    end_s = float(t_s[-1]) if t_s.shape[0] else 0.0
+    return Summary(
+        path=str(source.get("path", "")),
+        format=str(source.get("format", "")),
+        baro_channel=(source.get("baro_channel") or {}).get("topic"),
+        gps_channel=(source.get("gps_channel") or {}).get("topic"),
+        duration_s=end_s - (float(t_s[0]) if t_s.shape[0] else 0.0),
+        baro_samples=int(table.num_rows),
+        fixes_used=int(counts.get("fixes_used", int(np.count_nonzero(at_fix)))),
+        fixes_rejected={str(k): int(v) for k, v in counts.get("fixes_rejected", {}).items()},
+        outages=find_outages(fix_t, end_s),
+        final_a=float(final.get("a", math.nan)),
+        final_a_std=float(final.get("a_std", math.nan)),
+        final_b_m=float(final.get("b_m", math.nan)),
+        final_b_std_m=float(final.get("b_std_m", math.nan)),
+        rms_vs_gps_m=rms_gps,
+        rms_vs_truth_m=rms_truth,
+        nis_mean=float(np.mean(nis)) if nis.shape[0] else math.nan,
+        nis_inside_95=float(np.mean(nis <= CHI2_1_95)) if nis.shape[0] else math.nan,
+        completeness=float(meta.get("completeness", 1.0)),
+        warnings=[str(w) for w in meta.get("warnings", [])],
+    )
