@@ -52,6 +52,8 @@ from __future__ import annotations
 import contextlib
 import io
 import logging
+import mmap
+import os
 import struct
 from collections.abc import Mapping
 from dataclasses import dataclass, field, replace
@@ -183,11 +185,18 @@ def _scan_ulog(path: Path) -> _Scan:
         LogError: The file cannot be read.
     """
     try:
-        buf = path.read_bytes()
+        with path.open("rb") as fh:
+            size = os.fstat(fh.fileno()).st_size
+            if size < 16:
+                raise CorruptLogError(path, "not a valid ULog file (bad or short header)")
+            with mmap.mmap(fh.fileno(), 0, access=mmap.ACCESS_READ) as buf:
+                return _walk(path, buf, size)
     except OSError as exc:
         raise LogError(path, f"cannot read the file: {exc.strerror or exc}") from None
-    n = len(buf)
-    if n < 16 or not buf.startswith(ULOG_MAGIC):
+
+
+def _walk(path: Path, buf: mmap.mmap, n: int) -> _Scan:
+    if buf[: len(ULOG_MAGIC)] != ULOG_MAGIC:
         raise CorruptLogError(path, "not a valid ULog file (bad or short header)")
     scan = _Scan(size=n)
     unpack_hb = struct.Struct("<HB").unpack_from
