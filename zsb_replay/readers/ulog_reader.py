@@ -20,11 +20,13 @@ channel.
 * Aux: PX4's own baro bias ``estimator_baro_bias`` (``bias``, ``bias_var``) as
   ``b_px4_m`` and ``b_var_px4_m2`` (held between samples). PX4 defines the bias as
   ``baro - height`` like ours (``z_baro - h0 = (1 + a)(H - h0) + b``, so ``b = z_baro - H``
-  for ``a = 0``), but on the EKF's height datum: before the global-altitude EKF (PX4
-  <= 1.15) that height is local, above the EKF origin, so PX4's bias contains the origin's
-  altitude ``vehicle_local_position.ref_alt``. The reader subtracts ``ref_alt`` when that
-  brings the bias onto the GPS datum (checked against the median baro-minus-GPS
-  difference of the log) and says which in ``SourceInfo.selection``.
+  for ``a = 0``), but on the EKF's height datum. Older EKF2 (v1.15 and before:
+  ``fuseBias(baro - (-pos_z))``) uses the local height above the EKF origin, so its bias
+  contains the origin's altitude ``vehicle_local_position.ref_alt`` (the SITL sample:
+  bias 488.05 m, ref_alt 487.96 m); newer EKF2 (``fuseBias(baro - gpos.altitude())``)
+  uses the AMSL altitude, our datum. The reader subtracts ``ref_alt`` when that brings
+  the bias closer to the log's median baro-minus-GPS difference, keeps it otherwise, and
+  says which in ``SourceInfo.selection``. The sign is the same in both: no sign change.
 
 Time
 ----
