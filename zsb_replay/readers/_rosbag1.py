@@ -16,9 +16,6 @@ This walker reads the records from the start instead:
   of a cut chunk where the codec can decompress a prefix.
 """
 
-# Heavy third-party modules are imported where they are used (fast CLI start).
-# ruff: noqa: PLC0415
-
 from __future__ import annotations
 
 import contextlib
@@ -32,7 +29,7 @@ import numpy as np
 
 from ..errors import CorruptLogError, LogError
 from . import _rosmsg as rm
-from ._roslog import Scan, ScanChannel, merge_channels
+from ._roslog import Scan, ScanChannel, merge_channels, percent
 
 __all__ = ["ROSBAG_MAGIC", "scan_bag1"]
 
@@ -119,6 +116,7 @@ class _Walker:
         self.messages = 0
         self.orphans = 0
         self.partial_recovered = 0
+        self.partial_used = 0  # bytes of a cut chunk's data that held complete records
         self.index_pos = -1
 
     def connection(self, header: dict[str, bytes], data: bytes) -> None:
@@ -152,8 +150,8 @@ class _Walker:
         if conn.wanted and self.collect:
             conn.payloads.append(bytes(buf[start:end]))
 
-    def inner(self, data: bytes, *, complete: bool) -> None:
-        """Walk the records of a decompressed chunk."""
+    def inner(self, data: bytes, *, complete: bool) -> int:
+        """Walk the records of a decompressed chunk; returns the bytes walked."""
         pos = 0
         size = len(data)
         while pos < size:
@@ -161,7 +159,7 @@ class _Walker:
             if rec is None or rec[2] < 0:
                 if complete:
                     raise _DamagedError("a record inside a chunk runs past the chunk")
-                return
+                return pos
             header, start, end = rec
             op = _op(header)
             if op == _MSGDATA:
@@ -171,6 +169,7 @@ class _Walker:
             else:
                 raise _DamagedError(f"unexpected record op 0x{op:02x} inside a chunk")
             pos = end
+        return pos
 
     def chunk(self, header: dict[str, bytes], comp_data: bytes, *, complete: bool) -> None:
         comp = header.get("compression", b"none").decode("ascii", errors="replace")
@@ -197,11 +196,16 @@ class _Walker:
             return
         data = _inflate_prefix(comp_data, comp)
         before = self.messages
+        walked = 0
         if data:
             # The cut may garble the tail; keep what was read before it.
             with contextlib.suppress(_DamagedError):
-                self.inner(data, complete=False)
+                walked = self.inner(data, complete=False)
         self.partial_recovered += self.messages - before
+        if self.messages > before:
+            self.partial_used = (
+                walked if comp == "none" else round(len(comp_data) * walked / len(data))
+            )
 
 
 def _inflate(data: bytes, comp: str) -> bytes:
@@ -271,18 +275,25 @@ def _walk(path: Path, buf: mmap.mmap, wanted: Wanted, collect: bool) -> Scan:
     pos = len(ROSBAG_MAGIC)
     good = pos
     cut_at: int | None = None
+    declared = size  # where the bag should end, as far as a cut record's lengths say
+    used_in_cut = 0
     try:
         while pos < size:
             rec = _record(buf, pos, size)
             if rec is None:
                 cut_at = pos
+                if pos + 4 <= size:
+                    declared = pos + 4 + _U32.unpack_from(buf, pos)[0] + 4
                 break
             header, start, end = rec
             op = _op(header)
             if end < 0:
                 cut_at = pos
+                declared = start + _U32.unpack_from(buf, start - 4)[0]
                 if op == _CHUNK:
                     w.chunk(header, bytes(buf[start:size]), complete=False)
+                    if w.partial_used:
+                        used_in_cut = (start - pos) + w.partial_used
                 break
             if op == _BAGHEADER:
                 try:
@@ -307,7 +318,11 @@ def _walk(path: Path, buf: mmap.mmap, wanted: Wanted, collect: bool) -> Scan:
         ) from None
     truncated = cut_at is not None or (w.index_pos > 0 and w.index_pos >= size)
     warnings: list[str] = []
-    completeness = good / size if truncated else 1.0
+    completeness = 1.0
+    if truncated:
+        # share of the file's bytes (a cut record counted at its declared length) that
+        # were read: complete records plus the recovered start of a cut chunk
+        completeness = min(1.0, (good + used_in_cut) / max(size, declared))
     if truncated:
         extra = (
             f"; recovered {w.partial_recovered} messages from the cut chunk"
@@ -317,7 +332,7 @@ def _walk(path: Path, buf: mmap.mmap, wanted: Wanted, collect: bool) -> Scan:
         where = f" at byte {cut_at}" if cut_at is not None else ""
         warnings.append(
             f"log is truncated{where} (no index: the recording was cut off, e.g. by a power "
-            f"loss or a full disk); read {100 * completeness:.1f} % of the file{extra}"
+            f"loss or a full disk); read {percent(completeness)} of the file{extra}"
         )
     elif w.index_pos == 0:
         warnings.append(

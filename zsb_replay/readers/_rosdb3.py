@@ -28,7 +28,7 @@ import numpy as np
 
 from ..errors import CorruptLogError, LogError
 from . import _rosmsg as rm
-from ._roslog import Scan, ScanChannel, merge_channels
+from ._roslog import Scan, ScanChannel, merge_channels, percent
 
 __all__ = ["SQLITE_MAGIC", "scan_db3"]
 
@@ -455,7 +455,7 @@ def _recover(
     listed = f" of the {expected} metadata.yaml lists" if expected else ""
     warnings = [
         f"log is truncated or damaged (sqlite: {sqlite_error}); recovered {n} messages"
-        f"{listed} from the database pages; read {100 * completeness:.1f} % of the file"
+        f"{listed} from the database pages; read {percent(completeness)} of the file"
     ]
     if bad_pages:
         warnings.append(f"{bad_pages} damaged database pages were skipped")

@@ -10,11 +10,10 @@ reading (truncation, damaged records). :func:`build_sensor_log` turns a scan int
 :class:`~zsb_replay.schema.SourceInfo`.
 """
 
-# Heavy third-party modules are imported where they are used (fast CLI start).
-
 from __future__ import annotations
 
 import logging
+import math
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -32,9 +31,21 @@ from .base import ReadOptions, choose_channel
 if TYPE_CHECKING:
     from rosbags.typesys.store import Typestore
 
-__all__ = ["Scan", "ScanChannel", "build_sensor_log", "merge_channels", "wanted_channel"]
+__all__ = [
+    "Scan",
+    "ScanChannel",
+    "build_sensor_log",
+    "merge_channels",
+    "percent",
+    "wanted_channel",
+]
 
 logger = logging.getLogger(__name__)
+
+
+def percent(share: float) -> str:
+    """A share as ``"96.3 %"``, rounded down (a cut file never reads as 100.0 %)."""
+    return f"{math.floor(share * 1000.0) / 10.0:.1f} %"
 
 
 @dataclass
@@ -232,7 +243,7 @@ def _choose(
         what = f"{role} topic {requested!r}" if requested else f"{role} message"
         raise CorruptLogError(
             ctx.path,
-            f"log is truncated before any {what} (read {100 * scan.completeness:.1f} % of "
+            f"log is truncated before any {what} (read {percent(scan.completeness)} of "
             "the file); nothing to replay. Check the recording (disk full, power loss)",
         ) from None
 
@@ -247,7 +258,7 @@ def _decode(
             raise CorruptLogError(
                 ctx.path,
                 f"log is truncated before any {role} message on {ch.topic!r} (read "
-                f"{100 * ctx.scan.completeness:.1f} % of the file); nothing to replay",
+                f"{percent(ctx.scan.completeness)} of the file); nothing to replay",
             )
         raise DataError(
             ctx.path,
@@ -448,6 +459,6 @@ def build_sensor_log(scan: Scan, options: ReadOptions) -> SensorLog:
         counts=counts,
         warnings=ctx.warnings,
     )
-    for w in ctx.warnings:
-        logger.warning("%s: %s", scan.path, w)
+    for w in ctx.warnings:  # the pipeline reports them; keep the library quiet
+        logger.debug("%s: %s", scan.path, w)
     return SensorLog(baro=baro, gps=gps, source=source, aux=aux)

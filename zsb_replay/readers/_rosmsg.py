@@ -21,9 +21,6 @@ Encodings are ``"cdr"`` (ROS 2; 4-byte encapsulation header, alignment relative 
 little or big endian) and ``"ros1"`` (packed little endian).
 """
 
-# Heavy third-party modules are imported where they are used (fast CLI start).
-# ruff: noqa: PLC0415
-
 from __future__ import annotations
 
 import logging

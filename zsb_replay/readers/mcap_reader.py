@@ -26,9 +26,6 @@ Damage handling:
   fails its CRC: :class:`~zsb_replay.errors.CorruptLogError`.
 """
 
-# Heavy third-party modules are imported where they are used (fast CLI start).
-# ruff: noqa: PLC0415
-
 from __future__ import annotations
 
 import logging
@@ -46,7 +43,7 @@ from numpy.typing import NDArray
 from ..errors import CorruptLogError, LogError
 from ..schema import ChannelInfo, SensorLog
 from . import _rosmsg as rm
-from ._roslog import Scan, ScanChannel, build_sensor_log, merge_channels, wanted_channel
+from ._roslog import Scan, ScanChannel, build_sensor_log, merge_channels, percent, wanted_channel
 from .base import LogReader, ReadOptions, register_reader
 
 __all__ = ["MCAP_MAGIC", "McapReader", "scan_mcap"]
@@ -119,6 +116,7 @@ class _McapWalker:
         self.orphans = 0
         self.messages = 0
         self.partial_recovered = 0
+        self.partial_bytes = 0  # bytes of a cut chunk record (after its opcode+length) used
 
     # ------------------------------------------------------------------ records
     def schema(self, buf: mmap.mmap, pos: int, end: int) -> None:
@@ -210,11 +208,15 @@ class _McapWalker:
             data = self._inflate(buf[p : p + clen], comp, usize, crc)
             self._walk(data, complete=True)
             return
-        data = self._inflate_prefix(buf[p : min(p + clen, end)], comp)
+        avail = buf[p : min(p + clen, end)]
+        data = self._inflate_prefix(avail, comp)
         if data:
             before = self.messages
-            self._walk(data, complete=False)
+            walked = self._walk(data, complete=False)
             self.partial_recovered += self.messages - before
+            # compressed bytes behind the walked records (exact without compression)
+            consumed = walked if comp == "" else round(len(avail) * walked / len(data))
+            self.partial_bytes = (p - pos) + consumed
 
     @staticmethod
     def _read_index(
@@ -304,8 +306,8 @@ class _McapWalker:
         self._keep(u8, found)
         return True
 
-    def _walk(self, data: bytes, *, complete: bool) -> None:
-        """Walk a decompressed chunk's records one by one."""
+    def _walk(self, data: bytes, *, complete: bool) -> int:
+        """Walk a decompressed chunk's records one by one; returns the bytes walked."""
         size = len(data)
         pos = 0
         unpack_rec = _REC.unpack_from
@@ -351,6 +353,7 @@ class _McapWalker:
                     t,
                 )
         self._keep(u8, found)
+        return pos
 
     def _keep(
         self,
@@ -496,6 +499,7 @@ def _scan(path: Path, buf: mmap.mmap, wanted: Wanted, collect: bool, fmt: str) -
     good = pos  # end of the last complete record
     footer = False
     cut_at: int | None = None
+    declared = size  # where the file should end, as far as a cut record's length says
     pending: tuple[int, int] | None = None
     pending_idx: dict[int, tuple[int, int]] = {}
 
@@ -519,6 +523,7 @@ def _scan(path: Path, buf: mmap.mmap, wanted: Wanted, collect: bool, fmt: str) -
             end = body + length
             if end > size:
                 cut_at = pos
+                declared = end
                 flush(False)
                 if op == _CHUNK:
                     w.chunk(buf, body, size, None, False)
@@ -565,7 +570,12 @@ def _scan(path: Path, buf: mmap.mmap, wanted: Wanted, collect: bool, fmt: str) -
         ) from None
 
     truncated = cut_at is not None
-    completeness = 1.0 if not truncated else good / size
+    completeness = 1.0
+    if truncated:
+        # share of the bytes the file should have (as far as the cut record says) that
+        # were read: complete records plus the recovered start of a cut chunk
+        used = good + (9 + w.partial_bytes if w.partial_bytes else 0)
+        completeness = min(1.0, used / max(size, declared))
     warnings = list(w.warnings)
     if truncated:
         extra = (
@@ -576,7 +586,7 @@ def _scan(path: Path, buf: mmap.mmap, wanted: Wanted, collect: bool, fmt: str) -
         warnings.insert(
             0,
             f"log is truncated at byte {cut_at} (no footer: the recording was cut off, e.g. "
-            f"by a power loss or a full disk); read {100 * completeness:.1f} % of the file"
+            f"by a power loss or a full disk); read {percent(completeness)} of the file"
             f"{extra}",
         )
     if w.orphans:

@@ -20,9 +20,6 @@ header says), what is readable is recovered instead:
 Only when nothing usable is left is it an error.
 """
 
-# Heavy third-party modules are imported where they are used (fast CLI start).
-# ruff: noqa: PLC0415
-
 from __future__ import annotations
 
 import logging

@@ -12,9 +12,6 @@ serialisers. What remains is the container writers' own per-message cost (~0.5-0
 the 216,000 messages of a one-hour flight).
 """
 
-# Heavy third-party modules are imported where they are used (fast CLI start).
-# ruff: noqa: PLC0415
-
 from __future__ import annotations
 
 import logging
@@ -209,6 +206,7 @@ def write_mcap(
     encoding: Literal["cdr", "ros1"] = "cdr",
     compression: Literal["none", "zstd", "lz4"] = "zstd",
     force: bool = False,
+    chunk_size: int = 1 << 20,
 ) -> None:
     """Write an MCAP file of ROS 2 (``cdr``/``ros2msg``) or ROS 1 (``ros1``/``ros1msg``) messages.
 
@@ -218,6 +216,7 @@ def write_mcap(
         encoding: Message encoding.
         compression: Chunk compression.
         force: Replace an existing output.
+        chunk_size: Chunk size (bytes, uncompressed); small values make many chunks.
 
     Raises:
         OutputError: The output exists (without ``force``), cannot be written, or the
@@ -240,7 +239,7 @@ def write_mcap(
     with atomic_output(path, force=force) as tmp:
         try:
             with tmp.open("wb") as fh:
-                writer = Writer(fh, compression=comp[compression])
+                writer = Writer(fh, compression=comp[compression], chunk_size=chunk_size)
                 writer.start(
                     profile="ros1" if ros1 else "ros2", library=f"zsb-replay {__version__}"
                 )
@@ -276,6 +275,7 @@ def write_rosbag1(
     *,
     compression: Literal["none", "bz2", "lz4"] = "none",
     force: bool = False,
+    chunk_size: int = 1 << 20,
 ) -> None:
     """Write a ROS 1 bag (v2.0) with rosbags' writer.
 
@@ -284,6 +284,7 @@ def write_rosbag1(
         streams: What to write.
         compression: Chunk compression.
         force: Replace an existing output.
+        chunk_size: Chunk size (bytes, uncompressed); small values make many chunks.
 
     Raises:
         OutputError: The output exists (without ``force``), cannot be written, or the
@@ -302,6 +303,7 @@ def write_rosbag1(
     with atomic_output(path, force=force) as tmp:
         try:
             writer = Writer(tmp)
+            writer.chunk_threshold = chunk_size
             if compression == "bz2":
                 writer.set_compression(Writer.CompressionFormat.BZ2)
             elif compression == "lz4":
