@@ -288,7 +288,6 @@ def inspect(log: Path, as_json: bool, **kw: Any) -> None:
     """List LOG's channels and which baro and GPS channels a replay would use."""
     from .errors import ChannelError
     from .readers import open_log
-    from .readers.base import choose_channel
 
     options = _read_options(kw)
     reader = open_log(log, options)
@@ -296,18 +295,9 @@ def inspect(log: Path, as_json: bool, **kw: Any) -> None:
     reasons: list[str] = []
     chosen: dict[str, Any] = {}
     problems: list[str] = []
-    for role, requested in (("baro", options.baro_topic), ("gps", options.gps_topic)):
-        field = options.baro_field if role == "baro" else options.gps_field
+    for role in ("baro", "gps"):
         try:
-            ch = choose_channel(
-                log,
-                channels,
-                role,
-                requested,
-                usable=(lambda c, r=role: c.role == r) if field is None else None,
-                reasons=reasons,
-            )
-            chosen[role] = ch.to_dict()
+            chosen[role] = reader.choose(role, reasons).to_dict()
         except ChannelError as exc:
             chosen[role] = None
             problems.append(exc.detail)

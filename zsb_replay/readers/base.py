@@ -132,6 +132,24 @@ class LogReader(abc.ABC):
     def read(self) -> SensorLog:
         """Read the chosen baro and GPS channels (and truth/aux) column-wise."""
 
+    def choose(self, role: str, reasons: list[str] | None = None) -> ChannelInfo:
+        """The channel :meth:`read` uses for a role (``baro`` or ``gps``), with the options.
+
+        The default is :func:`choose_channel` over :meth:`channels`; a format whose
+        automatic choice differs (by message type, say) overrides this, so that what
+        ``zsb-replay inspect`` shows is what a replay uses.
+
+        Raises:
+            ChannelError: No channel for the role, or a named one that is unusable.
+        """
+        opts = self.options
+        requested = opts.baro_topic if role == "baro" else opts.gps_topic
+        field_name = opts.baro_field if role == "baro" else opts.gps_field
+        usable = None if field_name is not None else (lambda c: c.role == role)
+        return choose_channel(
+            self.path, self.channels(), role, requested, usable=usable, reasons=reasons
+        )
+
 
 _REGISTRY: list[type[LogReader]] = []
 
