@@ -856,3 +856,73 @@ def test_copy_of_log_dir_reads_the_same(tmp_path: Path) -> None:
     copy = tmp_path / "copy"
     shutil.copytree(bag, copy)
     assert np.array_equal(read_log(copy).baro.t_ns, read_log(bag).baro.t_ns)
+
+
+def test_ros1_index_path_is_used_and_agrees(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    from zsb_replay.readers import _rosbag1
+
+    s = make_streams(n_baro=400, n_gps=80)
+    path = write("bag-lz4", tmp_path, s, chunk_size=3000)
+    used: list[bool] = []
+    orig = _rosbag1._Walker._indexed
+
+    def spy(self: Any, *args: Any) -> bool:
+        ok = orig(self, *args)
+        used.append(ok)
+        return ok
+
+    monkeypatch.setattr(_rosbag1._Walker, "_indexed", spy)
+    log = read_log(path)
+    assert len(used) > 3
+    assert all(used)  # every chunk after the first went through its index
+    assert np.array_equal(log.baro.t_ns, s.baro_t_ns)
+    assert log.baro.pressure_pa is not None
+    assert log.baro.pressure_pa.tobytes() == s.baro_pressure_pa.tobytes()
+    assert log.gps.alt_m.tobytes() == s.gps_alt_m.tobytes()
+
+
+def test_ros1_walker_damage_gets_a_second_opinion_from_rosbags(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    from zsb_replay.readers import rosbag_reader
+
+    s = make_streams(n_baro=50, n_gps=10)
+    path = write("bag", tmp_path, s)
+
+    def damaged(p: Path, *_a: Any, **_k: Any) -> Any:
+        raise CorruptLogError(p, "damaged bag record near byte 9")
+
+    monkeypatch.setattr(rosbag_reader, "scan_bag1", damaged)
+    log = read_log(path)
+    assert np.array_equal(log.baro.t_ns, s.baro_t_ns)
+    assert log.source.warnings[0] == (
+        "damaged bag record near byte 9; rosbags read the bag through its index"
+    )
+    garbage = tmp_path / "g.bag"
+    garbage.write_bytes(b"#ROSBAG V2.0\n" + bytes(100))
+    with pytest.raises(CorruptLogError, match=r"near byte 9"):
+        read_log(garbage)
+
+
+def test_message_compressed_ros2_bag_goes_through_rosbags(tmp_path: Path) -> None:
+    from rosbags.rosbag2 import CompressionFormat, CompressionMode, StoragePlugin, Writer
+
+    s = make_streams(n_baro=40, n_gps=8, truth=False)
+    from zsb_replay.writers.ros import build_messages
+
+    topics = build_messages(s, TS2, "cdr")
+    path = tmp_path / "zbag"
+    w = Writer(path, version=9, storage_plugin=StoragePlugin.SQLITE3)
+    w.set_compression(CompressionMode.MESSAGE, CompressionFormat.ZSTD)
+    with w:
+        for t in topics:
+            c = w.add_connection(t.topic, t.msgtype, typestore=TS2)
+            for lt, payload in zip(t.log_t_ns.tolist(), t.payloads, strict=True):
+                w.write(c, lt, payload)
+    log = read_log(path)
+    assert np.array_equal(log.baro.t_ns, s.baro_t_ns)
+    assert log.gps.alt_m.tobytes() == s.gps_alt_m.tobytes()
+    chans = {c.topic: c for c in open_log(path).channels()}
+    assert chans["/baro"].t_end_ns == int(s.baro_log_t_ns.max())  # type: ignore[union-attr]

@@ -32,6 +32,8 @@ if TYPE_CHECKING:
     from rosbags.typesys.store import Typestore
 
 __all__ = [
+    "Collector",
+    "Found",
     "Scan",
     "ScanChannel",
     "build_sensor_log",
@@ -163,6 +165,137 @@ def _concat_raw(parts: list[rm.RawMessages]) -> rm.RawMessages:
         lengths=np.concatenate([p.lengths for p in parts]),
         log_t_ns=np.concatenate([p.log_t_ns for p in parts]),
     )
+
+
+# --------------------------------------------------------------------------- collecting
+
+_I64 = NDArray[np.int64]
+
+#: Payloads found in one buffer: channel key -> (starts, lengths, log times), int64 arrays.
+Found = dict[int, tuple[_I64, _I64, _I64]]
+
+_KEEP_WHOLE = 0.25  # keep a buffer whole when the wanted payloads are at least this share
+
+
+class Collector:
+    """Log times of every channel and the payloads of the wanted ones, from many buffers.
+
+    Container walkers hand over each decompressed chunk with the payload positions of the
+    wanted channels (:meth:`block`), the times of messages whose payloads are not needed
+    (:meth:`seen`), and single messages (:meth:`loose`). A chunk mostly made of wanted
+    payloads is kept whole; otherwise its wanted payloads are gathered (numpy) into a
+    compact buffer. :meth:`finish` joins everything into one buffer shared by the
+    channels' :class:`~zsb_replay.readers._rosmsg.RawMessages`.
+
+    Args:
+        collect: Keep payloads (False: times only).
+    """
+
+    def __init__(self, collect: bool) -> None:
+        self.collect = collect
+        self._times: dict[int, list[NDArray[np.int64]]] = {}
+        self._parts: dict[
+            int, list[tuple[int, NDArray[np.int64], NDArray[np.int64], NDArray[np.int64]]]
+        ] = {}
+        self._blocks: list[NDArray[np.uint8]] = []
+        self._loose: list[bytes] = []
+        self._loose_meta: dict[int, tuple[list[int], list[int]]] = {}
+        self._loose_times: dict[int, list[int]] = {}
+        self._data: NDArray[np.uint8] | None = None
+        self._base: NDArray[np.int64] | None = None
+
+    def seen(self, key: int, times: NDArray[np.int64]) -> None:
+        """Messages of a channel whose payloads are not kept."""
+        self._times.setdefault(key, []).append(times)
+
+    def seen_one(self, key: int, t: int) -> None:
+        """One message of a channel whose payload is not kept."""
+        self._loose_times.setdefault(key, []).append(t)
+
+    def loose(self, key: int, payload: bytes, t: int) -> None:
+        """One message with its payload (outside any chunk)."""
+        idx, times = self._loose_meta.setdefault(key, ([], []))
+        idx.append(len(self._loose))
+        times.append(t)
+        self._loose.append(payload)
+
+    def block(self, u8: NDArray[np.uint8], found: Found) -> None:
+        """Payloads of wanted channels in one buffer (their times are recorded too)."""
+        for key, (_s, _l, times) in found.items():
+            self._times.setdefault(key, []).append(times)
+        if not self.collect or not found:
+            return
+        total = sum(int(v[1].sum()) for v in found.values())
+        if total >= _KEEP_WHOLE * u8.shape[0]:
+            block = len(self._blocks)
+            self._blocks.append(u8)
+            for key, (starts, lengths, times) in found.items():
+                self._parts.setdefault(key, []).append((block, starts, lengths, times))
+            return
+        for key, (starts, lengths, times) in found.items():
+            cum = np.zeros(lengths.shape[0], dtype=np.int64)
+            if lengths.shape[0] > 1:
+                np.cumsum(lengths[:-1], out=cum[1:])
+            n_bytes = int(lengths.sum())
+            idx = np.repeat(starts - cum, lengths) + np.arange(n_bytes, dtype=np.int64)
+            block = len(self._blocks)
+            self._blocks.append(u8[idx])
+            self._parts.setdefault(key, []).append((block, cum, lengths, times))
+
+    def finish(self) -> None:
+        """Join the kept buffers (call once, after the last chunk)."""
+        if self._loose_meta:
+            lens = np.fromiter(
+                (len(p) for p in self._loose), dtype=np.int64, count=len(self._loose)
+            )
+            offsets = np.zeros(lens.shape[0], dtype=np.int64)
+            if lens.shape[0] > 1:
+                np.cumsum(lens[:-1], out=offsets[1:])
+            block = len(self._blocks)
+            self._blocks.append(np.frombuffer(b"".join(self._loose), dtype=np.uint8))
+            for key, (idx, times) in self._loose_meta.items():
+                t = np.asarray(times, dtype=np.int64)
+                sel = np.asarray(idx, dtype=np.int64)
+                self._times.setdefault(key, []).append(t)
+                if self.collect:
+                    self._parts.setdefault(key, []).append((block, offsets[sel], lens[sel], t))
+            self._loose_meta.clear()
+            self._loose.clear()
+        for key, ts in self._loose_times.items():
+            self._times.setdefault(key, []).append(np.asarray(ts, dtype=np.int64))
+        self._loose_times.clear()
+        sizes = [b.shape[0] for b in self._blocks]
+        base = np.zeros(len(sizes), dtype=np.int64)
+        if len(sizes) > 1:
+            np.cumsum(sizes[:-1], out=base[1:])
+        if not self._blocks:
+            self._data = np.zeros(0, dtype=np.uint8)
+        elif len(self._blocks) == 1:
+            self._data = self._blocks[0]
+        else:
+            self._data = np.concatenate(self._blocks)
+        self._blocks.clear()
+        self._base = base
+
+    def times(self, key: int) -> NDArray[np.int64]:
+        """Log times of every message of a channel (after :meth:`finish`)."""
+        parts = self._times.get(key, [])
+        if not parts:
+            return np.zeros(0, dtype=np.int64)
+        return parts[0] if len(parts) == 1 else np.concatenate(parts)
+
+    def raw(self, key: int) -> rm.RawMessages:
+        """The kept payloads of a channel (after :meth:`finish`)."""
+        parts = self._parts.get(key, [])
+        if not parts or self._data is None or self._base is None:
+            return rm.RawMessages.empty()
+        base = self._base
+        return rm.RawMessages(
+            data=self._data,
+            starts=np.concatenate([s + base[b] for b, s, _l, _t in parts]),
+            lengths=np.concatenate([p[2] for p in parts]),
+            log_t_ns=np.concatenate([p[3] for p in parts]),
+        )
 
 
 # --------------------------------------------------------------------------- building

@@ -33,7 +33,7 @@ import mmap
 import struct
 import zlib
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from typing import ClassVar
 
@@ -43,7 +43,16 @@ from numpy.typing import NDArray
 from ..errors import CorruptLogError, LogError
 from ..schema import ChannelInfo, SensorLog
 from . import _rosmsg as rm
-from ._roslog import Scan, ScanChannel, build_sensor_log, merge_channels, percent, wanted_channel
+from ._roslog import (
+    Collector,
+    Found,
+    Scan,
+    ScanChannel,
+    build_sensor_log,
+    merge_channels,
+    percent,
+    wanted_channel,
+)
 from .base import LogReader, ReadOptions, register_reader
 
 __all__ = ["MCAP_MAGIC", "McapReader", "scan_mcap"]
@@ -68,7 +77,6 @@ _MSG_HEAD = struct.Struct("<HIQ")  # channel id, sequence, log time (then publis
 _MSG_DATA = 2 + 4 + 8 + 8  # bytes before a message's payload in the record body
 _CHUNK_HEAD = struct.Struct("<QQQI")
 _MAX_CHUNK = 1 << 32  # refuse to inflate chunks that claim more than 4 GiB
-_KEEP_WHOLE = 0.25  # keep a decompressed chunk whole when wanted payloads are >= this share
 
 Wanted = Callable[[str, str, str], bool]
 
@@ -84,10 +92,6 @@ class _Chan:
     encoding: str
     msgtype: str
     wanted: bool
-    times: list[NDArray[np.int64]] = field(default_factory=list)
-    parts: list[tuple[int, NDArray[np.int64], NDArray[np.int64], NDArray[np.int64]]] = field(
-        default_factory=list
-    )
 
 
 def _string(buf: bytes | mmap.mmap, pos: int, end: int) -> tuple[str, int]:
@@ -109,9 +113,7 @@ class _McapWalker:
         self.collect = collect
         self.schemas: dict[int, tuple[str, str, bytes]] = {}
         self.chans: dict[int, _Chan] = {}
-        self.blocks: list[NDArray[np.uint8]] = []
-        self.loose: list[bytes] = []
-        self.loose_meta: dict[int, tuple[list[int], list[int]]] = {}
+        self.kept = Collector(collect)
         self.warnings: list[str] = []
         self.orphans = 0
         self.messages = 0
@@ -156,11 +158,10 @@ class _McapWalker:
         if ch is None:
             self.orphans += 1
             return
-        starts, times = self.loose_meta.setdefault(cid, ([], []))
-        times.append(log_t)
         if ch.wanted and self.collect:
-            starts.append(len(self.loose))
-            self.loose.append(bytes(buf[pos + _MSG_DATA : end]))
+            self.kept.loose(cid, bytes(buf[pos + _MSG_DATA : end]), log_t)
+        else:
+            self.kept.seen_one(cid, log_t)
 
     # ------------------------------------------------------------------ chunks
     def chunk(
@@ -196,7 +197,7 @@ class _McapWalker:
             idx = {c: self._read_index(buf, *indexes[c]) for c in indexes}
             if not (self.collect and any(self.chans[c].wanted for c in idx)):
                 for c, (times, _offs) in idx.items():
-                    self.chans[c].times.append(times)
+                    self.kept.seen(c, times)
                     self.messages += times.shape[0]
                 return
             data = self._inflate(buf[p : p + clen], comp, usize, crc)
@@ -281,7 +282,7 @@ class _McapWalker:
         """Collect a decompressed chunk through its message indexes; False if inconsistent."""
         u8 = np.frombuffer(data, dtype=np.uint8)
         size = u8.shape[0]
-        found: dict[int, tuple[NDArray[np.int64], NDArray[np.int64], NDArray[np.int64]]] = {}
+        found: Found = {}
         for cid, (_times, offs) in idx.items():
             if not self.chans[cid].wanted:
                 continue
@@ -297,13 +298,10 @@ class _McapWalker:
                 return False
             found[cid] = (offs + 9 + _MSG_DATA, rec_len - _MSG_DATA, times)
         for cid, (times, _offs) in idx.items():
-            ch = self.chans[cid]
-            if cid in found:
-                ch.times.append(found[cid][2])
-            else:
-                ch.times.append(times)
+            if cid not in found:
+                self.kept.seen(cid, times)
             self.messages += times.shape[0]
-        self._keep(u8, found)
+        self.kept.block(u8, found)
         return True
 
     def _walk(self, data: bytes, *, complete: bool) -> int:
@@ -337,7 +335,7 @@ class _McapWalker:
                 self.chunk_schema(data, pos + 9, end)
             pos = end
         u8 = np.frombuffer(data, dtype=np.uint8)
-        found: dict[int, tuple[NDArray[np.int64], NDArray[np.int64], NDArray[np.int64]]] = {}
+        found: Found = {}
         for cid, (times, starts, lengths) in per.items():
             ch = chans.get(cid)
             self.messages += len(times)
@@ -345,84 +343,25 @@ class _McapWalker:
                 self.orphans += len(times)
                 continue
             t = np.asarray(times, dtype=np.int64)
-            ch.times.append(t)
             if ch.wanted:
                 found[cid] = (
                     np.asarray(starts, dtype=np.int64),
                     np.asarray(lengths, dtype=np.int64),
                     t,
                 )
-        self._keep(u8, found)
+            else:
+                self.kept.seen(cid, t)
+        self.kept.block(u8, found)
         return pos
 
-    def _keep(
-        self,
-        u8: NDArray[np.uint8],
-        found: dict[int, tuple[NDArray[np.int64], NDArray[np.int64], NDArray[np.int64]]],
-    ) -> None:
-        """Store the wanted payloads of one chunk (whole chunk, or compacted)."""
-        if not self.collect or not found:
-            return
-        total = sum(int(v[1].sum()) for v in found.values())
-        if total >= _KEEP_WHOLE * u8.shape[0]:
-            block = len(self.blocks)
-            self.blocks.append(u8)
-            for cid, (starts, lengths, times) in found.items():
-                self.chans[cid].parts.append((block, starts, lengths, times))
-            return
-        for cid, (starts, lengths, times) in found.items():
-            cum = np.zeros(lengths.shape[0], dtype=np.int64)
-            if lengths.shape[0] > 1:
-                np.cumsum(lengths[:-1], out=cum[1:])
-            n_bytes = int(lengths.sum())
-            idx = np.repeat(starts - cum, lengths) + np.arange(n_bytes, dtype=np.int64)
-            block = len(self.blocks)
-            self.blocks.append(u8[idx])
-            self.chans[cid].parts.append((block, cum, lengths, times))
-
-    # ------------------------------------------------------------------ result
     def channels(self) -> list[ScanChannel]:
         """The scanned channels with their collected payloads."""
-        if self.loose_meta:
-            block = len(self.blocks)
-            lens = np.fromiter((len(p) for p in self.loose), dtype=np.int64, count=len(self.loose))
-            offsets = np.zeros(lens.shape[0], dtype=np.int64)
-            if lens.shape[0] > 1:
-                np.cumsum(lens[:-1], out=offsets[1:])
-            if self.loose:
-                self.blocks.append(np.frombuffer(b"".join(self.loose), dtype=np.uint8))
-            for cid, (idx, times) in self.loose_meta.items():
-                t = np.asarray(times, dtype=np.int64)
-                ch = self.chans[cid]
-                ch.times.append(t)
-                if idx:
-                    sel = np.asarray(idx, dtype=np.int64)
-                    ch.parts.append((block, offsets[sel], lens[sel], t))
-            self.loose_meta.clear()
-        if self.blocks:
-            sizes = [b.shape[0] for b in self.blocks]
-            base = np.zeros(len(sizes), dtype=np.int64)
-            if len(sizes) > 1:
-                np.cumsum(sizes[:-1], out=base[1:])
-            data = np.concatenate(self.blocks) if len(self.blocks) > 1 else self.blocks[0]
-        else:
-            data = np.zeros(0, dtype=np.uint8)
-            base = np.zeros(0, dtype=np.int64)
+        self.kept.finish()
         out: list[ScanChannel] = []
-        for ch in self.chans.values():
-            all_t = np.concatenate(ch.times) if ch.times else np.zeros(0, dtype=np.int64)
+        for cid, ch in self.chans.items():
+            all_t = self.kept.times(cid)
             count = int(all_t.shape[0])
-            raw: rm.RawMessages | None = None
-            if ch.wanted and self.collect:
-                if ch.parts:
-                    raw = rm.RawMessages(
-                        data=data,
-                        starts=np.concatenate([s + base[b] for b, s, _l, _t in ch.parts]),
-                        lengths=np.concatenate([p[2] for p in ch.parts]),
-                        log_t_ns=np.concatenate([p[3] for p in ch.parts]),
-                    )
-                else:
-                    raw = rm.RawMessages.empty()
+            raw = self.kept.raw(cid) if ch.wanted and self.collect else None
             out.append(
                 ScanChannel(
                     topic=ch.topic,

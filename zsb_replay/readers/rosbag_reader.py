@@ -193,6 +193,20 @@ def _anyreader_scan(path: Path, fmt: str, wanted: Wanted, collect: bool) -> Scan
     )
 
 
+def _storage_kind(path: Path) -> str | None:
+    """``"mcap"`` or ``"sqlite3"`` by the file's magic, else None."""
+    try:
+        with path.open("rb") as fh:
+            head = fh.read(16)
+    except OSError:
+        return None
+    if head.startswith(MCAP_MAGIC):
+        return "mcap"
+    if head.startswith(SQLITE_MAGIC):
+        return "sqlite3"
+    return None
+
+
 def _rosbags_message(exc: BaseException) -> str:
     text = " ".join(str(a) for a in getattr(exc, "args", ()) if a) or type(exc).__name__
     return text.splitlines()[0] if text else type(exc).__name__
@@ -225,15 +239,17 @@ class Ros1BagReader(RosbagReader):
                 path, f"not a ROS 1 bag of format 2.0 (bad magic{hint}); is it the right file?"
             )
         try:
-            return _anyreader_scan(path, "ros1", wanted, collect)
+            return scan_bag1(path, wanted, collect=collect)
+        except CorruptLogError as exc:
+            damage = exc
+        # A second opinion: rosbags reads through the bag's index, which may survive damage
+        # the record walk stops at.
+        try:
+            scan = _anyreader_scan(path, "ros1", wanted, collect)
         except Exception as exc:
-            reason = _rosbags_message(exc)
-            logger.info("%s: rosbags cannot read the bag (%s); walking its records", path, reason)
-        scan = scan_bag1(path, wanted, collect=collect)
-        if not scan.truncated:
-            scan.warnings.insert(
-                0, f"rosbags cannot read the bag ({reason}); it was read record by record"
-            )
+            logger.debug("%s: rosbags cannot read the bag either (%s)", path, _rosbags_message(exc))
+            raise damage from None
+        scan.warnings.insert(0, f"{damage.detail}; rosbags read the bag through its index")
         return scan
 
 
@@ -264,12 +280,30 @@ class Ros2BagReader(RosbagReader):
         wanted = wanted_channel(self.options)
         if not path.exists():
             raise LogError(path, "no such file or directory; check the path")
+        files, meta = self._storage_files()
+        mode = str(meta.get("compression_mode", "") or "").lower()
+        if files and mode in ("", "none") and all(_storage_kind(f) for f in files):
+            # Uncompressed storage: read it directly (fast, and recovers truncated files).
+            return self._direct(files, meta, wanted, collect)
         try:
             scan = _anyreader_scan(path, "ros2", wanted, collect)
         except Exception as exc:
             reason = _rosbags_message(exc)
-            logger.info("%s: rosbags cannot read the bag (%s); recovering", path, reason)
-            return self._recover(reason, wanted, collect)
+            logger.debug("%s: rosbags cannot read the bag (%s)", path, reason)
+            if not files:
+                raise CorruptLogError(
+                    path, f"rosbags cannot read the bag ({reason}) and it has no .db3/.mcap file"
+                ) from None
+            if mode not in ("", "none"):
+                raise CorruptLogError(
+                    path,
+                    f"rosbags cannot read the bag ({reason}); its {mode}-compressed storage "
+                    "cannot be recovered by zsb-replay",
+                ) from None
+            bad = next((f for f in files if not _storage_kind(f)), files[0])
+            raise CorruptLogError(
+                bad, f"bag storage file is neither sqlite3 nor MCAP (bad magic); rosbags: {reason}"
+            ) from None
         self._add_spans(scan)
         return scan
 
@@ -300,21 +334,11 @@ class Ros2BagReader(RosbagReader):
             )
         return files, meta
 
-    def _recover(self, reason: str, wanted: Wanted, collect: bool) -> Scan:
+    def _direct(
+        self, files: list[Path], meta: dict[str, Any], wanted: Wanted, collect: bool
+    ) -> Scan:
+        """Read uncompressed storage files with zsb-replay's own MCAP / sqlite readers."""
         path = self.path
-        files, meta = self._storage_files()
-        if not files:
-            raise CorruptLogError(
-                path,
-                f"rosbags cannot read the bag ({reason}) and it has no .db3/.mcap storage file",
-            )
-        mode = str(meta.get("compression_mode", "") or "").lower()
-        if mode not in ("", "none"):
-            raise CorruptLogError(
-                path,
-                f"rosbags cannot read the bag ({reason}); its {mode}-compressed storage cannot "
-                "be recovered by zsb-replay",
-            )
         expected_total = meta.get("message_count")
         per_file: dict[str, int] = {}
         for entry in meta.get("files", []) or []:
@@ -322,17 +346,13 @@ class Ros2BagReader(RosbagReader):
                 per_file[Path(str(entry["path"])).name] = int(entry.get("message_count", 0))
         scans: list[Scan] = []
         for f in files:
-            with f.open("rb") as fh:
-                head = fh.read(16)
-            if head.startswith(MCAP_MAGIC):
+            if _storage_kind(f) == "mcap":
                 scans.append(scan_mcap(f, wanted, collect=collect, fmt="ros2"))
-            elif head.startswith(SQLITE_MAGIC):
+            else:
                 expected = per_file.get(f.name)
                 if expected is None and len(files) == 1 and isinstance(expected_total, int):
                     expected = expected_total
                 scans.append(scan_db3(f, wanted, collect=collect, expected_messages=expected))
-            else:
-                raise CorruptLogError(f, "bag storage file is neither sqlite3 nor MCAP (bad magic)")
         sizes = [max(f.stat().st_size, 1) for f in files]
         completeness = sum(s.completeness * z for s, z in zip(scans, sizes, strict=True)) / sum(
             sizes
@@ -342,8 +362,6 @@ class Ros2BagReader(RosbagReader):
             warnings.append("the bag has no metadata.yaml (the recording was not closed)")
         for s in scans:
             warnings.extend(f"{s.path.name}: {w}" if len(scans) > 1 else w for w in s.warnings)
-        if not any(s.truncated for s in scans):
-            warnings.insert(0, f"rosbags cannot read the bag ({reason}); read its storage directly")
         defs: dict[str, list[rm.TypeDefinition]] = {}
         counts: dict[str, int] = {}
         for s in scans:
