@@ -671,3 +671,47 @@ def test_front_opens_csv_by_content_and_by_suffix(tmp_path):
     assert np.array_equal(read_log(by_content).baro.t_ns, s.baro_t_ns)
     by_suffix = _write(tmp_path, "t,alt,gps\n1,2,3\n", "other.txt")
     assert isinstance(open_log(by_suffix), CsvReader)
+
+
+# --- rows without a time stamp: --csv-untimed interpolate ---------------------------------
+
+
+def test_untimed_rows_interpolated_between_timed_neighbours(tmp_path):
+    import dataclasses
+
+    from zsb_replay.readers.base import CsvOptions, ReadOptions
+    from zsb_replay.readers.csv_reader import CsvReader, interpolate_untimed
+
+    t = np.array([0, 10, 0, 0, 40, 0, 50, 0, 0, 0, 0, 0, 0, 0, 0, 1000], dtype=np.int64)
+    valid = t > 0
+    valid[0] = True
+    out_t, out_v, filled = interpolate_untimed(t, valid)
+    assert out_t[2:4].tolist() == [20, 30]
+    assert out_t[5] == 45
+    # 8 untimed rows across a 950-ns gap at a 10-ns period: not bridged (a logger restart).
+    assert not out_v[7:15].any()
+    assert filled == 3
+
+    path = tmp_path / "logger.txt"
+    path.write_text(
+        "98000,,,\n"  # before the first timed row: stays untimed
+        "98001,300,2023-04-28 13:00:00,\n"
+        "98002,,,\n"
+        "98003,,,\n"
+        "98004,303,2023-04-28 13:00:30,\n"
+    )
+    base = CsvOptions(
+        columns={"baro_pressure": "1", "gps_alt": "2", "time": "3"}, header=False,
+        time_format="%Y-%m-%d %H:%M:%S",
+    )
+    dropped = CsvReader(path, ReadOptions(csv=base)).read()
+    assert len(dropped.baro) == 2 and dropped.source.counts["no_timestamp"] == 3
+    assert any("--csv-untimed interpolate" in w for w in dropped.source.warnings)
+    opts = ReadOptions(csv=dataclasses.replace(base, untimed="interpolate"))
+    log = CsvReader(path, opts).read()
+    assert log.baro.pressure_pa is not None
+    assert log.baro.pressure_pa.tolist() == [98001, 98002, 98003, 98004]
+    steps_s = np.diff(log.baro.t_ns) / 1e9
+    assert np.allclose(steps_s, 10.0)
+    assert log.source.counts["interpolated_timestamp"] == 2
+    assert log.source.counts["no_timestamp"] == 1

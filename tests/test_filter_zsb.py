@@ -349,7 +349,7 @@ def test_step_forms_match_reference_and_functional(name: str) -> None:
             assert getattr(step, f) == getattr(out, f)[k], (k, f)
         np.testing.assert_array_equal(step.alpha, out.alpha[k])
         assert filt.state == state
-        assert state == ZsbState(step.a, step.b_m, step.p_b_m2, True)
+        assert state == ZsbState(step.a, step.b_m, step.p_b_m2, True, step.a_var, step.cov_ab_m)
 
 
 def test_realistic_scenario_exercises_mixing() -> None:
@@ -645,3 +645,89 @@ def test_filter_reset_and_initial_state() -> None:
     again = filt.step(410.0, 400.0, 6.25, 0.0, 0.0)
     assert again.b_m == first.b_m
     np.testing.assert_array_equal(again.alpha, first.alpha)
+
+
+# --- the innovation gate (opt-in: ZsbParams.nis_gate > 0) -----------------------------
+
+
+def _gate_scenario(seed: int = 11, n: int = 120):
+    rng = np.random.default_rng(seed)
+    h = 100.0 + 400.0 * np.sin(np.linspace(0.0, 3.0, n)) ** 2
+    a_true, b_true = 0.02, 7.0
+    z_baro = a_true * h + h + b_true + rng.normal(0.0, 0.5, n)
+    z_ref = h + rng.normal(0.0, 2.0, n)
+    outliers = [30, 31, 77]
+    z_ref[outliers] += np.array([900.0, 850.0, -1200.0])  # a stuck / glitching receiver
+    fixes = FixInputs(
+        z_baro_m=z_baro,
+        z_ref_m=z_ref,
+        r_ref_m2=np.full(n, 4.0),
+        dt_s=np.r_[0.0, np.full(n - 1, 1.0)],
+        dl_m=np.r_[0.0, np.full(n - 1, 15.0)],
+    )
+    return fixes, outliers
+
+
+def _params(**kw):
+    base = {
+        "a_grid": ZsbParams.make_grid(-0.05, 0.05, 21), "q_a_per_m": 1e-8, "q_a_per_s": 2e-6,
+        "q_b_per_m": 1e-3, "q_b_per_s": 0.02, "r_o_m2": 0.25, "h0_m": 0.0,
+    }
+    base.update(kw)
+    return ZsbParams(**base)
+
+
+def test_gate_off_changes_nothing() -> None:
+    fixes, _ = _gate_scenario()
+    plain = zsb_filter(_params(), fixes)
+    assert plain.gated is not None and not plain.gated.any()
+    assert np.array_equal(plain.b_m, zsb_filter(_params(nis_gate=0.0), fixes).b_m)
+
+
+def test_gated_fix_is_as_if_it_were_not_there() -> None:
+    """With the gate, the used epochs equal an ungated run without the outliers (their
+    intervals merged into the next fix's), and gated epochs carry the propagated prior."""
+    fixes, outliers = _gate_scenario()
+    params = _params(nis_gate=100.0)
+    out = zsb_filter(params, fixes)
+    assert out.gated is not None
+    assert np.flatnonzero(out.gated).tolist() == outliers
+    keep = np.ones(len(fixes), dtype=bool)
+    keep[outliers] = False
+    dt, dl = fixes.dt_s.copy(), fixes.dl_m.copy()
+    for k in sorted(outliers):  # merge a dropped interval into the next fix (in order)
+        dt[k + 1] += dt[k]
+        dl[k + 1] += dl[k]
+    reduced = FixInputs(
+        z_baro_m=fixes.z_baro_m[keep], z_ref_m=fixes.z_ref_m[keep], r_ref_m2=fixes.r_ref_m2[keep],
+        dt_s=dt[keep], dl_m=dl[keep],
+    )
+    ref = ref_filter(to_ref(params), fix_rows(reduced))  # the plain loop, no gate
+    used = np.flatnonzero(keep)
+    for j, k in enumerate(used):
+        for f in ("a", "b_m", "p_b_m2", "a_var", "cov_ab_m"):
+            assert close(float(getattr(out, f)[k]), ref[j].values[f]), (k, f)
+    for k in outliers:
+        assert out.nis[k] > 100.0
+        assert np.all(np.isnan(out.alpha[k])) and math.isnan(out.n_eff[k])
+        prev = k - 1
+        assert out.a[k] == out.a[prev] and out.b_m[k] == out.b_m[prev]
+        assert out.p_b_m2[k] == pytest.approx(out.p_b_m2[prev] + out.q_b[k], rel=1e-12)
+    assert any("innovation gate" in w and "3 of 120" in w for w in out.warnings)
+    # The class and pure forms gate identically.
+    filt = ZsbFilter(params)
+    for k, row in enumerate(fix_rows(fixes)):
+        step = filt.step(*row)
+        assert step.gated == bool(out.gated[k])
+        assert step.b_m == out.b_m[k] and step.a == out.a[k]
+
+
+def test_first_fix_is_never_gated() -> None:
+    fixes, _ = _gate_scenario()
+    z_ref = fixes.z_ref_m.copy()
+    z_ref[0] += 5000.0
+    params = _params(nis_gate=1.0, b_init_m=0.0, p_b_init_m2=1.0)
+    bad_first = FixInputs(z_baro_m=fixes.z_baro_m, z_ref_m=z_ref, r_ref_m2=fixes.r_ref_m2,
+                          dt_s=fixes.dt_s, dl_m=fixes.dl_m)
+    out = zsb_filter(params, bad_first)
+    assert out.gated is not None and not out.gated[0]

@@ -170,6 +170,7 @@ def test_truncated_log_is_replayed_up_to_the_cut(logs, tmp_path: Path):
     out = tmp_path / "cut.parquet"
     res = run(cut, out)
     meta = json.loads(pq.read_schema(out).metadata[METADATA_KEY])
-    assert 0.3 < meta["completeness"] < 0.99
+    # The share of the (cut) file's bytes that could be used: all but the cut record.
+    assert 0.9 < meta["completeness"] < 1.0
     assert any("truncated" in w for w in meta["warnings"])
     assert 0 < res.flight.n_rows < replay(logs["mcap"]).flight.n_rows

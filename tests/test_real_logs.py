@@ -218,16 +218,27 @@ def test_balloon_two_flights_and_the_12_km_gps_ceiling() -> None:
     assert float(np.max(g.alt_m)) < 12_105
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="the CSV reader drops the rows without a time stamp (all rows without a fix), so "
-    "no baro sample remains inside the outage at the top; it needs an option to time such "
-    "rows by interpolation between their timed neighbours",
-)
-def test_balloon_outage_keeps_its_baro_samples() -> None:
-    result = _balloon("boyscouts-2023-04-29_DATALOG.TXT")
+def test_balloon_outage_keeps_its_baro_samples_and_gates_the_capped_fixes() -> None:
+    """The README's foreign-CSV command: untimed rows interpolated, stuck fixes gated."""
+    import dataclasses
+
+    from zsb_replay.config import Config
+
+    options = ReadOptions(csv=dataclasses.replace(BALLOON_CSV, untimed="interpolate"))
+    config = Config().with_overrides({"measurement.nis_gate": 1e5})
+    result = replay(
+        real("balloon_csv/boyscouts-2023-04-29_DATALOG.TXT"), config, read_options=options
+    )
     f = result.flight
+    counts = result.counts()
+    assert counts["interpolated_timestamp"] > 200
     gaps_s = np.diff(f.fix_t_s)
     k = int(np.argmax(np.where(f.fix_gps_alt_m[:-1] > 11_500, gaps_s, 0)))
     inside = (f.t_ns > f.fix_t_ns[k]) & (f.t_ns < f.fix_t_ns[k + 1])
-    assert int(np.count_nonzero(inside)) >= 30
+    assert int(np.count_nonzero(inside)) >= 30  # baro samples through the GPS ceiling
+    # The 8 fixes stuck at the 12.1 km ceiling while the baro reads 18-20 km are gated ...
+    assert counts["fixes_gated"] == 8
+    assert result.zsb.gated is not None
+    assert np.all(f.fix_gps_alt_m[result.zsb.gated] > 12_080)
+    # ... so the height through the outage keeps following the baro above the ceiling.
+    assert float(np.nanmax(result.rows.h_m[inside])) > 15_000

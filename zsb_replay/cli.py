@@ -111,6 +111,7 @@ def _read_options(kw: dict[str, Any]) -> ReadOptions:
         header=kw.pop("csv_header"),
         delimiter=kw.pop("csv_delimiter"),
         time_format=kw.pop("csv_time_format"),
+        untimed=kw.pop("csv_untimed"),
     )
     return ReadOptions(
         baro_topic=kw.pop("baro_topic"),
@@ -184,6 +185,13 @@ def _reading_options(func: F) -> F:
         click.option("--csv-delimiter", metavar="CHAR", help="CSV: field delimiter."),
         click.option(
             "--csv-time-format", metavar="FMT", help="CSV: strptime format of text times."
+        ),
+        click.option(
+            "--csv-untimed",
+            type=click.Choice(["drop", "interpolate"]),
+            default="drop",
+            help="CSV: rows without a time stamp are dropped (default) or given a time "
+            "interpolated by row position between their timed neighbours.",
         ),
     ]
     for option in reversed(options):

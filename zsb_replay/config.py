@@ -80,12 +80,15 @@ class MeasurementConfig:
         h0: Altitude (m) the baro scale is referenced to, or ``"auto"``: 0 m for a baro
             altitude that is ISA pressure altitude, the GPS altitude at the baro's zero for
             a baro logged relative to the ground.
+        nis_gate: Innovation gate: a fix whose normalised innovation squared exceeds this
+            is not used (0 = off). For receivers that report stuck or jumping altitudes.
     """
 
     baro_var: float = 0.25
     gps_var: float = 6.25
     use_gps_covariance: bool = True
     h0: float | Literal["auto"] = "auto"
+    nis_gate: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -231,6 +234,8 @@ class Config:
             fail("measurement.baro_var", "is a variance and cannot be negative")
         if meas.gps_var <= 0:
             fail("measurement.gps_var", "is a variance and must be positive")
+        if meas.nis_gate < 0:
+            fail("measurement.nis_gate", "must be 0 (off) or a positive NIS threshold")
         if self.init.p_b < 0:
             fail("init.p_b", "is a variance and cannot be negative")
         if not -1.0 < self.init.a:
@@ -384,6 +389,10 @@ use_gps_covariance = true  # use each fix's own vertical variance where the log 
 # Altitude (m) the baro scale is referenced to. "auto": 0 m for ISA pressure altitude,
 # the GPS altitude at the baro's zero point for a baro logged relative to the ground.
 h0 = "auto"
+# Innovation gate: fixes whose NIS (chi-square(1) when consistent) exceeds this are not used;
+# 0 = off. For receivers that freeze or jump (e.g. 100 = 10 sigma); a filter that is far off
+# (a wrong, pinned scale factor on a big climb) can gate good fixes, so it is opt-in.
+nis_gate = 0.0
 
 [init]
 a = 0.0             # initial scale-factor error

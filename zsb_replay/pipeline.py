@@ -157,6 +157,7 @@ def make_params(config: Config, h0_m: float) -> ZsbParams:
         a_init=init.a,
         b_init_m=None if init.b == "auto" else float(init.b),
         p_b_init_m2=init.p_b,
+        nis_gate=meas.nis_gate,
     )
 
 
@@ -261,6 +262,8 @@ def replay(
         timings["estimators_s"] = time.perf_counter() - t
     for line in zsb.warnings:
         logger.warning("%s: %s", path, line)
+    if zsb.gated is not None and zsb.gated.any():
+        flight.counts["fixes_gated"] = int(np.count_nonzero(zsb.gated))
     warnings = [*log.source.warnings, *flight.warnings, *zsb.warnings]
     return ReplayResult(
         flight=flight,

@@ -81,6 +81,9 @@ class ZsbParams:
         b_init_m: Initial bias (m), or None for "auto": taken from the first fix as
             (z_baro - h0) - (1 + a_init)(z_ref - h0).
         p_b_init_m2: Initial bias variance (m^2).
+        nis_gate: Innovation gate: a fix whose collapsed-prior NIS exceeds this is not
+            used (the epoch only propagates the prior; its Q_a carries to the next epoch,
+            as if the fix were not there). 0 = no gate. Never applied to the first fix.
 
     Raises:
         ValueError: On a malformed grid or a negative / non-finite parameter.
@@ -96,6 +99,7 @@ class ZsbParams:
     a_init: float = 0.0
     b_init_m: float | None = None
     p_b_init_m2: float = 100.0
+    nis_gate: float = 0.0
 
     def __post_init__(self) -> None:
         grid = np.array(self.a_grid, dtype=np.float64, copy=True)
@@ -109,7 +113,10 @@ class ZsbParams:
             raise ValueError(f"ZsbParams.a_grid needs 1 + a > 0, got a = {grid[0]!r}")
         grid.setflags(write=False)
         object.__setattr__(self, "a_grid", grid)
-        for name in ("q_a_per_m", "q_a_per_s", "q_b_per_m", "q_b_per_s", "r_o_m2", "p_b_init_m2"):
+        for name in (
+            "q_a_per_m", "q_a_per_s", "q_b_per_m", "q_b_per_s", "r_o_m2", "p_b_init_m2",
+            "nis_gate",
+        ):  # fmt: skip
             _check_variance(name, float(getattr(self, name)))
         if not math.isfinite(self.h0_m):
             raise ValueError(f"ZsbParams.h0_m must be finite, got {self.h0_m!r}")
@@ -233,12 +240,20 @@ class ZsbState:
         initialised: False before the first epoch. An uninitialised state takes its
             prior from the params (a_init, b_init_m or "auto", p_b_init_m2), not from
             these fields; :func:`initial_state` fills them with those values for display.
+        a_var: Hypothesis spread of a after the last used fix, plus the Q_a of gated
+            epochs since (for display of gated epochs).
+        cov_ab_m: Cross term of the last used fix (m).
+        q_a_pending: Q_a of gated epochs since the last used fix, added to the next
+            epoch's transition prior.
     """
 
     a: float
     b_m: float
     p_b_m2: float
     initialised: bool
+    a_var: float = 0.0
+    cov_ab_m: float = 0.0
+    q_a_pending: float = 0.0
 
 
 def initial_state(params: ZsbParams) -> ZsbState:
@@ -270,8 +285,10 @@ class ZsbStep:
         nis: Normalised innovation squared r^2 / S.
         n_eff: Effective number of hypotheses 1 / sum alpha_i^2.
         alpha: (m,) posterior probabilities, summing to 1.
-        q_a: Q_a used at this epoch (dimensionless^2).
-        q_b: Q_b used at this epoch (m^2).
+        q_a: Q_a of this epoch's interval (dimensionless^2).
+        q_b: Q_b of this epoch's interval (m^2).
+        gated: True when the fix failed the innovation gate and was not used: the
+            estimates are the propagated prior, alpha and n_eff are NaN.
     """
 
     a: float
@@ -286,6 +303,23 @@ class ZsbStep:
     alpha: F64
     q_a: float
     q_b: float
+    gated: bool = False
+
+
+def _gate(params: ZsbParams, state: ZsbState, innovation: float, innovation_var: float) -> bool:
+    """Whether an epoch's fix fails the innovation gate (never the first fix)."""
+    gate = params.nis_gate
+    return state.initialised and gate > 0.0 and innovation * innovation > gate * innovation_var
+
+
+def _collapsed_innovation(
+    params: ZsbParams, a_prev: float, b_pred: float, p_pred: float, z_baro_m: float,
+    z_ref_m: float, r_ref_m2: float,
+) -> tuple[float, float]:
+    """Innovation of the collapsed prior and its variance S (algorithm.md §2 notes)."""
+    g = 1.0 + a_prev
+    innovation = ((z_baro_m - params.h0_m) - g * (z_ref_m - params.h0_m)) - b_pred
+    return innovation, p_pred + params.r_o_m2 + g * g * r_ref_m2
 
 
 def _epoch(  # noqa: PLR0917 (positional by contract)
@@ -425,6 +459,21 @@ def zsb_step(  # noqa: PLR0917 (positional by contract)
     q_a, q_b = process_noise(params, dt_s, dl_m)
     a_prev, b_pred, p_pred = _prior(params, state, z_baro_m, z_ref_m, q_b)
     alpha = np.empty(params.m, dtype=np.float64)
+    innov, innov_var = _collapsed_innovation(
+        params, a_prev, b_pred, p_pred, z_baro_m, z_ref_m, r_ref_m2
+    )
+    if _gate(params, state, innov, innov_var):
+        alpha[:] = np.nan
+        a_var_g = state.a_var + q_a
+        gated = ZsbStep(
+            a=a_prev, a_var=a_var_g, b_m=b_pred, p_b_m2=p_pred, cov_ab_m=state.cov_ab_m,
+            innovation_m=innov, innovation_var_m2=innov_var, nis=innov * innov / innov_var,
+            n_eff=math.nan, alpha=alpha, q_a=q_a, q_b=q_b, gated=True,
+        )  # fmt: skip
+        new_state = ZsbState(
+            a_prev, b_pred, p_pred, True, a_var_g, state.cov_ab_m, state.q_a_pending + q_a
+        )
+        return new_state, gated
     a, a_var, b, p, cov_ab, innov, innov_var = _epoch(
         params.a_grid,
         float(params.h0_m),
@@ -432,7 +481,7 @@ def zsb_step(  # noqa: PLR0917 (positional by contract)
         a_prev,
         b_pred,
         p_pred,
-        q_a,
+        q_a + state.q_a_pending,
         z_baro_m,
         z_ref_m,
         r_ref_m2,
@@ -452,7 +501,7 @@ def zsb_step(  # noqa: PLR0917 (positional by contract)
         q_a=q_a,
         q_b=q_b,
     )
-    return ZsbState(a, b, p, True), step
+    return ZsbState(a, b, p, True, a_var, cov_ab), step
 
 
 class ZsbFilter:
@@ -499,8 +548,9 @@ class ZsbOutput:
         n_eff: 1 / sum alpha^2.
         q_a: Q_a per epoch (dimensionless^2).
         q_b: Q_b per epoch (m^2).
-        alpha: (n, m) posterior probabilities.
-        warnings: One-line warnings for the user (grid pinning).
+        alpha: (n, m) posterior probabilities (NaN rows for gated epochs).
+        warnings: One-line warnings for the user (grid pinning, gated fixes).
+        gated: (n,) True where the fix failed the innovation gate and was not used.
     """
 
     a: F64
@@ -516,6 +566,7 @@ class ZsbOutput:
     q_b: F64
     alpha: F64
     warnings: tuple[str, ...]
+    gated: NDArray[np.bool_] | None = None
 
     def __len__(self) -> int:
         return int(self.a.size)
@@ -566,21 +617,47 @@ def zsb_filter(params: ZsbParams, fixes: FixInputs) -> ZsbOutput:
     state = initial_state(params)
     a_col, a_var_col, b_col, p_col = cols["a"], cols["a_var"], cols["b_m"], cols["p_b_m2"]
     cov_col, inn_col, s_col = cols["cov_ab_m"], cols["innovation_m"], cols["innovation_var_m2"]
+    gated = np.zeros(n, dtype=bool)
+    gating = params.nis_gate > 0.0
     for k in range(n):
-        zb_k, zr_k = float(z_baro[k]), float(z_ref[k])
+        zb_k, zr_k, rr_k = float(z_baro[k]), float(z_ref[k]), float(r_ref[k])
         a_prev, b_pred, p_pred = _prior(params, state, zb_k, zr_k, float(q_b[k]))
+        if gating:
+            innov, innov_var = _collapsed_innovation(
+                params, a_prev, b_pred, p_pred, zb_k, zr_k, rr_k
+            )
+            if _gate(params, state, innov, innov_var):
+                gated[k] = True
+                alpha[k] = np.nan
+                a_var_g = state.a_var + float(q_a[k])
+                a_col[k], a_var_col[k], b_col[k], p_col[k] = a_prev, a_var_g, b_pred, p_pred
+                cov_col[k], inn_col[k], s_col[k] = state.cov_ab_m, innov, innov_var
+                state = ZsbState(
+                    a_prev, b_pred, p_pred, True, a_var_g, state.cov_ab_m,
+                    state.q_a_pending + float(q_a[k]),
+                )  # fmt: skip
+                continue
         a, a_var, b, p, cov_ab, innov, innov_var = _epoch(
-            grid, h0, r_o, a_prev, b_pred, p_pred, float(q_a[k]), zb_k, zr_k, float(r_ref[k]),
-            alpha[k],
+            grid, h0, r_o, a_prev, b_pred, p_pred, float(q_a[k]) + state.q_a_pending, zb_k,
+            zr_k, rr_k, alpha[k],
         )  # fmt: skip
         a_col[k], a_var_col[k], b_col[k], p_col[k] = a, a_var, b, p
         cov_col[k], inn_col[k], s_col[k] = cov_ab, innov, innov_var
-        state = ZsbState(a, b, p, True)
+        state = ZsbState(a, b, p, True, a_var, cov_ab)
 
     inn, s = cols["innovation_m"], cols["innovation_var_m2"]
     nis: F64 = inn * inn / s
     n_eff: F64 = 1.0 / np.sum(alpha * alpha, axis=1)
+    warnings: list[str] = []
     warning = grid_pinning_warning(params, q_a)
+    if warning is not None:
+        warnings.append(warning)
+    n_gated = int(np.count_nonzero(gated))
+    if n_gated:
+        warnings.append(
+            f"{n_gated} of {n} fix(es) failed the innovation gate (NIS > "
+            f"{params.nis_gate:g}) and were not used"
+        )
     return ZsbOutput(
         a=cols["a"],
         a_var=cols["a_var"],
@@ -594,7 +671,8 @@ def zsb_filter(params: ZsbParams, fixes: FixInputs) -> ZsbOutput:
         q_a=q_a,
         q_b=q_b,
         alpha=alpha,
-        warnings=() if warning is None else (warning,),
+        warnings=tuple(warnings),
+        gated=gated,
     )
 
 

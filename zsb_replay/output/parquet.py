@@ -69,10 +69,12 @@ def build_table(result: ReplayResult) -> pa.Table:
     pressure = flight.baro_pressure_pa if flight.baro_pressure_pa is not None else np.full(n, np.nan)
     alpha_vals = np.zeros((n, m), dtype=np.float32)
     alpha_vals[has_fix] = zsb.alpha[row_fix[has_fix]].astype(np.float32)
+    no_alpha = ~has_fix | np.isnan(alpha_vals[:, 0])  # gated fixes have no alpha
+    alpha_vals[no_alpha] = 0.0
     alpha = pa.FixedSizeListArray.from_arrays(
         pa.array(alpha_vals.reshape(-1), type=pa.float32()),
         m,
-        mask=pa.array(~has_fix) if not has_fix.all() else None,
+        mask=pa.array(no_alpha) if no_alpha.any() else None,
     )
     columns: dict[str, pa.Array] = {
         "timestamp": pa.array(flight.t_ns, type=pa.timestamp("ns", tz="UTC")),

@@ -56,6 +56,9 @@ class CsvOptions:
         delimiter: Field delimiter; None to detect (comma, semicolon, tab).
         time_format: ``strptime`` format for text times (joined ``date time`` when a date
             column is given); None for ISO 8601.
+        untimed: Rows without a time stamp: ``"drop"`` them (counted), or
+            ``"interpolate"`` a time by row position between their timed neighbours (for
+            loggers that stamp only rows with a GPS fix).
     """
 
     columns: dict[str, str] = field(default_factory=dict)
@@ -63,6 +66,7 @@ class CsvOptions:
     header: bool | None = None
     delimiter: str | None = None
     time_format: str | None = None
+    untimed: Literal["drop", "interpolate"] = "drop"
 
 
 @dataclass(frozen=True)

@@ -671,12 +671,24 @@ class CsvReader(LogReader):
             if "date" in columns:
                 arr = _join_date_time(column("date"), arr)
             t_ns, t_valid = _to_time_ns(arr, tcol.unit or "s", self.options.csv.time_format)
+            if self.options.csv.untimed == "interpolate":
+                t_ns, t_valid, filled = interpolate_untimed(t_ns, t_valid)
+                counts["interpolated_timestamp"] = filled
+                if filled:
+                    warnings.append(
+                        f"{filled} rows without a time stamp in column {tcol.label} were "
+                        "given one interpolated by row position between their timed neighbours"
+                    )
             missing = int(n_rows - np.count_nonzero(t_valid))
             counts["no_timestamp"] = missing
             if missing:
+                hint = (
+                    "" if self.options.csv.untimed == "interpolate"
+                    else " (--csv-untimed interpolate gives rows between timed rows a time)"
+                )
                 warnings.append(
                     f"{missing} of {n_rows} rows have no usable time stamp in "
-                    f"column {tcol.label}; they were dropped"
+                    f"column {tcol.label}; they were dropped{hint}"
                 )
             if tcol.unit == "iso":
                 time_is_utc = True
@@ -738,6 +750,50 @@ def _unit_from_name(role: str, name: str) -> str | None:
             if n.endswith(suffix):
                 return unit
     return None
+
+
+#: Untimed rows are interpolated only where the implied row period is at most this many
+#: times the file's median row period (so a gap such as a logger restart is not bridged).
+MAX_UNTIMED_PERIOD_RATIO = 3.0
+
+
+def interpolate_untimed(t_ns: I64, t_valid: B1) -> tuple[I64, B1, int]:
+    """Give rows without a time stamp a time interpolated by row position.
+
+    A logger that writes at a steady interval but stamps only some rows (a GPS time only
+    while it has a fix) leaves runs of untimed rows between timed ones. Each such run is
+    given times linearly interpolated between its timed neighbours, by row index, when the
+    implied period per row is at most :data:`MAX_UNTIMED_PERIOD_RATIO` times the median
+    period of consecutive timed rows. Runs before the first or after the last timed row,
+    and runs across a longer gap, stay untimed.
+
+    Args:
+        t_ns: Row times (ns); undefined where ``t_valid`` is False.
+        t_valid: Which rows have a time.
+
+    Returns:
+        The new times, the new validity mask, and how many rows were given a time.
+    """
+    idx = np.flatnonzero(t_valid)
+    if idx.shape[0] < 2:
+        return t_ns, t_valid, 0
+    steps = np.diff(idx)
+    periods = np.diff(t_ns[idx]).astype(np.float64) / steps
+    adjacent = periods[steps == 1]
+    typical = float(np.median(adjacent if adjacent.shape[0] else periods))
+    out_t = t_ns.copy()
+    out_v = t_valid.copy()
+    filled = 0
+    for k in np.flatnonzero(steps > 1):
+        if typical <= 0 or periods[k] > MAX_UNTIMED_PERIOD_RATIO * typical or periods[k] <= 0:
+            continue
+        i, j = int(idx[k]), int(idx[k + 1])
+        rows = np.arange(i + 1, j)
+        frac = (rows - i) / (j - i)
+        out_t[rows] = t_ns[i] + np.round(frac * float(t_ns[j] - t_ns[i])).astype(np.int64)
+        out_v[rows] = True
+        filled += j - i - 1
+    return out_t, out_v, filled
 
 
 def _generic_time_column(names: list[str]) -> int | None:
