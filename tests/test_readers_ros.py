@@ -926,3 +926,19 @@ def test_message_compressed_ros2_bag_goes_through_rosbags(tmp_path: Path) -> Non
     assert log.gps.alt_m.tobytes() == s.gps_alt_m.tobytes()
     chans = {c.topic: c for c in open_log(path).channels()}
     assert chans["/baro"].t_end_ns == int(s.baro_log_t_ns.max())  # type: ignore[union-attr]
+
+
+def test_choose_is_what_read_uses(tmp_path: Path) -> None:
+    path, _ = _alt_log(tmp_path)
+    opts = ReadOptions(baro_topic="/mavros/altitude", baro_field="amsl")
+    reader = open_log(path, opts)
+    reasons: list[str] = []
+    assert reader.choose("baro", reasons).topic == "/mavros/altitude"
+    assert reader.choose("gps").topic == "/fix"
+    assert reasons == ["baro: /mavros/altitude (my_msgs/msg/Altitude), named with --baro-topic"]
+    log = reader.read()
+    assert log.source.baro_channel == reader.choose("baro")
+    with pytest.raises(ChannelError, match=r"encoding 'json'"):
+        open_log(path, ReadOptions(baro_topic="/status", baro_field="x")).choose("baro")
+    with pytest.raises(ChannelError, match=r"no baro channel found"):
+        open_log(path).choose("baro")

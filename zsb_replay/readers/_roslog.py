@@ -37,6 +37,7 @@ __all__ = [
     "Scan",
     "ScanChannel",
     "build_sensor_log",
+    "choose_ros_channel",
     "merge_channels",
     "percent",
     "wanted_channel",
@@ -355,18 +356,47 @@ def _check_value_field(ctx: _Context, ch: ScanChannel, dotted: str, role: str, f
     )
 
 
-def _choose(
-    ctx: _Context,
+def choose_ros_channel(
+    path: Path,
     infos: list[ChannelInfo],
     role: str,
-    requested: str | None,
-    *,
-    usable: Callable[[ChannelInfo], bool],
-    reasons: list[str],
+    options: ReadOptions,
+    reasons: list[str] | None = None,
 ) -> ChannelInfo:
+    """The channel a ROS reader uses for a role (``baro`` or ``gps``).
+
+    Without a field option only FluidPressure (baro) / NavSatFix (GPS) channels qualify; with
+    ``--baro-field`` / ``--gps-field`` any channel whose encoding is decoded (cdr, ros1).
+
+    Raises:
+        ChannelError: No channel for the role, a named one that does not exist, or one that
+            cannot be used (its type, or an encoding zsb-replay does not decode).
+    """
+    requested = options.baro_topic if role == "baro" else options.gps_topic
+    field_name = options.baro_field if role == "baro" else options.gps_field
+    wanted_type = rm.FLUID_PRESSURE if role == "baro" else rm.NAV_SAT_FIX
+    if requested is not None:
+        for info in infos:
+            if info.topic == requested and info.encoding not in rm.SUPPORTED_ENCODINGS:
+                raise ChannelError(
+                    path,
+                    f"{role} topic {requested!r} has encoding {info.encoding!r}, which "
+                    "zsb-replay does not decode (it reads cdr and ros1 messages)",
+                )
+
+    def usable(info: ChannelInfo) -> bool:
+        if field_name is not None:
+            return info.encoding in rm.SUPPORTED_ENCODINGS
+        return rm.ros2_name(info.msgtype) == wanted_type
+
+    return choose_channel(path, infos, role, requested, usable=usable, reasons=reasons)
+
+
+def _choose(ctx: _Context, infos: list[ChannelInfo], role: str, reasons: list[str]) -> ChannelInfo:
     scan = ctx.scan
+    requested = ctx.options.baro_topic if role == "baro" else ctx.options.gps_topic
     try:
-        return choose_channel(ctx.path, infos, role, requested, usable=usable, reasons=reasons)
+        return choose_ros_channel(ctx.path, infos, role, ctx.options, reasons)
     except ChannelError:
         if not scan.truncated:
             raise
@@ -467,31 +497,8 @@ def build_sensor_log(scan: Scan, options: ReadOptions) -> SensorLog:
         infos.append(info)
     reasons: list[str] = []
 
-    def precheck(requested: str | None, role: str) -> None:
-        if requested is None:
-            return
-        for info in infos:
-            if info.topic == requested and info.encoding not in rm.SUPPORTED_ENCODINGS:
-                raise ChannelError(
-                    ctx.path,
-                    f"{role} topic {requested!r} has encoding {info.encoding!r}, which "
-                    "zsb-replay does not decode (it reads cdr and ros1 messages)",
-                )
-
-    def usable_baro(info: ChannelInfo) -> bool:
-        if options.baro_field is not None:
-            return info.encoding in rm.SUPPORTED_ENCODINGS
-        return rm.ros2_name(info.msgtype) == rm.FLUID_PRESSURE
-
-    def usable_gps(info: ChannelInfo) -> bool:
-        if options.gps_field is not None:
-            return info.encoding in rm.SUPPORTED_ENCODINGS
-        return rm.ros2_name(info.msgtype) == rm.NAV_SAT_FIX
-
-    precheck(options.baro_topic, "baro")
-    precheck(options.gps_topic, "gps")
-    baro_info = _choose(ctx, infos, "baro", options.baro_topic, usable=usable_baro, reasons=reasons)
-    gps_info = _choose(ctx, infos, "gps", options.gps_topic, usable=usable_gps, reasons=reasons)
+    baro_info = _choose(ctx, infos, "baro", reasons)
+    gps_info = _choose(ctx, infos, "gps", reasons)
     baro_ch = by_info[id(baro_info)]
     gps_ch = by_info[id(gps_info)]
     if options.baro_field is not None:

@@ -49,6 +49,7 @@ from ._roslog import (
     Scan,
     ScanChannel,
     build_sensor_log,
+    choose_ros_channel,
     merge_channels,
     percent,
     wanted_channel,
@@ -573,6 +574,10 @@ class McapReader(LogReader):
             scan = scan_mcap(self.path, wanted_channel(self.options), collect=False)
             self._listing = scan.infos()
         return list(self._listing)
+
+    def choose(self, role: str, reasons: list[str] | None = None) -> ChannelInfo:
+        """The channel :meth:`read` uses for a role (same rule, same options)."""
+        return choose_ros_channel(self.path, self.channels(), role, self.options, reasons)
 
     def read(self) -> SensorLog:
         """Read the chosen baro and GPS channels (and the simulator's truth)."""

@@ -34,7 +34,14 @@ from ..schema import ChannelInfo, SensorLog
 from . import _rosmsg as rm
 from ._rosbag1 import ROSBAG_MAGIC, scan_bag1
 from ._rosdb3 import SQLITE_MAGIC, scan_db3
-from ._roslog import Scan, ScanChannel, build_sensor_log, merge_channels, wanted_channel
+from ._roslog import (
+    Scan,
+    ScanChannel,
+    build_sensor_log,
+    choose_ros_channel,
+    merge_channels,
+    wanted_channel,
+)
 from .base import LogReader, ReadOptions, register_reader
 from .mcap_reader import MCAP_MAGIC, scan_mcap
 
@@ -94,6 +101,10 @@ class RosbagReader(LogReader):
         if self._listing is None:
             self._listing = self._read_scan(collect=False).infos()
         return list(self._listing)
+
+    def choose(self, role: str, reasons: list[str] | None = None) -> ChannelInfo:
+        """The topic :meth:`read` uses for a role (same rule, same options)."""
+        return choose_ros_channel(self.path, self.channels(), role, self.options, reasons)
 
     def read(self) -> SensorLog:
         """Read the chosen baro and GPS topics (and the simulator's truth)."""
