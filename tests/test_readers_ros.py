@@ -942,3 +942,16 @@ def test_choose_is_what_read_uses(tmp_path: Path) -> None:
         open_log(path, ReadOptions(baro_topic="/status", baro_field="x")).choose("baro")
     with pytest.raises(ChannelError, match=r"no baro channel found"):
         open_log(path).choose("baro")
+
+
+def test_folder_of_mcap_logs_is_not_a_bag(tmp_path: Path) -> None:
+    from zsb_replay.errors import UnknownFormatError
+
+    folder = tmp_path / "flights"
+    folder.mkdir()
+    write("mcap-zstd", folder, make_streams(n_baro=10, n_gps=3))
+    with pytest.raises(UnknownFormatError, match=r"not a ROS 2 bag"):
+        open_log(folder)
+    bag = write("ros2-mcap", tmp_path, make_streams(n_baro=10, n_gps=3))
+    (bag / "metadata.yaml").unlink()  # a recording that was never closed
+    assert len(read_log(bag).baro) == 10

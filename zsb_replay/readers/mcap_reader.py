@@ -226,9 +226,8 @@ class _McapWalker:
     ) -> tuple[NDArray[np.int64], NDArray[np.int64]]:
         (nbytes,) = struct.unpack_from("<I", buf, start + 2)
         k = min(nbytes, end - start - 6) // 16
-        view = np.frombuffer(buf, dtype="<u8", count=2 * k, offset=start + 6)
-        pairs = view.reshape(k, 2).astype(np.int64)
-        del view
+        raw = bytes(buf[start + 6 : start + 6 + 16 * k])  # a copy: no view into the mmap
+        pairs = np.frombuffer(raw, dtype="<u8").reshape(k, 2).astype(np.int64)
         return np.ascontiguousarray(pairs[:, 0]), np.ascontiguousarray(pairs[:, 1])
 
     def _inflate(self, comp_data: bytes, comp: str, usize: int, crc: int) -> bytes:

@@ -56,11 +56,23 @@ Wanted = Callable[[str, str, str], bool]
 
 
 def _is_ros2_dir(path: Path) -> bool:
+    """A bag directory: metadata.yaml, or (a recording never closed) rosbag2's storage files.
+
+    Without metadata.yaml, ``.db3`` files or ``.mcap`` files named after the directory
+    (``<dir>_0.mcap``) qualify; a folder of unrelated ``.mcap`` logs does not.
+    """
     if not path.is_dir():
         return False
     if (path / "metadata.yaml").is_file():
         return True
-    return any(p.suffix in (".db3", ".mcap") for p in path.iterdir() if p.is_file())
+    for p in path.iterdir():
+        if not p.is_file():
+            continue
+        if p.suffix == ".db3":
+            return True
+        if p.suffix == ".mcap" and (p.stem == path.name or p.stem.startswith(f"{path.name}_")):
+            return True
+    return False
 
 
 class RosbagReader(LogReader):
