@@ -170,7 +170,9 @@ def main() -> int:
     ap.add_argument("--repeat", type=int, default=3)
     args = ap.parse_args()
 
-    print(f"machine: {os.cpu_count()} cores, Python {sys.version.split()[0]}, numpy {np.__version__}")
+    print(
+        f"machine: {os.cpu_count()} cores, Python {sys.version.split()[0]}, numpy {np.__version__}"
+    )
     print(f"flight: {args.duration_s:g} s at 50 Hz baro / 10 Hz GPS (cache {args.cache})")
     logs = make_logs(args.cache, args.duration_s)
     mcap = mcap_file(logs["ros2-mcap"])
@@ -180,16 +182,60 @@ def main() -> int:
     rows: list[tuple[str, float, float, float | None]] = []  # label, seconds, reference, target
     ref = best_of(args.repeat, lambda: rosbags_read(logs["ros2-mcap"]))
     rows.append(("rosbags AnyReader + deserialize_cdr (reference)", ref, ref, None))
-    rows.append(("rosbags raw bytes, no decode", best_of(args.repeat, lambda: rosbags_raw(logs["ros2-mcap"])), ref, None))
-    rows.append(("mcap + mcap-ros2-support iter_decoded_messages", best_of(args.repeat, lambda: mcap_decoded(mcap)), ref, None))
-    rows.append(("mcap iter_messages, log-time order", best_of(args.repeat, lambda: mcap_raw(mcap, True)), ref, None))
-    rows.append(("mcap iter_messages, unordered", best_of(args.repeat, lambda: mcap_raw(mcap, False)), ref, None))
-    rows.append(("zsb-replay end to end, .mcap file", zsb_replay_process(mcap, args.repeat), ref, 0.5))
-    rows.append(("zsb-replay end to end, ROS 2 bag dir (mcap)", zsb_replay_process(logs["ros2-mcap"], args.repeat), ref, 0.5))
+    rows.append(
+        (
+            "rosbags raw bytes, no decode",
+            best_of(args.repeat, lambda: rosbags_raw(logs["ros2-mcap"])),
+            ref,
+            None,
+        )
+    )
+    rows.append(
+        (
+            "mcap + mcap-ros2-support iter_decoded_messages",
+            best_of(args.repeat, lambda: mcap_decoded(mcap)),
+            ref,
+            None,
+        )
+    )
+    rows.append(
+        (
+            "mcap iter_messages, log-time order",
+            best_of(args.repeat, lambda: mcap_raw(mcap, True)),
+            ref,
+            None,
+        )
+    )
+    rows.append(
+        (
+            "mcap iter_messages, unordered",
+            best_of(args.repeat, lambda: mcap_raw(mcap, False)),
+            ref,
+            None,
+        )
+    )
+    rows.append(
+        ("zsb-replay end to end, .mcap file", zsb_replay_process(mcap, args.repeat), ref, 0.5)
+    )
+    rows.append(
+        (
+            "zsb-replay end to end, ROS 2 bag dir (mcap)",
+            zsb_replay_process(logs["ros2-mcap"], args.repeat),
+            ref,
+            0.5,
+        )
+    )
     for fmt, label in (("ros1", "ROS 1 bag"), ("ros2", "ROS 2 bag (sqlite3)")):
         ref_fmt = best_of(args.repeat, lambda p=logs[fmt]: rosbags_read(p))
         rows.append((f"rosbags read + deserialise, {label} (reference)", ref_fmt, ref_fmt, None))
-        rows.append((f"zsb-replay end to end, {label}", zsb_replay_process(logs[fmt], args.repeat), ref_fmt, 0.8))
+        rows.append(
+            (
+                f"zsb-replay end to end, {label}",
+                zsb_replay_process(logs[fmt], args.repeat),
+                ref_fmt,
+                0.8,
+            )
+        )
 
     missed = 0
     print()
@@ -206,7 +252,9 @@ def main() -> int:
     rate, nrows = csv_rows_per_s(logs["csv"], args.repeat)
     ok = rate >= 5e6
     missed += not ok
-    print(f"{'CSV reader alone (' + str(nrows) + ' rows)':<58} {rate / 1e6:7.2f} M rows/s   target >= 5 M rows/s {'met' if ok else 'MISSED'}")
+    print(
+        f"{'CSV reader alone (' + str(nrows) + ' rows)':<58} {rate / 1e6:7.2f} M rows/s   target >= 5 M rows/s {'met' if ok else 'MISSED'}"
+    )
     print()
     print("all targets met" if not missed else f"{missed} target(s) missed")
     return 1 if missed else 0

@@ -21,8 +21,17 @@ S = 1_000_000_000
 
 
 def make_log(
-    baro_t_s, pressure=None, alt=None, gps_t_s=(), gps_alt=(), var=None, lat=None, lon=None,
-    fix_ok=None, relative=False, aux=None,
+    baro_t_s,
+    pressure=None,
+    alt=None,
+    gps_t_s=(),
+    gps_alt=(),
+    var=None,
+    lat=None,
+    lon=None,
+    fix_ok=None,
+    relative=False,
+    aux=None,
 ):
     bt = T0 + np.round(np.asarray(baro_t_s, dtype=float) * S).astype(np.int64)
     nb = bt.shape[0]
@@ -52,9 +61,7 @@ def make_log(
         baro_channel=ChannelInfo("/baro", "x", "x", nb),
         gps_channel=ChannelInfo("/gps", "x", "x", ng),
     )
-    return SensorLog(
-        BaroSeries(bt, alt_m, p, relative=relative), gps, source, aux=aux or {}
-    )
+    return SensorLog(BaroSeries(bt, alt_m, p, relative=relative), gps, source, aux=aux or {})
 
 
 def test_isa_round_trip_and_reference_values():
@@ -82,7 +89,13 @@ def test_step_distances():
 def test_pressure_converted_and_fixes_attached():
     bt = np.arange(0.0, 10.0, 0.5)
     alt_true = 100.0 + 2.0 * bt
-    log = make_log(bt, pressure=isa_pressure_pa(alt_true), gps_t_s=[0.0, 1.25, 3.0], gps_alt=[99, 102, 106], var=[4.0, np.nan, 9.0])
+    log = make_log(
+        bt,
+        pressure=isa_pressure_pa(alt_true),
+        gps_t_s=[0.0, 1.25, 3.0],
+        gps_alt=[99, 102, 106],
+        var=[4.0, np.nan, 9.0],
+    )
     f = align(log, Config())
     assert np.allclose(f.baro_alt_m, alt_true, atol=1e-9)
     assert f.fix_row.tolist() == [0, 3, 6]  # first baro row at or after each fix
@@ -108,15 +121,20 @@ def test_rejections_are_counted():
     p[1] = np.nan
     p[2] = -5.0
     log = make_log(
-        np.arange(8.0), pressure=p,
-        gps_t_s=[-1.0, 0.5, 1.5, 2.5, 9.0, 3.5], gps_alt=[50, 50, np.nan, 50, 50, 50],
+        np.arange(8.0),
+        pressure=p,
+        gps_t_s=[-1.0, 0.5, 1.5, 2.5, 9.0, 3.5],
+        gps_alt=[50, 50, np.nan, 50, 50, 50],
         fix_ok=[True, True, True, False, True, True],
     )
     f = align(log, Config())
     assert f.counts["baro_rejected"] == {"nan": 1, "non_positive_pressure": 1}
     assert f.counts["baro_samples"] == 6
     assert f.counts["fixes_rejected"] == {
-        "no_fix": 1, "nan": 1, "before_first_baro": 1, "after_last_baro": 1,
+        "no_fix": 1,
+        "nan": 1,
+        "before_first_baro": 1,
+        "after_last_baro": 1,
     }
     assert f.counts["fixes_used"] == 2
     assert any("not used" in w for w in f.warnings)
@@ -124,8 +142,10 @@ def test_rejections_are_counted():
 
 def test_sorting_and_duplicates():
     log = make_log(
-        [0, 2, 1, 3, 3, 4, 4], alt=[0, 2, 1, 3, 3, 4, 9],
-        gps_t_s=[2.0, 1.0, 1.0], gps_alt=[5, 6, 6],
+        [0, 2, 1, 3, 3, 4, 4],
+        alt=[0, 2, 1, 3, 3, 4, 9],
+        gps_t_s=[2.0, 1.0, 1.0],
+        gps_alt=[5, 6, 6],
     )
     f = align(log, Config())
     assert f.t_s.tolist() == [0, 1, 2, 3, 4]
@@ -164,8 +184,12 @@ def test_fix_in_a_baro_gap_is_rejected():
 
 def test_distance_from_positions():
     log = make_log(
-        np.arange(4.0), alt=np.zeros(4), gps_t_s=[0, 1, 2], gps_alt=[0, 0, 0],
-        lat=[47.0, 47.001, 47.002], lon=[8.0, 8.0, 8.0],
+        np.arange(4.0),
+        alt=np.zeros(4),
+        gps_t_s=[0, 1, 2],
+        gps_alt=[0, 0, 0],
+        lat=[47.0, 47.001, 47.002],
+        lon=[8.0, 8.0, 8.0],
     )
     f = align(log, Config())
     assert f.fix_dl_m[0] == 0.0
@@ -193,9 +217,9 @@ def test_implausible_altitudes_are_units_errors():
 
 
 def test_unusable_data_errors():
-    with pytest.raises(DataError, match="no valid sample .*2 nan"):
+    with pytest.raises(DataError, match=r"no valid sample .*2 nan"):
         align(make_log([0, 1], alt=[np.nan, np.nan], gps_t_s=[0.5], gps_alt=[1]), Config())
-    with pytest.raises(DataError, match="never has a usable fix .*2 no fix"):
+    with pytest.raises(DataError, match=r"never has a usable fix .*2 no fix"):
         align(
             make_log([0, 1], alt=[1, 1], gps_t_s=[0.2, 0.5], gps_alt=[1, 1], fix_ok=[0, 0]),
             Config(),

@@ -24,9 +24,11 @@ def test_writes_and_renames(tmp_path: Path):
 def test_refuses_existing_without_force(tmp_path: Path):
     target = tmp_path / "out.bin"
     target.write_bytes(b"old")
-    with pytest.raises(OutputError, match="exists; pass --force") as info:
-        with atomic_output(target) as tmp:
-            tmp.write_bytes(b"new")  # pragma: no cover
+    with (
+        pytest.raises(OutputError, match="exists; pass --force") as info,
+        atomic_output(target) as tmp,
+    ):
+        tmp.write_bytes(b"new")  # pragma: no cover
     assert info.value.exit_code == EXIT_OUTPUT
     assert target.read_bytes() == b"old"
     with atomic_output(target, force=True) as tmp:
@@ -54,6 +56,8 @@ def test_directory_output_replaced_with_force(tmp_path: Path):
 
 
 def test_missing_directory(tmp_path: Path):
-    with pytest.raises(OutputError, match="does not exist"):
-        with atomic_output(tmp_path / "no" / "out.bin"):
-            pass  # pragma: no cover
+    with (
+        pytest.raises(OutputError, match="does not exist"),
+        atomic_output(tmp_path / "no" / "out.bin"),
+    ):
+        pass  # pragma: no cover

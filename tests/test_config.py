@@ -77,11 +77,11 @@ def test_overrides():
     assert parse_override("hypotheses.count=81") == ("hypotheses.count", 81)
     assert parse_override("alignment.time_source=log") == ("alignment.time_source", "log")
     assert parse_override("init.b = 'auto'") == ("init.b", "auto")
-    with pytest.raises(ConfigError, match="section.key=value"):
+    with pytest.raises(ConfigError, match=r"section\.key=value"):
         parse_override("hypotheses.count")
     with pytest.raises(ConfigError, match="unknown key"):
         Config().with_overrides({"hypotheses.size": 3})
-    with pytest.raises(ConfigError, match="section.key"):
+    with pytest.raises(ConfigError, match=r"section\.key"):
         Config().with_overrides({"count": 3})
     with pytest.raises(ConfigError, match="integer"):
         Config().with_overrides({"hypotheses.count": "many"})

@@ -701,7 +701,8 @@ def test_untimed_rows_interpolated_between_timed_neighbours(tmp_path):
         "98004,303,2023-04-28 13:00:30,\n"
     )
     base = CsvOptions(
-        columns={"baro_pressure": "1", "gps_alt": "2", "time": "3"}, header=False,
+        columns={"baro_pressure": "1", "gps_alt": "2", "time": "3"},
+        header=False,
         time_format="%Y-%m-%d %H:%M:%S",
     )
     dropped = CsvReader(path, ReadOptions(csv=base)).read()

@@ -670,8 +670,13 @@ def _gate_scenario(seed: int = 11, n: int = 120):
 
 def _params(**kw):
     base = {
-        "a_grid": ZsbParams.make_grid(-0.05, 0.05, 21), "q_a_per_m": 1e-8, "q_a_per_s": 2e-6,
-        "q_b_per_m": 1e-3, "q_b_per_s": 0.02, "r_o_m2": 0.25, "h0_m": 0.0,
+        "a_grid": ZsbParams.make_grid(-0.05, 0.05, 21),
+        "q_a_per_m": 1e-8,
+        "q_a_per_s": 2e-6,
+        "q_b_per_m": 1e-3,
+        "q_b_per_s": 0.02,
+        "r_o_m2": 0.25,
+        "h0_m": 0.0,
     }
     base.update(kw)
     return ZsbParams(**base)
@@ -699,8 +704,11 @@ def test_gated_fix_is_as_if_it_were_not_there() -> None:
         dt[k + 1] += dt[k]
         dl[k + 1] += dl[k]
     reduced = FixInputs(
-        z_baro_m=fixes.z_baro_m[keep], z_ref_m=fixes.z_ref_m[keep], r_ref_m2=fixes.r_ref_m2[keep],
-        dt_s=dt[keep], dl_m=dl[keep],
+        z_baro_m=fixes.z_baro_m[keep],
+        z_ref_m=fixes.z_ref_m[keep],
+        r_ref_m2=fixes.r_ref_m2[keep],
+        dt_s=dt[keep],
+        dl_m=dl[keep],
     )
     ref = ref_filter(to_ref(params), fix_rows(reduced))  # the plain loop, no gate
     used = np.flatnonzero(keep)
@@ -727,7 +735,12 @@ def test_first_fix_is_never_gated() -> None:
     z_ref = fixes.z_ref_m.copy()
     z_ref[0] += 5000.0
     params = _params(nis_gate=1.0, b_init_m=0.0, p_b_init_m2=1.0)
-    bad_first = FixInputs(z_baro_m=fixes.z_baro_m, z_ref_m=z_ref, r_ref_m2=fixes.r_ref_m2,
-                          dt_s=fixes.dt_s, dl_m=fixes.dl_m)
+    bad_first = FixInputs(
+        z_baro_m=fixes.z_baro_m,
+        z_ref_m=z_ref,
+        r_ref_m2=fixes.r_ref_m2,
+        dt_s=fixes.dt_s,
+        dl_m=fixes.dl_m,
+    )
     out = zsb_filter(params, bad_first)
     assert out.gated is not None and not out.gated[0]

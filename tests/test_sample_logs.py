@@ -11,7 +11,14 @@ from zsb_replay.pipeline import replay
 from zsb_replay.readers import read_log
 
 SAMPLES = Path(__file__).resolve().parents[1] / "sample_logs"
-NAMES = ["flight.mcap", "flight_ros1.mcap", "flight.bag", "flight_ros2", "flight_ros2_mcap", "flight.csv"]
+NAMES = [
+    "flight.mcap",
+    "flight_ros1.mcap",
+    "flight.bag",
+    "flight_ros2",
+    "flight_ros2_mcap",
+    "flight.csv",
+]
 
 
 def _size(path: Path) -> int:
@@ -38,14 +45,30 @@ def test_every_sample_replays_to_the_same_height():
     assert np.sqrt(np.mean(err**2)) < 1.5
 
 
-@pytest.mark.parametrize("name,fmt", [("flight.csv", "csv"), ("flight.mcap", "mcap")])
+@pytest.mark.parametrize(("name", "fmt"), [("flight.csv", "csv"), ("flight.mcap", "mcap")])
 def test_samples_are_reproducible(tmp_path, name, fmt):
     """make_samples.sh's command regenerates the same data (not necessarily the same bytes)."""
     out = tmp_path / name
     cmd = [
-        sys.executable, "-m", "zsb_replay", "-q", "simulate", "-o", str(out), "--format", fmt,
-        "--duration-s", "300", "--baro-rate-hz", "10", "--gps-rate-hz", "2",
-        "--outage", "150:190", "--seed", "1",
+        sys.executable,
+        "-m",
+        "zsb_replay",
+        "-q",
+        "simulate",
+        "-o",
+        str(out),
+        "--format",
+        fmt,
+        "--duration-s",
+        "300",
+        "--baro-rate-hz",
+        "10",
+        "--gps-rate-hz",
+        "2",
+        "--outage",
+        "150:190",
+        "--seed",
+        "1",
     ]
     subprocess.run(cmd, check=True, timeout=120)
     a, b = read_log(SAMPLES / name), read_log(out)

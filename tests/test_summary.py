@@ -43,7 +43,12 @@ def test_summarize_figures():
         }
     )
     meta = {
-        "source": {"path": "f.mcap", "format": "mcap", "baro_channel": {"topic": "/b"}, "gps_channel": None},
+        "source": {
+            "path": "f.mcap",
+            "format": "mcap",
+            "baro_channel": {"topic": "/b"},
+            "gps_channel": None,
+        },
         "counts": {"fixes_used": 3, "fixes_rejected": {"no_fix": 4}},
         "final": {"a": 0.01, "a_std": 0.001, "b_m": 2.0, "b_std_m": 0.5},
         "warnings": ["w"],

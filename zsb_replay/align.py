@@ -178,7 +178,10 @@ def _count_reject(
 
 
 def _clean_baro(
-    log: SensorLog, config: Config, pressure_factor: float, counts: dict[str, Any],
+    log: SensorLog,
+    config: Config,
+    pressure_factor: float,
+    counts: dict[str, Any],
     warnings: list[str],
 ) -> tuple[I64, F64, F64 | None]:
     baro = log.baro
@@ -219,9 +222,7 @@ def _clean_baro(
     if not np.any(keep):
         rejected = counts.get("baro_rejected", {})
         why = ", ".join(f"{v} {k.replace('_', ' ')}" for k, v in rejected.items())
-        raise DataError(
-            path, f"baro channel {topic} has no valid sample ({n_read} read: {why})"
-        )
+        raise DataError(path, f"baro channel {topic} has no valid sample ({n_read} read: {why})")
     n_bad = n_read - int(np.count_nonzero(keep))
     if n_bad:
         warnings.append(f"baro: {n_bad} of {n_read} sample(s) rejected (NaN or bad pressure)")
@@ -248,9 +249,11 @@ def _aux_to_rows(aux: AuxSeries, t_ns: I64, t0_ns: int) -> F64:
     at, av = at[good], av[good]
     rt = (t_ns - t0_ns).astype(np.float64)
     if at.shape[0] == 0:
-        return np.full(t_ns.shape[0], np.nan)
+        empty: F64 = np.full(t_ns.shape[0], np.nan)
+        return empty
     if aux.interpolate:
-        return np.interp(rt, at, av, left=np.nan, right=np.nan)
+        interpolated: F64 = np.interp(rt, at, av, left=np.nan, right=np.nan)
+        return interpolated
     idx = np.searchsorted(at, rt, side="right") - 1
     out = np.where(idx >= 0, av[np.clip(idx, 0, None)], np.nan)
     return np.asarray(out, dtype=np.float64)

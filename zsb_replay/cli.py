@@ -173,8 +173,7 @@ def _reading_options(func: F) -> F:
             "csv_unit",
             multiple=True,
             metavar="ROLE=UNIT",
-            help="CSV: unit for a role: time s|ms|us|ns|iso, altitudes m|ft, pressure "
-            "Pa|hPa|kPa.",
+            help="CSV: unit for a role: time s|ms|us|ns|iso, altitudes m|ft, pressure Pa|hPa|kPa.",
         ),
         click.option(
             "--csv-header/--csv-no-header",
@@ -240,9 +239,7 @@ def main(ctx: click.Context, verbose: int, quiet: int) -> None:
     "-o", "--output", type=click.Path(path_type=Path), required=True, help="Parquet file to write."
 )
 @click.option("--force", is_flag=True, help="Replace an existing output.")
-@click.option(
-    "--smooth", is_flag=True, help="Also write the forward-backward smoothed estimates."
-)
+@click.option("--smooth", is_flag=True, help="Also write the forward-backward smoothed estimates.")
 @click.option(
     "--compare",
     metavar="NAMES",
@@ -260,9 +257,7 @@ def run(log: Path, output: Path, force: bool, smooth: bool, compare: str, **kw: 
     config = _config(kw)
     options = _read_options(kw)
     names = parse_compare(compare)
-    result = run_pipeline(
-        log, output, config, options, force=force, smooth=smooth, compare=names
-    )
+    result = run_pipeline(log, output, config, options, force=force, smooth=smooth, compare=names)
     if not click.get_current_context().find_root().meta.get("quiet"):
         counts = result.counts()
         rejected = sum(counts.get("fixes_rejected", {}).values())
@@ -282,9 +277,10 @@ def _fmt_time(t_ns: int | None) -> str:
         return "-"
     import datetime as dt
 
-    return dt.datetime.fromtimestamp(t_ns / 1e9, tz=dt.UTC).strftime("%Y-%m-%dT%H:%M:%S.%fZ")[
-        :-4
-    ] + "Z"
+    return (
+        dt.datetime.fromtimestamp(t_ns / 1e9, tz=dt.UTC).strftime("%Y-%m-%dT%H:%M:%S.%fZ")[:-4]
+        + "Z"
+    )
 
 
 @main.command()
@@ -327,8 +323,16 @@ def inspect(log: Path, as_json: bool, **kw: Any) -> None:
     for c in channels:
         rate = f"{c.rate_hz:.2f} Hz" if c.rate_hz else "-"
         table.append(
-            (c.topic, c.msgtype, c.encoding, str(c.count), rate, _fmt_time(c.t_start_ns),
-             _fmt_time(c.t_end_ns), c.role or "-")
+            (
+                c.topic,
+                c.msgtype,
+                c.encoding,
+                str(c.count),
+                rate,
+                _fmt_time(c.t_start_ns),
+                _fmt_time(c.t_end_ns),
+                c.role or "-",
+            )
         )
     widths = [max(len(row[i]) for row in table) for i in range(len(header))]
     for row in table:
@@ -360,11 +364,15 @@ def config_cmd(check_path: Path | None) -> None:
 
 @main.command()
 @click.option(
-    "-o", "--output", type=click.Path(path_type=Path), required=True,
+    "-o",
+    "--output",
+    type=click.Path(path_type=Path),
+    required=True,
     help="Log to write (file, or directory for ROS 2 bags).",
 )
 @click.option(
-    "--format", "fmt",
+    "--format",
+    "fmt",
     type=click.Choice(["mcap", "mcap-ros1", "ros1", "ros2", "ros2-mcap", "csv"]),
     default=None,
     help="Container (default: from the suffix: .mcap, .bag, .csv, none = ROS 2 bag dir).",
@@ -374,22 +382,33 @@ def config_cmd(check_path: Path | None) -> None:
 @click.option("--gps-rate-hz", type=float, default=5.0, show_default=True)
 @click.option("--seed", type=int, default=0, show_default=True, help="Random seed.")
 @click.option(
-    "--outage", "outages", multiple=True, metavar="START:END",
+    "--outage",
+    "outages",
+    multiple=True,
+    metavar="START:END",
     help="GPS outage from START to END seconds (repeatable), e.g. 600:900.",
 )
 @click.option("--a0", type=float, default=None, help="Initial true scale-factor error.")
 @click.option("--b0-m", type=float, default=None, help="Initial true bias (m).")
 @click.option("--gps-std-m", type=float, default=None, help="Typical GPS vertical 1-sigma (m).")
-@click.option(
-    "--no-gps-variance", is_flag=True, help="Fixes report no vertical accuracy."
-)
+@click.option("--no-gps-variance", is_flag=True, help="Fixes report no vertical accuracy.")
 @click.option("--force", is_flag=True, help="Replace an existing output.")
 @_config_options
 @_handle_errors
 def simulate(
-    output: Path, fmt: str | None, duration_s: float, baro_rate_hz: float, gps_rate_hz: float,
-    seed: int, outages: tuple[str, ...], a0: float | None, b0_m: float | None,
-    gps_std_m: float | None, no_gps_variance: bool, force: bool, **kw: Any,
+    output: Path,
+    fmt: str | None,
+    duration_s: float,
+    baro_rate_hz: float,
+    gps_rate_hz: float,
+    seed: int,
+    outages: tuple[str, ...],
+    a0: float | None,
+    b0_m: float | None,
+    gps_std_m: float | None,
+    no_gps_variance: bool,
+    force: bool,
+    **kw: Any,
 ) -> None:
     """Write a simulated flight (with its truth) from the paper's error model.
 

@@ -238,7 +238,7 @@ class Config:
             fail("measurement.nis_gate", "must be 0 (off) or a positive NIS threshold")
         if self.init.p_b < 0:
             fail("init.p_b", "is a variance and cannot be negative")
-        if not -1.0 < self.init.a:
+        if not self.init.a > -1.0:
             fail("init.a", f"must be above -1 (1 + a > 0), got {self.init.a}")
         if self.alignment.time_source not in ("header", "log"):
             fail("alignment.time_source", "must be 'header' or 'log'")

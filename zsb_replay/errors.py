@@ -72,7 +72,7 @@ class ConfigError(ZsbError):
 
     exit_code = EXIT_CONFIG
 
-    def __init__(self, message: str, *, key: str | None = None, source: Path | None = None):
+    def __init__(self, message: str, *, key: str | None = None, source: Path | None = None) -> None:
         self.key = key
         self.source = source
         where = ""
@@ -93,7 +93,7 @@ class LogError(ZsbError):
 
     exit_code = EXIT_LOG
 
-    def __init__(self, path: Path | str, message: str):
+    def __init__(self, path: Path | str, message: str) -> None:
         self.path = Path(path)
         self.detail = message
         super().__init__(f"{self.path}: {message}")
@@ -125,6 +125,6 @@ class OutputError(ZsbError):
 
     exit_code = EXIT_OUTPUT
 
-    def __init__(self, path: Path | str, message: str):
+    def __init__(self, path: Path | str, message: str) -> None:
         self.path = Path(path)
         super().__init__(f"{self.path}: {message}")

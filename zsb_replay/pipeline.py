@@ -23,8 +23,7 @@ import numpy as np
 from . import __version__
 from .align import AlignedFlight, align
 from .config import Config
-from .errors import LogError
-from .errors import ConfigError
+from .errors import ConfigError, LogError
 from .filter import (
     FixInputs,
     RowEstimates,
@@ -44,7 +43,15 @@ from .filter import (
 from .readers import ReadOptions, open_log
 from .schema import I64, SourceInfo
 
-__all__ = ["COMPARATORS", "ReplayResult", "file_sha256", "make_params", "parse_compare", "replay", "run"]
+__all__ = [
+    "COMPARATORS",
+    "ReplayResult",
+    "file_sha256",
+    "make_params",
+    "parse_compare",
+    "replay",
+    "run",
+]
 
 #: Comparator estimators for ``--compare``: name -> description.
 COMPARATORS = {
@@ -318,4 +325,3 @@ def run(
     write_parquet(result, output, force=force)
     result.timings_s["write_s"] = time.perf_counter() - t
     return result
-

@@ -133,9 +133,7 @@ def find_outages(fix_t_s: F64, end_s: float) -> list[Outage]:
     gaps = np.diff(fix_t_s)
     typical = float(np.median(gaps)) if gaps.shape[0] else 0.0
     limit = max(MIN_OUTAGE_S, OUTAGE_INTERVALS * typical)
-    out = [
-        Outage(float(fix_t_s[i]), float(fix_t_s[i + 1])) for i in np.flatnonzero(gaps > limit)
-    ]
+    out = [Outage(float(fix_t_s[i]), float(fix_t_s[i + 1])) for i in np.flatnonzero(gaps > limit)]
     if end_s - float(fix_t_s[-1]) > limit:
         out.append(Outage(float(fix_t_s[-1]), end_s))
     return out

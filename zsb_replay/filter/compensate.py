@@ -84,7 +84,7 @@ def _last_speed_m_per_s(dt_s: F64, dl_m: F64) -> F64:
     return result
 
 
-def compensate(  # noqa: PLR0917 (positional by contract)
+def compensate(
     params: ZsbParams,
     out: ZsbOutput,
     fix_t_s: F64,
@@ -136,7 +136,7 @@ def compensate(  # noqa: PLR0917 (positional by contract)
 FixEstimates = tuple[F64, F64, F64, F64, F64]
 
 
-def check_row_inputs(  # noqa: PLR0917 (positional by contract)
+def check_row_inputs(
     n: int,
     fix_t_s: F64,
     fix_row: I64,
@@ -167,7 +167,7 @@ def check_row_inputs(  # noqa: PLR0917 (positional by contract)
     return fix_t, rows, dt_fix, dl_fix, t, z
 
 
-def row_heights(  # noqa: PLR0917 (positional by contract)
+def row_heights(
     params: ZsbParams, z_m: F64, a: F64, a_var: F64, b_m: F64, b_var_m2: F64, cov_ab_m: F64
 ) -> tuple[F64, F64]:
     """Reference height and its first-order 1-sigma from per-row estimates.
@@ -189,7 +189,7 @@ def row_heights(  # noqa: PLR0917 (positional by contract)
     return h, h_std
 
 
-def hold_rows(  # noqa: PLR0917 (positional by contract)
+def hold_rows(
     params: ZsbParams,
     est: FixEstimates,
     fix_t_s: F64,

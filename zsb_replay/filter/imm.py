@@ -212,7 +212,7 @@ def imm_filter(params: ZsbParams, fixes: FixInputs) -> ImmOutput:
     return ImmOutput(a=a_col, a_var=a_var_col, b_m=b_col, p_b_m2=p_col, cov_ab_m=cov_col, mu=mu_out)
 
 
-def imm_rows(  # noqa: PLR0917 (positional by contract)
+def imm_rows(
     params: ZsbParams,
     out: ImmOutput,
     fix_t_s: F64,

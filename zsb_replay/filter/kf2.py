@@ -209,7 +209,7 @@ def kf2_rts(params: ZsbParams, fixes: FixInputs, out: Kf2Output) -> Kf2Output:
     return Kf2Output(**cols)
 
 
-def kf2_rows(  # noqa: PLR0917 (positional by contract)
+def kf2_rows(
     params: ZsbParams,
     out: Kf2Output,
     fix_t_s: F64,

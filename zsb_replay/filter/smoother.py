@@ -202,7 +202,7 @@ def _first_speed_m_per_s(dt_s: F64, dl_m: F64) -> float:
     return float(dl_m[k] / dt_s[k])
 
 
-def interpolate_rows(  # noqa: PLR0917 (positional by contract)
+def interpolate_rows(
     params: ZsbParams,
     est: FixEstimates,
     fix_t_s: F64,
@@ -313,7 +313,7 @@ def interpolate_rows(  # noqa: PLR0917 (positional by contract)
     )
 
 
-def smooth_rows(  # noqa: PLR0917 (positional by contract)
+def smooth_rows(
     params: ZsbParams,
     sm: SmootherOutput,
     fix_t_s: F64,

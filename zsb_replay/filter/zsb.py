@@ -313,8 +313,13 @@ def _gate(params: ZsbParams, state: ZsbState, innovation: float, innovation_var:
 
 
 def _collapsed_innovation(
-    params: ZsbParams, a_prev: float, b_pred: float, p_pred: float, z_baro_m: float,
-    z_ref_m: float, r_ref_m2: float,
+    params: ZsbParams,
+    a_prev: float,
+    b_pred: float,
+    p_pred: float,
+    z_baro_m: float,
+    z_ref_m: float,
+    r_ref_m2: float,
 ) -> tuple[float, float]:
     """Innovation of the collapsed prior and its variance S (algorithm.md §2 notes)."""
     g = 1.0 + a_prev
@@ -322,7 +327,7 @@ def _collapsed_innovation(
     return innovation, p_pred + params.r_o_m2 + g * g * r_ref_m2
 
 
-def _epoch(  # noqa: PLR0917 (positional by contract)
+def _epoch(
     grid: F64,
     h0_m: float,
     r_o_m2: float,
@@ -427,7 +432,7 @@ def _check_measurement(
         raise ValueError(f"ZSB dt_s and dl_m must be finite and >= 0, got {dt_s}, {dl_m}")
 
 
-def zsb_step(  # noqa: PLR0917 (positional by contract)
+def zsb_step(
     params: ZsbParams,
     state: ZsbState,
     z_baro_m: float,

@@ -1,0 +1,1 @@
+"""Output writers: the Parquet contract."""

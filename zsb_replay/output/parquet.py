@@ -66,7 +66,9 @@ def build_table(result: ReplayResult) -> pa.Table:
     m = int(result.params.a_grid.shape[0])
     has_fix = row_fix >= 0
 
-    pressure = flight.baro_pressure_pa if flight.baro_pressure_pa is not None else np.full(n, np.nan)
+    pressure = (
+        flight.baro_pressure_pa if flight.baro_pressure_pa is not None else np.full(n, np.nan)
+    )
     alpha_vals = np.zeros((n, m), dtype=np.float32)
     alpha_vals[has_fix] = zsb.alpha[row_fix[has_fix]].astype(np.float32)
     no_alpha = ~has_fix | np.isnan(alpha_vals[:, 0])  # gated fixes have no alpha
@@ -102,8 +104,12 @@ def build_table(result: ReplayResult) -> pa.Table:
     if "smooth" in est:
         sm = est["smooth"]
         extra.update(
-            a_smooth=sm.a, a_var_smooth=sm.a_var, b_smooth_m=sm.b_m,
-            b_var_smooth_m2=sm.b_var_m2, h_smooth_m=sm.h_m, h_std_smooth_m=sm.h_std_m,
+            a_smooth=sm.a,
+            a_var_smooth=sm.a_var,
+            b_smooth_m=sm.b_m,
+            b_var_smooth_m2=sm.b_var_m2,
+            h_smooth_m=sm.h_m,
+            h_std_smooth_m=sm.h_std_m,
         )
     if "kf2" in est:
         extra.update(a_kf2=est["kf2"].a, b_kf2_m=est["kf2"].b_m, h_kf2_m=est["kf2"].h_m)
@@ -174,12 +180,18 @@ def read_output(path: Path) -> tuple[pa.Table, dict[str, Any]]:
         raise LogError(path, f"not a readable Parquet file ({exc})") from None
     raw = (table.schema.metadata or {}).get(METADATA_KEY)
     if raw is None:
-        raise LogError(path, "not a zsb-replay output (no 'zsb_replay' metadata); run zsb-replay LOG -o OUT.parquet first")
+        raise LogError(
+            path,
+            "not a zsb-replay output (no 'zsb_replay' metadata); make one with "
+            "zsb-replay LOG -o OUT.parquet",
+        )
     try:
         meta = json.loads(raw)
     except ValueError:
         raise LogError(path, "the 'zsb_replay' metadata is not valid JSON") from None
     missing = [c.name for c in OUTPUT_COLUMNS if c.name not in table.column_names]
     if missing:
-        raise LogError(path, f"not a complete zsb-replay output: missing column(s) {', '.join(missing)}")
+        raise LogError(
+            path, f"not a complete zsb-replay output: missing column(s) {', '.join(missing)}"
+        )
     return table, meta

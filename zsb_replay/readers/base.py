@@ -114,7 +114,7 @@ class LogReader(abc.ABC):
     #: File suffixes that suggest this format (lower case, with the dot).
     suffixes: ClassVar[tuple[str, ...]] = ()
 
-    def __init__(self, path: Path, options: ReadOptions):
+    def __init__(self, path: Path, options: ReadOptions) -> None:
         self.path = path
         self.options = options
 

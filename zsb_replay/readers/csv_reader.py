@@ -46,7 +46,6 @@ vectorised numpy pass that pads short rows when a file has any; no Python loop p
 
 # Heavy modules (pyarrow, pandas) are imported inside the functions that use them, by
 # project rule, so that the CLI starts fast.
-# ruff: noqa: PLC0415
 
 from __future__ import annotations
 
@@ -683,7 +682,8 @@ class CsvReader(LogReader):
             counts["no_timestamp"] = missing
             if missing:
                 hint = (
-                    "" if self.options.csv.untimed == "interpolate"
+                    ""
+                    if self.options.csv.untimed == "interpolate"
                     else " (--csv-untimed interpolate gives rows between timed rows a time)"
                 )
                 warnings.append(

@@ -72,4 +72,6 @@ def write_flight(path: Path, streams: FlightStreams, fmt: str, *, force: bool = 
     elif fmt == "ros2-mcap":
         ros.write_rosbag2(path, streams, storage="mcap", force=force)
     else:
-        raise ConfigError(f"unknown format {fmt!r}; use one of {', '.join(FORMATS)}", key="--format")
+        raise ConfigError(
+            f"unknown format {fmt!r}; use one of {', '.join(FORMATS)}", key="--format"
+        )

@@ -18,7 +18,6 @@ and atomically through :func:`zsb_replay.atomic.atomic_output`.
 
 # pyarrow is imported inside the functions that use it, by project rule, so that the CLI
 # starts fast.
-# ruff: noqa: PLC0415
 
 from __future__ import annotations
 
