@@ -114,12 +114,14 @@ class AlignedFlight:
     @property
     def t_s(self) -> F64:
         """Row times in seconds since the first baro sample."""
-        return (self.t_ns - self.t_ns[0]).astype(np.float64) * 1e-9
+        t_s: F64 = (self.t_ns - self.t_ns[0]).astype(np.float64) * 1e-9
+        return t_s
 
     @property
     def fix_t_s(self) -> F64:
         """Fix times in seconds since the first baro sample."""
-        return (self.fix_t_ns - self.t_ns[0]).astype(np.float64) * 1e-9
+        t_s: F64 = (self.fix_t_ns - self.t_ns[0]).astype(np.float64) * 1e-9
+        return t_s
 
     @property
     def filter_baro_m(self) -> F64:
