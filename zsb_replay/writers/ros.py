@@ -3,7 +3,11 @@
 Every writer uses the real third-party writer (``mcap.writer.Writer``,
 ``rosbags.rosbag1.Writer``, ``rosbags.rosbag2.Writer``) and writes atomically through
 :func:`zsb_replay.atomic.atomic_output`. The message mapping is documented in
-:mod:`zsb_replay.writers.streams`; messages of all topics are interleaved in log-time order.
+:mod:`zsb_replay.writers.streams`; messages of all topics are interleaved in log-time order
+(stable: baro, GPS, truth at equal times). FlightStreams carries no horizontal accuracy,
+so a NavSatFix with a known variance gets it on the whole covariance diagonal
+(``[0]``, ``[4]``, ``[8]``, type DIAGONAL_KNOWN); ROS 1 headers count ``seq`` from 0 per
+topic; the truth's frame id is ``truth``.
 
 Payloads are built column-wise with numpy (:func:`zsb_replay.readers._rosmsg.encode_rows`)
 rather than message by message: for 180,000 FluidPressure messages rosbags' ``serialize_cdr``
