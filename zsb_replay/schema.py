@@ -195,7 +195,9 @@ class SourceInfo:
         baro_channel: The channel the baro series came from.
         gps_channel: The channel the GPS series came from.
         selection: Why those channels were chosen (human-readable lines).
-        time_source: ``header`` or ``log`` (or ``file`` where the format has one clock).
+        time_source: ``header`` or ``log``; ``file`` where the format has one clock;
+            ``mixed`` when the baro and GPS channels ended up on different clocks (a
+            header-less type beside a stamped one; a warning says so).
         time_is_utc: Whether the times are UTC epoch times (else the log's own clock).
         completeness: Share of the file's bytes that were read (1.0 for a whole file).
         counts: Reader-level counts (``decode_errors``, ``no_timestamp`` ...).

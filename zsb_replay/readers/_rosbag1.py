@@ -335,7 +335,7 @@ def _inflate(data: bytes, comp: str) -> bytes:
         import bz2
 
         return bz2.decompress(data)
-    import lz4.frame  # type: ignore[import-untyped]
+    import lz4.frame
 
     return bytes(lz4.frame.decompress(data))
 

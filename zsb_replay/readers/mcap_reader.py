@@ -239,7 +239,7 @@ class _McapWalker:
 
                 data = zstandard.ZstdDecompressor().decompress(comp_data, max_output_size=usize)
             elif comp == "lz4":
-                import lz4.frame  # type: ignore[import-untyped]
+                import lz4.frame
 
                 data = lz4.frame.decompress(comp_data)
             else:

@@ -11,7 +11,8 @@ Message mapping used by the ROS containers:
   ``fluid_pressure`` = pressure (Pa), ``variance`` = :attr:`FlightStreams.baro_pressure_var_pa2`.
 * GPS: ``sensor_msgs/NavSatFix`` on :attr:`FlightStreams.gps_topic`: ``status.status`` =
   0 (STATUS_FIX) where ``gps_fix_ok`` else -1 (STATUS_NO_FIX); latitude, longitude,
-  altitude; ``position_covariance`` diagonal with ``[8]`` = vertical variance and
+  altitude; ``position_covariance`` diagonal ``[0]``, ``[4]``, ``[8]`` all = the vertical
+  variance (FlightStreams carries no horizontal accuracy), ``[8]`` being the one read, and
   ``position_covariance_type`` = 2 (DIAGONAL_KNOWN) where the variance is finite, else
   0 (UNKNOWN) and zeros.
 * truth (optional): ``geometry_msgs/PointStamped`` on :attr:`FlightStreams.truth_topic`:
