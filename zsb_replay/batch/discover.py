@@ -1,0 +1,184 @@
+"""Finding the logs of an archive: a recursive walk with include/exclude patterns.
+
+A log is recognised by its name, not its content (so a damaged file with a log's suffix
+is still found, and reported as broken):
+
+* a file whose suffix (any case) is one of :data:`LOG_SUFFIXES`;
+* a directory holding ``metadata.yaml`` (a ROS 2 bag): one log, never descended into.
+
+Entries whose name starts with a dot are hidden and skipped (they include the temporary
+files of atomic writes). Symbolic links are followed only when they resolve inside the
+archive; one pointing out of it is skipped with a note. The batch's own output directory
+is skipped when it lies inside the archive. Every directory is walked once (a link loop
+cannot recurse).
+
+Patterns (``--include`` / ``--exclude``, repeatable) are :func:`fnmatch.fnmatchcase`
+globs matched against the log's path relative to the archive, written with ``/``; ``*``
+also matches ``/``. A pattern that matches one of the log's parent folders matches the
+log too (``--exclude old`` drops everything under ``old/``). A log is taken when no
+include pattern is given or one matches, and no exclude pattern matches.
+"""
+
+from __future__ import annotations
+
+import fnmatch
+import os
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from pathlib import Path, PurePosixPath
+
+__all__ = ["LOG_SUFFIXES", "Discovery", "FoundLog", "discover", "matches"]
+
+#: File suffixes (lower case) that mark a log: MCAP, ROS 1 bag, CSV/TSV, PX4 ULog,
+#: ArduPilot DataFlash.
+LOG_SUFFIXES: tuple[str, ...] = (".mcap", ".bag", ".csv", ".tsv", ".ulg", ".bin")
+
+#: The file that makes a directory a ROS 2 bag.
+ROS2_METADATA = "metadata.yaml"
+
+
+@dataclass(frozen=True)
+class FoundLog:
+    """One log found in the archive.
+
+    Attributes:
+        rel: Path relative to the archive, with ``/`` separators (``sub/flight.mcap``).
+        path: Absolute path of the log as found (symbolic links not resolved).
+        is_dir: True for a ROS 2 bag directory.
+    """
+
+    rel: str
+    path: Path
+    is_dir: bool
+
+
+@dataclass
+class Discovery:
+    """What a walk of the archive found.
+
+    Attributes:
+        logs: The logs, sorted by relative path.
+        notes: One line per entry skipped for a reason worth telling (a link out of the
+            archive, a broken link, an unreadable folder, the output directory).
+    """
+
+    logs: list[FoundLog] = field(default_factory=list)
+    notes: list[str] = field(default_factory=list)
+
+
+def _normalise(pattern: str) -> str:
+    pattern = pattern.replace(os.sep, "/").strip()
+    while pattern.startswith("./"):
+        pattern = pattern[2:]
+    return pattern.rstrip("/") or "*"
+
+
+def matches(rel: str, patterns: Sequence[str]) -> bool:
+    """Whether a relative path or one of its parent folders matches one of the patterns.
+
+    Args:
+        rel: Path relative to the archive, ``/``-separated.
+        patterns: Glob patterns (:func:`fnmatch.fnmatchcase`; ``*`` also matches ``/``).
+
+    Returns:
+        True when any pattern matches ``rel`` or a parent folder of it.
+    """
+    pure = PurePosixPath(rel)
+    candidates = [rel, *(p.as_posix() for p in pure.parents if p.as_posix() != ".")]
+    return any(fnmatch.fnmatchcase(c, _normalise(p)) for p in patterns for c in candidates)
+
+
+def _inside(path: Path, root: Path) -> bool:
+    return path == root or path.is_relative_to(root)
+
+
+def discover(
+    archive: Path,
+    *,
+    outdir: Path | None = None,
+    include: Sequence[str] = (),
+    exclude: Sequence[str] = (),
+) -> Discovery:
+    """Find every log under ``archive`` (see the module docstring for the rules).
+
+    Args:
+        archive: The directory to walk.
+        outdir: The batch's output directory; skipped when it lies inside the archive.
+        include: Glob patterns a log must match (any of them); empty: every log.
+        exclude: Glob patterns that drop a log (and prune a folder).
+
+    Returns:
+        The logs, sorted by relative path, and the notes.
+    """
+    archive_abs = Path(os.path.abspath(archive))
+    root = archive_abs.resolve()
+    out_root = Path(os.path.abspath(outdir)).resolve() if outdir is not None else None
+    found = Discovery()
+
+    def take(rel: str) -> bool:
+        if include and not matches(rel, include):
+            return False
+        return not (exclude and matches(rel, exclude))
+
+    if (archive_abs / ROS2_METADATA).is_file():
+        # The archive itself is one ROS 2 bag.
+        if take(archive_abs.name):
+            found.logs.append(FoundLog(archive_abs.name, archive_abs, True))
+        return found
+
+    visited: set[Path] = {root}
+    stack: list[tuple[Path, tuple[str, ...]]] = [(archive_abs, ())]
+    while stack:
+        folder, parts = stack.pop()
+        try:
+            with os.scandir(folder) as it:
+                entries = sorted(it, key=lambda e: e.name)
+        except OSError as exc:
+            rel_folder = "/".join(parts) or "."
+            found.notes.append(
+                f"skipped folder {rel_folder}: cannot list it ({exc.strerror or exc})"
+            )
+            continue
+        subdirs: list[tuple[Path, tuple[str, ...]]] = []
+        for entry in entries:
+            if entry.name.startswith("."):
+                continue
+            rel_parts = (*parts, entry.name)
+            rel = "/".join(rel_parts)
+            path = Path(entry.path)
+            try:
+                real = path.resolve() if entry.is_symlink() else None
+                is_dir = entry.is_dir()
+                is_file = entry.is_file()
+            except OSError as exc:
+                found.notes.append(f"skipped {rel}: cannot read it ({exc.strerror or exc})")
+                continue
+            if real is not None:
+                if not (is_dir or is_file):
+                    found.notes.append(f"skipped {rel}: broken symbolic link")
+                    continue
+                if not _inside(real, root):
+                    found.notes.append(
+                        f"skipped {rel}: symbolic link pointing outside the archive ({real})"
+                    )
+                    continue
+            if is_dir:
+                real_dir = real if real is not None else path.resolve()
+                if out_root is not None and real_dir == out_root:
+                    found.notes.append(f"skipped {rel}: it is the output directory")
+                    continue
+                if exclude and matches(rel, exclude):
+                    continue
+                if (path / ROS2_METADATA).is_file():
+                    if take(rel):
+                        found.logs.append(FoundLog(rel, path, True))
+                    continue
+                if real_dir in visited:
+                    continue
+                visited.add(real_dir)
+                subdirs.append((path, rel_parts))
+            elif is_file and path.suffix.lower() in LOG_SUFFIXES and take(rel):
+                found.logs.append(FoundLog(rel, path, False))
+        stack.extend(reversed(subdirs))
+    found.logs.sort(key=lambda log: log.rel)
+    return found

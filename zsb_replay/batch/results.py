@@ -1,0 +1,231 @@
+"""What a batch produces: thresholds, one summary row per log, and the batch result.
+
+Statuses of a log (column ``status``):
+
+=============  ==========================================================================
+``ok``         replayed; the figures pass every threshold
+``threshold``  replayed, but a figure breaks a threshold (``message`` says which)
+``error``      the log (or its output) cannot be used; ``message`` is the one-line error
+``crash``      an internal error (a bug); the traceback is logged
+``skipped``    unchanged since a previous run (same bytes, config, options and version);
+               the stored figures are kept and checked against today's thresholds
+=============  ==========================================================================
+
+``result`` is the outcome the figures stand for (``ok``, ``threshold``, ``error``,
+``crash``; for a skipped log: the stored run's, thresholds re-checked) and ``passed`` is
+``result == "ok"``. The batch's exit code is 0 when every log passed, 1 otherwise.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from ..errors import EXIT_BATCH_FAILURE, EXIT_INTERRUPTED, EXIT_OK, ConfigError
+from .worker import FIGURE_COLUMNS
+
+__all__ = [
+    "STATUSES",
+    "SUMMARY_COLUMNS",
+    "BatchInterrupted",
+    "BatchResult",
+    "LogRow",
+    "Thresholds",
+]
+
+#: Every status a log can have, in the order the summaries count them.
+STATUSES: tuple[str, ...] = ("ok", "threshold", "error", "crash", "skipped")
+
+#: The columns of ``summary.parquet`` / ``summary.csv``: name -> (kind, meaning).
+SUMMARY_COLUMNS: dict[str, tuple[str, str]] = {
+    "path": ("str", "log path relative to ARCHIVE"),
+    "format": ("str", "log format (reader), empty when not recognised"),
+    "status": ("str", "ok, threshold, error, crash or skipped"),
+    "result": ("str", "outcome the figures stand for: ok, threshold, error, crash"),
+    "passed": ("bool", "result is ok"),
+    "message": ("str", "error message or broken thresholds"),
+    **FIGURE_COLUMNS,
+    "wall_s": ("float", "time this batch spent on the log (s)"),
+    "run_wall_s": ("float", "wall time of the replay the figures come from (s)"),
+    "processed_at": ("str", "UTC time the figures were computed (ISO 8601)"),
+    "sha256": ("str", "SHA-256 of the log's bytes"),
+    "output": ("str", "Parquet output, relative to OUTDIR"),
+    "report": ("str", "report, relative to OUTDIR"),
+    "sidecar": ("str", "sidecar JSON (hash, options, version, figures), relative to OUTDIR"),
+}
+
+
+@dataclass(frozen=True)
+class Thresholds:
+    """Limits a replayed log must meet to pass (for CI).
+
+    Attributes:
+        max_rms_m: Largest RMS of (ZSB height - GPS) at the used fixes (m), or None.
+        max_nis_mean: Largest mean NIS over the fixes, or None.
+        fail_on_warning: A log with any warning fails.
+    """
+
+    max_rms_m: float | None = None
+    max_nis_mean: float | None = None
+    fail_on_warning: bool = False
+
+    def validate(self) -> None:
+        """Raise :class:`ConfigError` for a negative or non-finite limit."""
+        for name, value in (("--max-rms-m", self.max_rms_m), ("--max-nis-mean", self.max_nis_mean)):
+            if value is not None and not (math.isfinite(value) and value >= 0):
+                raise ConfigError(f"must be a finite number >= 0, got {value}", key=name)
+
+    def reasons(self, figures: Mapping[str, Any], warnings: Sequence[str]) -> list[str]:
+        """The thresholds a log's figures break (empty: it passes).
+
+        A figure that is missing (no fixes to compute it from) breaks its threshold.
+        """
+        out: list[str] = []
+        if self.max_rms_m is not None:
+            rms = figures.get("rms_gps_zsb_m")
+            if rms is None or not math.isfinite(rms):
+                out.append("RMS of ZSB - GPS is not available (no used fix)")
+            elif rms > self.max_rms_m:
+                out.append(f"RMS of ZSB - GPS {rms:.3f} m > --max-rms-m {self.max_rms_m:g}")
+        if self.max_nis_mean is not None:
+            nis = figures.get("nis_mean")
+            if nis is None or not math.isfinite(nis):
+                out.append("mean NIS is not available (no used fix)")
+            elif nis > self.max_nis_mean:
+                out.append(f"mean NIS {nis:.3f} > --max-nis-mean {self.max_nis_mean:g}")
+        if self.fail_on_warning and warnings:
+            first = " ".join(str(warnings[0]).split())
+            out.append(f"{len(warnings)} warning(s) with --fail-on-warning, the first: {first}")
+        return out
+
+
+@dataclass
+class LogRow:
+    """One log's summary row (see :data:`SUMMARY_COLUMNS` for the column list).
+
+    Attributes:
+        path: Log path relative to the archive (``/``-separated).
+        format: Log format, None when not recognised.
+        status: ``ok``, ``threshold``, ``error``, ``crash`` or ``skipped``.
+        result: Outcome the figures stand for.
+        passed: ``result == "ok"``.
+        message: Error message or broken thresholds ("" when ok).
+        figures: The summary figures (:data:`~zsb_replay.batch.worker.FIGURE_COLUMNS`).
+        warnings: Warnings of the run the figures come from.
+        wall_s: Time this batch spent on the log (s).
+        run_wall_s: Wall time of the replay the figures come from (s).
+        processed_at: UTC time the figures were computed (ISO 8601).
+        sha256: Content hash of the log.
+        output: Parquet output relative to OUTDIR, None when there is none.
+        report: Report relative to OUTDIR, None when there is none.
+        sidecar: Sidecar JSON relative to OUTDIR, None when there is none.
+        traceback: Traceback of a crash.
+    """
+
+    path: str
+    format: str | None
+    status: str
+    result: str
+    passed: bool
+    message: str = ""
+    figures: dict[str, Any] = field(default_factory=dict)
+    warnings: list[str] = field(default_factory=list)
+    wall_s: float = 0.0
+    run_wall_s: float | None = None
+    processed_at: str | None = None
+    sha256: str | None = None
+    output: str | None = None
+    report: str | None = None
+    sidecar: str | None = None
+    traceback: str | None = None
+
+    def record(self) -> dict[str, Any]:
+        """The row as a flat dict in :data:`SUMMARY_COLUMNS` order (None for missing)."""
+        out: dict[str, Any] = {}
+        for name in SUMMARY_COLUMNS:
+            if name in FIGURE_COLUMNS:
+                out[name] = self.figures.get(name)
+            else:
+                out[name] = getattr(self, name)
+        return out
+
+
+@dataclass
+class BatchResult:
+    """Everything a batch run produced.
+
+    Attributes:
+        archive: The archive walked (absolute).
+        outdir: The output directory (absolute).
+        rows: One row per log, sorted by path (only the logs that finished when the batch
+            was interrupted).
+        found: Logs found in the archive.
+        notes: Entries skipped while walking, one line each.
+        files: The batch files written: ``summary_parquet``, ``summary_csv``, ``index``,
+            and ``junit`` when asked.
+        interrupted: The batch was stopped (Ctrl-C) before every log finished.
+        allow_empty: An archive without logs passes.
+        wall_s: Wall time of the whole batch (s).
+        thresholds: The thresholds the rows were checked against.
+    """
+
+    archive: Path
+    outdir: Path
+    rows: list[LogRow]
+    found: int
+    notes: list[str] = field(default_factory=list)
+    files: dict[str, Path] = field(default_factory=dict)
+    interrupted: bool = False
+    allow_empty: bool = False
+    wall_s: float = 0.0
+    thresholds: Thresholds = field(default_factory=Thresholds)
+
+    def counts(self) -> dict[str, int]:
+        """Logs per status (every status present, zeros included) and ``failed``."""
+        counts = dict.fromkeys(STATUSES, 0)
+        for row in self.rows:
+            counts[row.status] = counts.get(row.status, 0) + 1
+        counts["failed"] = sum(not row.passed for row in self.rows)
+        return counts
+
+    @property
+    def failed(self) -> list[LogRow]:
+        """The rows that did not pass."""
+        return [row for row in self.rows if not row.passed]
+
+    @property
+    def exit_code(self) -> int:
+        """The exit code: 130 interrupted, 1 a log failed (or no log found), else 0.
+
+        An archive without logs gives 1 unless ``allow_empty``.
+        """
+        if self.interrupted:
+            return EXIT_INTERRUPTED
+        if self.failed or (self.found == 0 and not self.allow_empty):
+            return EXIT_BATCH_FAILURE
+        return EXIT_OK
+
+    def summary_line(self) -> str:
+        """One line: the counts and where the summary is."""
+        c = self.counts()
+        parts = ", ".join(f"{c[s]} {s}" for s in STATUSES)
+        head = "interrupted: " if self.interrupted else ""
+        done = f"{len(self.rows)} of {self.found}" if self.interrupted else f"{self.found}"
+        where = self.files.get("index")
+        tail = f"; summary in {where}" if where else ""
+        return f"{head}{done} log(s): {parts} ({c['failed']} failed, {self.wall_s:.1f} s){tail}"
+
+
+class BatchInterrupted(KeyboardInterrupt):
+    """Ctrl-C stopped a batch; the summary of what finished was written.
+
+    Attributes:
+        result: The partial result.
+    """
+
+    def __init__(self, result: BatchResult) -> None:
+        super().__init__("batch interrupted")
+        self.result = result
