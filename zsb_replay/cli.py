@@ -449,5 +449,10 @@ def simulate(
         )
 
 
+from .batch.command import batch as _batch  # noqa: E402  (click and stdlib only)
+
+main.add_command(_batch)
+
+
 if __name__ == "__main__":  # pragma: no cover
     main()
