@@ -246,10 +246,26 @@ def main(ctx: click.Context, verbose: int, quiet: int) -> None:
     default="",
     help="Comparator estimators beside the ZSB, comma-separated: kf2, imm.",
 )
+@click.option(
+    "--report",
+    "report_path",
+    type=click.Path(path_type=Path),
+    default=None,
+    metavar="FILE",
+    help="Also build a report (.html or .pdf) from the written Parquet file.",
+)
 @_config_options
 @_reading_options
 @_handle_errors
-def run(log: Path, output: Path, force: bool, smooth: bool, compare: str, **kw: Any) -> None:
+def run(
+    log: Path,
+    output: Path,
+    force: bool,
+    smooth: bool,
+    compare: str,
+    report_path: Path | None,
+    **kw: Any,
+) -> None:
     """Replay LOG and write the compensated height to a Parquet file."""
     from .pipeline import parse_compare
     from .pipeline import run as run_pipeline
@@ -257,6 +273,10 @@ def run(log: Path, output: Path, force: bool, smooth: bool, compare: str, **kw: 
     config = _config(kw)
     options = _read_options(kw)
     names = parse_compare(compare)
+    if report_path is not None:
+        from .report import check_report_output
+
+        check_report_output(report_path, force=force, option="--report")
     result = run_pipeline(log, output, config, options, force=force, smooth=smooth, compare=names)
     if not click.get_current_context().find_root().meta.get("quiet"):
         counts = result.counts()
@@ -270,6 +290,12 @@ def run(log: Path, output: Path, force: bool, smooth: bool, compare: str, **kw: 
             f"{len(result.warnings)} warning(s)",
             err=True,
         )
+    if report_path is not None:
+        from .report import build_report
+
+        build_report(output, report_path, force=force)
+        if not click.get_current_context().find_root().meta.get("quiet"):
+            click.echo(f"zsb-replay: wrote {report_path}", err=True)
 
 
 def _fmt_time(t_ns: int | None) -> str:
@@ -447,6 +473,26 @@ def simulate(
             f"{len(s.gps_t_ns)} GPS messages, {duration_s:g} s, seed {seed}",
             err=True,
         )
+
+
+@main.command()
+@click.argument("parquet", type=click.Path(path_type=Path))
+@click.option(
+    "-o",
+    "--output",
+    type=click.Path(path_type=Path),
+    required=True,
+    help="Report to write: .html (self-contained) or .pdf.",
+)
+@click.option("--force", is_flag=True, help="Replace an existing report.")
+@_handle_errors
+def report(parquet: Path, output: Path, force: bool) -> None:
+    """Build an HTML or PDF report from a Parquet file written by 'zsb-replay run'."""
+    from .report import build_report
+
+    build_report(parquet, output, force=force)
+    if not click.get_current_context().find_root().meta.get("quiet"):
+        click.echo(f"zsb-replay: wrote {output}", err=True)
 
 
 from .batch.command import batch as _batch  # noqa: E402  (click and stdlib only)

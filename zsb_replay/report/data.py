@@ -1,0 +1,280 @@
+"""What a report draws: the columns of one zsb-replay Parquet file as numpy arrays.
+
+:func:`load_report_data` reads the file with :func:`zsb_replay.output.parquet.read_output`
+(which checks it is a zsb-replay output), checks the metadata and the types of the columns
+the report uses, and computes the summary figures once with
+:func:`zsb_replay.summary.summarize`. The plot functions of :mod:`zsb_replay.report.figures`
+take the resulting :class:`ReportData`.
+"""
+
+from __future__ import annotations
+
+import logging
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from ..errors import LogError
+from ..schema import AUX_COLUMNS, ESTIMATOR_COLUMNS, F64, OUTPUT_COLUMNS
+from ..summary import Summary, summarize
+
+if TYPE_CHECKING:
+    import pyarrow as pa
+
+__all__ = ["FLOAT_COLUMNS", "ReportData", "load_report_data", "report_data"]
+
+logger = logging.getLogger(__name__)
+
+#: The float columns a report may draw (contract, truth, estimators, autopilot).
+FLOAT_COLUMNS: tuple[str, ...] = tuple(
+    c.name
+    for c in (*OUTPUT_COLUMNS, *AUX_COLUMNS, *ESTIMATOR_COLUMNS)
+    if c.dtype in ("float64", "float32")
+)
+
+
+@dataclass
+class ReportData:
+    """One replay's output, ready to draw.
+
+    Attributes:
+        name: The source log's file name (the report's title).
+        parquet: The Parquet file the data came from.
+        meta: Its ``zsb_replay`` metadata.
+        summary: The summary figures (every row, not decimated).
+        t_s: Seconds since the first baro sample, one per row.
+        columns: The float columns present in the file, by name (NaN where null).
+        alpha_t_s: Times of the rows carrying hypothesis probabilities (the fixes) (s).
+        alpha: Hypothesis probabilities at those rows, shape (len(alpha_t_s), m).
+        grid: The candidate scale factors a_i (m values; candidate numbers 0..m-1 when the
+            metadata has no usable ``hypothesis_grid``).
+        grid_known: Whether ``grid`` came from the metadata.
+        start_ns: Time of the first row (ns; UTC epoch when ``time_is_utc``), or None.
+        time_is_utc: Whether the times are UTC.
+        notes: Problems met while preparing the report (shown with the warnings).
+    """
+
+    name: str
+    parquet: Path
+    meta: dict[str, Any]
+    summary: Summary
+    t_s: F64
+    columns: dict[str, F64]
+    alpha_t_s: F64
+    alpha: NDArray[np.float32]
+    grid: F64
+    grid_known: bool = True
+    start_ns: int | None = None
+    time_is_utc: bool = False
+    notes: list[str] = field(default_factory=list)
+
+    def col(self, name: str) -> F64 | None:
+        """A column, or None when the file lacks it or it holds no finite value."""
+        values = self.columns.get(name)
+        if values is None or not np.isfinite(values).any():
+            return None
+        return values
+
+    def has(self, *names: str) -> bool:
+        """Whether every named column is present with at least one finite value."""
+        return all(self.col(n) is not None for n in names)
+
+    @property
+    def fix(self) -> NDArray[np.bool_]:
+        """Rows with a GPS fix attached."""
+        return np.isfinite(self.columns["gps_alt_m"])
+
+    @property
+    def has_smoother(self) -> bool:
+        """Whether the file holds the forward-backward smoother's columns."""
+        return self.has("h_smooth_m", "a_smooth", "b_smooth_m")
+
+    @property
+    def has_truth(self) -> bool:
+        """Whether the log carried the truth (simulated logs)."""
+        return self.has("h_true_m")
+
+    @property
+    def end_s(self) -> float:
+        """Time of the last row (s)."""
+        return float(self.t_s[-1])
+
+    @property
+    def time_unit(self) -> tuple[float, str]:
+        """Seconds per unit of the time axis and its name (s, min or h by duration)."""
+        span = self.end_s - float(self.t_s[0])
+        if span <= 1800.0:
+            return 1.0, "s"
+        if span <= 5 * 3600.0:
+            return 60.0, "min"
+        return 3600.0, "h"
+
+    def t(self, t_s: F64) -> F64:
+        """Times in the time axis' unit."""
+        return t_s / self.time_unit[0]
+
+
+def _fail(path: Path, what: str) -> LogError:
+    return LogError(path, f"{what}; regenerate it with zsb-replay LOG -o OUT.parquet")
+
+
+def _check_meta(path: Path, meta: Any) -> dict[str, Any]:
+    if not isinstance(meta, dict):
+        raise _fail(path, "the 'zsb_replay' metadata is not a JSON object")
+    for key in ("source", "counts", "final"):
+        if key in meta and not isinstance(meta[key], dict):
+            raise _fail(path, f"metadata field '{key}' is not a JSON object")
+    for key in ("baro_channel", "gps_channel"):
+        value = meta.get("source", {}).get(key)
+        if value is not None and not isinstance(value, dict):
+            raise _fail(path, f"metadata field 'source.{key}' is not a JSON object")
+    rejected = meta.get("counts", {}).get("fixes_rejected", {})
+    if not isinstance(rejected, dict) or not all(
+        isinstance(v, int) and not isinstance(v, bool) for v in rejected.values()
+    ):
+        raise _fail(path, "metadata field 'counts.fixes_rejected' is not an object of counts")
+    for key, value in meta.get("final", {}).items():
+        if value is not None and not isinstance(value, int | float):
+            raise _fail(path, f"metadata field 'final.{key}' is not a number")
+    if not isinstance(meta.get("warnings", []), list):
+        raise _fail(path, "metadata field 'warnings' is not a list")
+    if not isinstance(meta.get("completeness", 1.0), int | float):
+        raise _fail(path, "metadata field 'completeness' is not a number")
+    return meta
+
+
+def _float_column(path: Path, table: pa.Table, name: str) -> F64:
+    import pyarrow as pa
+
+    col = table.column(name)
+    if not (pa.types.is_floating(col.type) or pa.types.is_integer(col.type)):
+        raise _fail(path, f"column '{name}' is {col.type}, not a number")
+    return np.asarray(col.to_numpy(zero_copy_only=False), dtype=np.float64)
+
+
+def _alpha(path: Path, table: pa.Table) -> tuple[NDArray[np.bool_], NDArray[np.float32], int]:
+    """The rows with hypothesis probabilities and their values (chunk by chunk)."""
+    import pyarrow as pa
+
+    col = table.column("alpha")
+    if not pa.types.is_fixed_size_list(col.type) or not pa.types.is_floating(col.type.value_type):
+        raise _fail(path, f"column 'alpha' is {col.type}, not a fixed-size list of floats")
+    m = int(col.type.list_size)
+    valid_parts: list[NDArray[np.bool_]] = []
+    value_parts: list[NDArray[np.float32]] = []
+    for chunk in col.chunks:
+        valid = np.asarray(chunk.is_valid().to_numpy(zero_copy_only=False), dtype=bool)
+        flat = chunk.values.slice(chunk.offset * m, len(chunk) * m)
+        vals = np.asarray(flat.to_numpy(zero_copy_only=False), dtype=np.float32)
+        valid_parts.append(valid)
+        value_parts.append(vals.reshape(len(chunk), m)[valid])
+    if not valid_parts:
+        return np.zeros(0, dtype=bool), np.zeros((0, m), dtype=np.float32), m
+    return np.concatenate(valid_parts), np.concatenate(value_parts), m
+
+
+def _grid(meta: dict[str, Any], m: int) -> F64 | None:
+    grid = meta.get("hypothesis_grid")
+    if not isinstance(grid, list) or len(grid) != m:
+        return None
+    if not all(isinstance(v, int | float) and not isinstance(v, bool) for v in grid):
+        return None
+    values = np.asarray(grid, dtype=np.float64)
+    if not np.isfinite(values).all() or (m > 1 and not (np.diff(values) > 0).all()):
+        return None
+    return values
+
+
+def report_data(table: pa.Table, meta: dict[str, Any], parquet: Path) -> ReportData:
+    """Prepare a zsb-replay output table for drawing.
+
+    Args:
+        table: The table, as read by :func:`zsb_replay.output.parquet.read_output`.
+        meta: Its ``zsb_replay`` metadata.
+        parquet: The file it came from (for messages and the report).
+
+    Returns:
+        The report data, with the summary figures.
+
+    Raises:
+        LogError: The table has no rows, a column has the wrong type, or the metadata is
+            malformed.
+    """
+    meta = _check_meta(parquet, meta)
+    if table.num_rows == 0:
+        raise LogError(parquet, "the output has no rows; nothing to report")
+    names = set(table.column_names)
+    columns = {n: _float_column(parquet, table, n) for n in FLOAT_COLUMNS if n in names}
+    t_s = columns["t_s"]
+    if not np.isfinite(t_s).all() or (np.diff(t_s) < 0).any():
+        raise _fail(parquet, "column 't_s' is not finite and ascending")
+    valid, alpha, m = _alpha(parquet, table)
+    notes: list[str] = []
+    grid = _grid(meta, m)
+    grid_known = grid is not None
+    if grid is None:
+        notes.append(
+            f"the metadata has no usable hypothesis_grid of {m} values; the heat map shows "
+            "candidate numbers instead of a"
+        )
+        grid = np.arange(m, dtype=np.float64)
+    try:
+        summary = summarize(table, meta)
+    except (TypeError, ValueError, AttributeError, KeyError) as exc:
+        raise _fail(parquet, f"the metadata cannot be summarised ({exc})") from None
+    source = meta.get("source", {})
+    ts = table.column("timestamp")
+    start_ns: int | None = None
+    import pyarrow as pa
+
+    if pa.types.is_timestamp(ts.type) and ts.null_count == 0:
+        start_ns = int(ts.cast(pa.int64())[0].as_py())
+    src_path = str(source.get("path") or "")
+    name = Path(src_path).name if src_path else parquet.name
+    return ReportData(
+        name=name or src_path or parquet.name,
+        parquet=parquet,
+        meta=meta,
+        summary=summary,
+        t_s=t_s,
+        columns=columns,
+        alpha_t_s=t_s[valid],
+        alpha=alpha,
+        grid=grid,
+        grid_known=grid_known,
+        start_ns=start_ns,
+        time_is_utc=bool(source.get("time_is_utc", False)),
+        notes=notes,
+    )
+
+
+def load_report_data(parquet: Path) -> ReportData:
+    """Read a zsb-replay Parquet file for a report.
+
+    Args:
+        parquet: A file written by ``zsb-replay LOG -o OUT.parquet``.
+
+    Returns:
+        The report data.
+
+    Raises:
+        LogError: Missing, not Parquet, not a zsb-replay output, missing or mistyped
+            columns, malformed metadata, no rows.
+    """
+    from ..output.parquet import read_output
+
+    if parquet.is_dir():
+        raise LogError(parquet, "is a directory; give a Parquet file written by zsb-replay")
+    table, meta = read_output(parquet)
+    data = report_data(table, meta, parquet)
+    logger.debug(
+        "%s: %d rows, %d fixes with probabilities, %d candidates",
+        parquet,
+        data.t_s.shape[0],
+        data.alpha_t_s.shape[0],
+        data.grid.shape[0],
+    )
+    return data

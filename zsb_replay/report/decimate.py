@@ -1,0 +1,161 @@
+"""Decimation for drawing: keep what a screen can show, never change the numbers.
+
+A 10-hour flight at 50 Hz has 1.8 million rows; a figure is about a thousand pixels wide.
+Lines are reduced to the minimum and the maximum of every pixel column (so every spike and
+the full envelope stay visible), bands to the lowest lower and the highest upper bound of
+every column, and the hypothesis heat map to a few hundred time bins by averaging. Only the
+drawing is decimated: the summary figures are computed from every row
+(:func:`zsb_replay.summary.summarize`).
+
+All functions take times ascending (the Parquet rows are) and are O(n).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numpy.typing import NDArray
+
+from ..schema import F64, I64
+
+__all__ = [
+    "DRAW_BINS",
+    "HEATMAP_BINS",
+    "bin_starts",
+    "break_gaps",
+    "envelope",
+    "heatmap_bins",
+    "minmax",
+]
+
+#: Pixel columns lines and bands are reduced to (a little above a full-width figure's).
+DRAW_BINS = 1500
+
+#: Time bins of the hypothesis heat map.
+HEATMAP_BINS = 400
+
+
+def bin_starts(t: F64, n_bins: int) -> tuple[I64, F64]:
+    """Split ascending times into equal-width time bins.
+
+    Args:
+        t: Ascending times (any unit), at least one.
+        n_bins: Number of bins over ``[t[0], t[-1]]``.
+
+    Returns:
+        The index of the first sample of every non-empty bin, and the centre time of each of
+        those bins (same unit as ``t``).
+    """
+    t0, t1 = float(t[0]), float(t[-1])
+    width = (t1 - t0) / n_bins if t1 > t0 else 1.0
+    ids = np.minimum(((t - t0) / width).astype(np.int64), n_bins - 1)
+    starts = np.flatnonzero(np.diff(ids, prepend=-1)).astype(np.int64)
+    centres = t0 + (ids[starts].astype(np.float64) + 0.5) * width
+    return starts, centres
+
+
+def minmax(t: F64, y: F64, n_bins: int = DRAW_BINS) -> tuple[F64, F64]:
+    """Reduce a line to the minimum and maximum of every time bin.
+
+    NaN values are ignored; a bin holding only NaN stays NaN (a gap in the line). Series of
+    at most ``2 * n_bins`` samples are returned as they are.
+
+    Args:
+        t: Ascending times.
+        y: Values (NaN = absent).
+        n_bins: Time bins (pixel columns).
+
+    Returns:
+        Times and values to draw (two points per bin, at its centre: min then max).
+    """
+    if t.shape[0] <= 2 * n_bins:
+        return t, y
+    starts, centres = bin_starts(t, n_bins)
+    lo = np.fmin.reduceat(y, starts)
+    hi = np.fmax.reduceat(y, starts)
+    return np.repeat(centres, 2), np.column_stack([lo, hi]).reshape(-1)
+
+
+def envelope(t: F64, lower: F64, upper: F64, n_bins: int = DRAW_BINS) -> tuple[F64, F64, F64]:
+    """Reduce a band to the lowest lower and highest upper bound of every time bin.
+
+    Args:
+        t: Ascending times.
+        lower: Lower bound of the band (NaN = absent).
+        upper: Upper bound of the band.
+        n_bins: Time bins.
+
+    Returns:
+        Times, lower and upper bounds to draw (one point per bin); unchanged for short series.
+    """
+    if t.shape[0] <= 2 * n_bins:
+        return t, lower, upper
+    starts, centres = bin_starts(t, n_bins)
+    return centres, np.fmin.reduceat(lower, starts), np.fmax.reduceat(upper, starts)
+
+
+def break_gaps(t: F64, *series: F64, factor: float = 5.0) -> tuple[F64, ...]:
+    """Insert a NaN point into every gap so lines and bands are not drawn across it.
+
+    A gap is a step in time longer than ``factor`` times the median positive step (a GPS
+    outage in a series of fixes; a missing stretch of baro samples).
+
+    Args:
+        t: Ascending times.
+        *series: Values at those times.
+        factor: Gap threshold in median steps.
+
+    Returns:
+        The times and every series, with a NaN (and the gap's middle time) inserted.
+    """
+    if t.shape[0] < 3:
+        return (t, *series)
+    dt = np.diff(t)
+    positive = dt[dt > 0]
+    if positive.shape[0] == 0:
+        return (t, *series)
+    gaps = np.flatnonzero(dt > factor * float(np.median(positive))) + 1
+    if gaps.shape[0] == 0:
+        return (t, *series)
+    mid = 0.5 * (t[gaps - 1] + t[gaps])
+    out_t = np.insert(t, gaps, mid)
+    return (out_t, *(np.insert(np.asarray(y, dtype=np.float64), gaps, np.nan) for y in series))
+
+
+def heatmap_bins(
+    t: F64, values: NDArray[np.float32], t_end: float, n_bins: int = HEATMAP_BINS
+) -> tuple[F64, NDArray[np.float64]]:
+    """Average rows of a (time x candidate) matrix into equal time bins.
+
+    The matrix holds the hypothesis probabilities after each fix; they hold until the next
+    fix, so a bin without a fix takes the previous bin's values (the first bins before the
+    first fix stay NaN).
+
+    Args:
+        t: Ascending times of the rows (fix times).
+        values: Matrix of shape (len(t), m).
+        t_end: End of the time axis (the last baro sample), >= t[-1].
+        n_bins: Number of time bins (fewer when there are fewer rows).
+
+    Returns:
+        Bin edges (``k + 1`` times, from ``t[0]`` to ``t_end``) and the binned matrix of
+        shape (k, m).
+    """
+    m = values.shape[1]
+    t0 = float(t[0])
+    t_end = max(float(t_end), float(t[-1]))
+    k = max(1, min(n_bins, t.shape[0]))
+    if t_end <= t0:
+        return np.array([t0 - 0.5, t0 + 0.5]), values.astype(np.float64).mean(axis=0)[None, :]
+    edges = np.linspace(t0, t_end, k + 1)
+    ids = np.minimum(((t - t0) / (t_end - t0) * k).astype(np.int64), k - 1)
+    starts = np.flatnonzero(np.diff(ids, prepend=-1))
+    sums = np.add.reduceat(values.astype(np.float64), starts, axis=0)
+    counts = np.diff(np.append(starts, t.shape[0])).astype(np.float64)
+    out = np.full((k, m), np.nan)
+    out[ids[starts]] = sums / counts[:, None]
+    # Hold the last probabilities through bins without a fix (forward fill).
+    filled = np.zeros(k, dtype=bool)
+    filled[ids[starts]] = True
+    last = np.maximum.accumulate(np.where(filled, np.arange(k), 0))
+    out = out[last]
+    return edges, out

@@ -1,0 +1,148 @@
+"""The PDF report: multi-page, the summary first, then one figure per page.
+
+Written with :class:`matplotlib.backends.backend_pdf.PdfPages`, every page an A4-landscape
+:class:`matplotlib.figure.Figure`. The summary is laid out as text (label, value; the
+accuracy table; the warnings), continuing on a further page when it does not fit. Text from
+the log is drawn with mathtext off, so a ``$`` in a topic or file name stays a ``$``. The
+document's Title metadata names the source log.
+"""
+
+from __future__ import annotations
+
+import logging
+import textwrap
+from collections.abc import Iterator
+from pathlib import Path
+from typing import TYPE_CHECKING
+
+from .. import __version__
+from .data import ReportData
+from .figures import FIGSIZE_IN, iter_figures
+from .tables import SummaryTables, summary_tables
+
+if TYPE_CHECKING:
+    from matplotlib.figure import Figure
+
+__all__ = ["summary_pages", "write_pdf"]
+
+logger = logging.getLogger(__name__)
+
+_FONT_PT = 9.0
+_LINE = _FONT_PT * 1.45 / (FIGSIZE_IN[1] * 72.0)  # line height, figure fraction
+_TOP, _BOTTOM = 0.90, 0.05
+_LEFT, _VALUE_X = 0.05, 0.25
+_WRAP = 125  # characters per value line
+_RMS_X = (0.05, 0.25, 0.45)
+
+
+class _Pages:
+    """Lays text lines out top to bottom, starting a new page when one is full."""
+
+    def __init__(self, data: ReportData) -> None:
+        self.data = data
+        self.figures: list[Figure] = []
+        self.y = 0.0
+        self._new_page()
+
+    def _new_page(self) -> None:
+        from matplotlib.figure import Figure
+
+        fig = Figure(figsize=FIGSIZE_IN)
+        n = len(self.figures) + 1
+        title = f"{self.data.name}: summary" + (f" (continued, page {n})" if n > 1 else "")
+        fig.text(_LEFT, 0.95, title, fontsize=13, weight="bold", va="top", parse_math=False)
+        self.figures.append(fig)
+        self.y = _TOP
+
+    def need(self, lines: int) -> None:
+        if self.y - lines * _LINE < _BOTTOM:
+            self._new_page()
+
+    def heading(self, text: str) -> None:
+        self.need(3)
+        self.y -= 0.6 * _LINE
+        self.text(_LEFT, text, weight="bold", size=_FONT_PT + 1)
+        self.y -= 1.2 * _LINE
+
+    def text(
+        self,
+        x: float,
+        text: str,
+        *,
+        weight: str = "normal",
+        size: float = _FONT_PT,
+        color: str = "black",
+    ) -> None:
+        self.figures[-1].text(
+            x, self.y, text, fontsize=size, weight=weight, va="top", color=color, parse_math=False
+        )
+
+    def row(self, cells: list[tuple[float, str]], *, weight: str = "normal") -> None:
+        wrapped = [(x, textwrap.wrap(t, _WRAP) or [""]) for x, t in cells]
+        lines = max(len(w) for _, w in wrapped)
+        self.need(lines)
+        for x, w in wrapped:
+            self.text(x, "\n".join(w), weight=weight)
+        self.y -= lines * _LINE
+
+
+def summary_pages(data: ReportData, tables: SummaryTables | None = None) -> list[Figure]:
+    """The summary as one or more pages.
+
+    Args:
+        data: The report data.
+        tables: Its formatted summary (computed when None).
+
+    Returns:
+        The summary figures (usually one).
+    """
+    tables = tables or summary_tables(data)
+    pages = _Pages(data)
+    for label, value in tables.rows:
+        pages.row([(_LEFT, label), (_VALUE_X, value)])
+    pages.heading("Height accuracy")
+    pages.row(list(zip(_RMS_X, tables.rms_header, strict=False)), weight="bold")
+    for row in tables.rms_rows:
+        pages.row(list(zip(_RMS_X, row, strict=False)))
+    pages.heading(f"Warnings ({len(tables.warnings)})")
+    if not tables.warnings:
+        pages.row([(_LEFT, "none")])
+    for warning in tables.warnings:
+        lines = textwrap.wrap(warning, 160) or [""]
+        pages.need(len(lines))
+        pages.text(_LEFT, "• " + "\n   ".join(lines))
+        pages.y -= len(lines) * _LINE + 0.2 * _LINE
+    return pages.figures
+
+
+def _pages(data: ReportData) -> Iterator[Figure]:
+    yield from summary_pages(data)
+    for fig in iter_figures(data, captions=True):
+        yield fig.figure
+
+
+def write_pdf(data: ReportData, path: Path) -> int:
+    """Write the PDF report to ``path`` (the caller makes it atomic).
+
+    Args:
+        data: The report data.
+        path: File to write.
+
+    Returns:
+        The number of pages written.
+    """
+    from matplotlib.backends.backend_pdf import PdfPages
+
+    metadata = {
+        "Title": f"zsb-replay report: {data.name}",
+        "Subject": f"ZSB reference height of {data.summary.path or data.name}",
+        "Creator": f"zsb-replay {__version__}",
+        "Keywords": "zsb-replay, barometer, GPS, reference height",
+    }
+    count = 0
+    with PdfPages(path, metadata=metadata) as pdf:
+        for fig in _pages(data):
+            pdf.savefig(fig)
+            count += 1
+    logger.debug("%s: %d PDF pages", path, count)
+    return count
