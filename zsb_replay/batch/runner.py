@@ -474,8 +474,9 @@ def _row(outcome: LogOutcome, thresholds: Thresholds, outdir: Path, task: LogTas
 
 
 def _emit(outcome: LogOutcome) -> None:
-    for level, message in outcome.log_records:
-        logger.log(level, "%s", message)
+    if logger.isEnabledFor(logging.INFO):
+        for level, message in outcome.log_records:
+            logger.log(level, "%s", message)
     if outcome.status == "crash":
         logger.error(
             "%s: %s (a bug in zsb-replay; please report it)%s",

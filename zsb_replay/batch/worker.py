@@ -124,7 +124,7 @@ class LogTask:
         force: Replay even when the stored result matches.
         key: The run key (:func:`run_key`) of config and options.
         log_level: Level at which the worker captures the zsb_replay log records to send
-            back, or None to capture none.
+            back (None: warnings and above). They are never printed by the worker.
     """
 
     rel: str
@@ -274,19 +274,25 @@ class _Capture(logging.Handler):
 
 @contextlib.contextmanager
 def _captured(level: int | None) -> Iterator[list[tuple[int, str]]]:
-    if level is None:
-        yield []
-        return
+    """Capture the zsb_replay records of this task instead of printing them.
+
+    In a worker the records are sent back to the batch, which prints them with ``-v``
+    (the warnings are in the sidecar and the summary anyway); they are not propagated
+    to the worker's own handlers (a Dask worker would print them on its stderr).
+    """
     root = logging.getLogger("zsb_replay")
-    handler = _Capture(level)
-    old_level = root.level
+    handler = _Capture(logging.WARNING if level is None else level)
+    old_level, old_propagate = root.level, root.propagate
     root.addHandler(handler)
-    root.setLevel(min(level, old_level) if old_level else level)
+    root.propagate = False
+    if level is not None and (old_level == logging.NOTSET or level < old_level):
+        root.setLevel(level)
     try:
         yield handler.records
     finally:
         root.removeHandler(handler)
         root.setLevel(old_level)
+        root.propagate = old_propagate
 
 
 # --- paths -------------------------------------------------------------------------------
