@@ -256,6 +256,24 @@ def test_pdf_pages_and_metadata(outputs, kind, pages, tmp_path):
     assert ("forward versus smoothed" in titles[-1]) == (kind == "full")
 
 
+def test_long_summary_continues_on_further_pages(outputs, tmp_path):
+    src = pq.read_table(outputs["plain"])
+    meta = json.loads(src.schema.metadata[METADATA_KEY])
+    meta["warnings"] = [f"warning {i}: " + "something went wrong " * (1 + i % 6) for i in range(70)]
+    meta["completeness"] = 0.83
+    parquet = tmp_path / "warned.parquet"
+    pq.write_table(src.replace_schema_metadata({METADATA_KEY: json.dumps(meta).encode()}), parquet)
+    out = tmp_path / "r.pdf"
+    build_report(parquet, out)
+    reader = PdfReader(out)
+    summary = [p.extract_text() for p in reader.pages[: len(reader.pages) - 4]]
+    assert len(summary) >= 2 and "(continued, page 2)" in summary[1]
+    text = " ".join(summary)
+    assert "Completeness 83.0 % of the log was read" in text
+    assert "warning 0:" in text and "warning 69:" in text
+    assert "heights over time" in reader.pages[len(summary)].extract_text()
+
+
 # --- plot functions ----------------------------------------------------------------------
 
 
