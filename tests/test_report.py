@@ -31,7 +31,14 @@ from zsb_replay.report.decimate import (
     heatmap_bins,
     minmax,
 )
-from zsb_replay.report.figures import MAX_POINTS, iter_figures, plot_estimates, plot_heights
+from zsb_replay.report.figures import (
+    MAX_POINTS,
+    iter_figures,
+    plot_estimates,
+    plot_heights,
+    plot_innovations,
+    plot_nis,
+)
 from zsb_replay.report.tables import summary_tables
 from zsb_replay.writers import write_flight
 
@@ -351,6 +358,34 @@ def test_px4_bias_and_clipped_comparator(outputs, tmp_path):
 def parse_build(parquet: Path, out: Path) -> tuple[str, _Doc]:
     build_report(parquet, out)
     return parse(out)
+
+
+def test_gated_fixes_are_marked(outputs, tmp_path):
+    """Fixes the innovation gate rejected keep their innovation but carry no alpha."""
+    src = pq.read_table(outputs["plain"])
+    fix_rows = np.flatnonzero(np.isfinite(col(outputs["plain"], "gps_alt_m")))[5:15]
+    alpha = src.column("alpha").combine_chunks()
+    valid = np.ones(src.num_rows, dtype=bool)
+    valid[fix_rows] = False
+    valid &= alpha.is_valid().to_numpy(zero_copy_only=False)
+    gated_alpha = pa.FixedSizeListArray.from_arrays(alpha.values, 41, mask=pa.array(~valid))
+    table = src.set_column(src.column_names.index("alpha"), "alpha", gated_alpha)
+    meta = json.loads(src.schema.metadata[METADATA_KEY])
+    meta["counts"]["fixes_gated"] = 10
+    parquet = tmp_path / "gated.parquet"
+    pq.write_table(
+        table.replace_schema_metadata({METADATA_KEY: json.dumps(meta).encode()}), parquet
+    )
+
+    data = load_report_data(parquet)
+    assert int(data.gated.sum()) == 10
+    assert data.alpha.shape[0] == int(np.isfinite(col(parquet, "gps_alt_m")).sum()) - 10
+    _, (ax_r, ax_n) = _axes()
+    plot_innovations(ax_r, data)
+    plot_nis(ax_n, data)
+    for ax in (ax_r, ax_n):
+        assert "gated, not used (10)" in ax.get_legend_handles_labels()[1]
+    assert dict(summary_tables(data).rows)["GPS fixes gated"].startswith("10 ")
 
 
 # --- decimation --------------------------------------------------------------------------

@@ -47,7 +47,9 @@ class ReportData:
         summary: The summary figures (every row, not decimated).
         t_s: Seconds since the first baro sample, one per row.
         columns: The float columns present in the file, by name (NaN where null).
-        alpha_t_s: Times of the rows carrying hypothesis probabilities (the fixes) (s).
+        alpha_row: Rows carrying hypothesis probabilities (the fixes the filter used; a
+            fix rejected by the innovation gate has none).
+        alpha_t_s: Times of those rows (s).
         alpha: Hypothesis probabilities at those rows, shape (len(alpha_t_s), m).
         grid: The candidate scale factors a_i (m values; candidate numbers 0..m-1 when the
             metadata has no usable ``hypothesis_grid``).
@@ -63,6 +65,7 @@ class ReportData:
     summary: Summary
     t_s: F64
     columns: dict[str, F64]
+    alpha_row: NDArray[np.bool_]
     alpha_t_s: F64
     alpha: NDArray[np.float32]
     grid: F64
@@ -86,6 +89,11 @@ class ReportData:
     def fix(self) -> NDArray[np.bool_]:
         """Rows with a GPS fix attached."""
         return np.isfinite(self.columns["gps_alt_m"])
+
+    @property
+    def gated(self) -> NDArray[np.bool_]:
+        """Rows whose fix the innovation gate rejected (a fix, an innovation, no alpha)."""
+        return self.fix & ~self.alpha_row & np.isfinite(self.columns["innovation_m"])
 
     @property
     def has_smoother(self) -> bool:
@@ -241,6 +249,7 @@ def report_data(table: pa.Table, meta: dict[str, Any], parquet: Path) -> ReportD
         summary=summary,
         t_s=t_s,
         columns=columns,
+        alpha_row=valid,
         alpha_t_s=t_s[valid],
         alpha=alpha,
         grid=grid,

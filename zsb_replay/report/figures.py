@@ -232,6 +232,16 @@ def _at_fixes(data: ReportData, name: str) -> tuple[F64, F64] | None:
     return data.t_s[fix], values[fix]
 
 
+def _gated(ax: Axes, data: ReportData, values: F64) -> None:
+    """Mark the fixes the innovation gate rejected (drawn, not used by the filter)."""
+    gated = data.gated & np.isfinite(values)
+    if gated.any():
+        label = f"gated, not used ({int(gated.sum())})"
+        _points(
+            ax, data, data.t_s[gated], values[gated], label, color="C3", marker="x", s=12.0, lw=0.8
+        )
+
+
 def _chi2_quantile(p_z: float, k: float) -> float:
     """Wilson-Hilferty approximation of a chi-square(k) quantile (z = normal quantile)."""
     c = 2.0 / (9.0 * k)
@@ -331,7 +341,9 @@ def plot_innovations(ax: Axes, data: ReportData) -> None:
     if s is not None:
         two_sigma = 2.0 * np.sqrt(np.maximum(s[fix], 0.0))
         _band(ax, data, t, -two_sigma, two_sigma, "±2\u03c3 (from S)", color="C0", alpha=0.18)
-    _points(ax, data, t, r[fix], "innovation", color="C0", s=5.0, lw=0)
+    used = ~data.gated[fix]
+    _points(ax, data, t[used], r[fix][used], "innovation", color="C0", s=5.0, lw=0)
+    _gated(ax, data, r)
     ax.axhline(0.0, color="black", lw=0.6)
     _style(ax, data, "innovation (m)", xlabel=False)
     _legend(ax)
@@ -374,7 +386,10 @@ def plot_nis(ax: Axes, data: ReportData) -> None:
     _outages(ax, data)
     ok = np.isfinite(nis)
     t, v = data.t_s[ok], nis[ok]
-    _points(ax, data, t, np.maximum(v, 1e-6), "NIS at the fixes", color="C0", s=4.0, lw=0)
+    used = ~data.gated[ok]
+    label = "NIS at the fixes"
+    _points(ax, data, t[used], np.maximum(v[used], 1e-6), label, color="C0", s=4.0, lw=0)
+    _gated(ax, data, nis)
     ax.axhline(CHI2_1_95, color="C3", lw=1.0, ls="--", label=f"χ²(1) 95 % bound {CHI2_1_95:.2f}")
     n = v.shape[0]
     w = int(min(200, max(5, n // 25)))

@@ -113,6 +113,9 @@ def summary_tables(data: ReportData) -> SummaryTables:
         ("Baro samples", str(s.baro_samples)),
         ("GPS fixes used", str(s.fixes_used)),
     ]
+    gated = meta.get("counts", {}).get("fixes_gated")
+    if isinstance(gated, int) and gated > 0:
+        rows.append(("GPS fixes gated", f"{gated} of the fixes failed the innovation gate"))
     rejected = sum(s.fixes_rejected.values())
     reasons = ", ".join(f"{k.replace('_', ' ')} {v}" for k, v in s.fixes_rejected.items() if v)
     rows.append(("GPS fixes not used", f"{rejected} ({reasons})" if rejected else "0"))
