@@ -5,8 +5,9 @@ and draws one panel (the evo style): they can be reused in a notebook or another
 :func:`iter_figures` assembles them into the report's figures, leaving out what the file
 does not hold (no smoother columns: no forward-versus-smoothed figure; no truth: no error
 panel). Figures are :class:`matplotlib.figure.Figure` objects made directly, never through
-pyplot, so no GUI backend is touched and building reports in threads is safe; they are
-rendered by the Agg (PNG) or PDF canvas when saved.
+pyplot: no GUI backend and no global figure registry are involved (nothing to close, no
+``matplotlib.use``), and they are rendered by the Agg (PNG) or PDF canvas when saved.
+Styles are passed per call, never through the global ``rcParams``.
 
 Large flights are decimated for drawing only (:mod:`zsb_replay.report.decimate`).
 """
@@ -116,7 +117,9 @@ def _style(ax: Axes, data: ReportData, ylabel: str, *, xlabel: bool = True) -> N
     ax.grid(True, lw=0.4, alpha=0.5)
     ax.set_ylabel(ylabel, fontsize=9)
     ax.tick_params(labelsize=8)
-    ax.set_xlim(float(data.t(data.t_s[:1])[0]), float(data.t(data.t_s[-1:])[0]))
+    t0, t1 = float(data.t(data.t_s[:1])[0]), float(data.t(data.t_s[-1:])[0])
+    if t1 > t0:
+        ax.set_xlim(t0, t1)
     if xlabel:
         ax.set_xlabel(f"time since the first baro sample ({data.time_unit[1]})", fontsize=9)
 
