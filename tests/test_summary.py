@@ -40,6 +40,7 @@ def test_summarize_figures():
             "h_zsb_m": h,
             "h_true_m": np.full(n, 100.0),
             "nis": pa.array(nis, mask=np.isnan(nis)),
+            "alpha": pa.array([[1.0] if np.isfinite(g) else None for g in gps]),
         }
     )
     meta = {
@@ -65,3 +66,21 @@ def test_summarize_figures():
     assert s.nis_inside_95 == pytest_approx(2 / 3)
     d = s.to_dict()
     assert d["outage_count"] == 0 and d["completeness"] == 0.5 and d["warnings"] == ["w"]
+
+
+def test_relative_baro_on_the_gps_datum_and_gated_fixes_excluded():
+    gps = np.array([np.nan, 600.0, 601.0, 650.0])
+    table = pa.table(
+        {
+            "t_s": np.arange(4.0),
+            "baro_alt_m": np.array([0.0, 10.0, 11.0, 12.0]),  # relative to the ground
+            "gps_alt_m": pa.array(gps, mask=np.isnan(gps)),
+            "h_zsb_m": np.array([np.nan, 600.0, 601.0, 602.0]),
+            "nis": pa.array([np.nan, 1.0, 2.0, 900.0], mask=[True, False, False, False]),
+            "alpha": pa.array([None, [1.0], [1.0], None]),  # the last fix was gated
+        }
+    )
+    s = summarize(table, {"baro_datum_m": 590.0})
+    assert s.rms_vs_gps_m["baro_alt_m"] == pytest_approx(np.sqrt((0 + 0 + 48**2) / 3))
+    assert s.nis_mean == pytest_approx(1.5)
+    assert s.nis_inside_95 == pytest_approx(1.0)

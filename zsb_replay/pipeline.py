@@ -270,7 +270,12 @@ def replay(
     for line in zsb.warnings:
         logger.warning("%s: %s", path, line)
     if zsb.gated is not None and zsb.gated.any():
-        flight.counts["fixes_gated"] = int(np.count_nonzero(zsb.gated))
+        # Gated fixes reached the filter but did not update it: not "used".
+        n_gated = int(np.count_nonzero(zsb.gated))
+        flight.counts["fixes_gated"] = n_gated
+        flight.counts["fixes_used"] = flight.n_fixes - n_gated
+        rejected = flight.counts.setdefault("fixes_rejected", {})
+        rejected["innovation_gate"] = n_gated
     warnings = [*log.source.warnings, *flight.warnings, *zsb.warnings]
     return ReplayResult(
         flight=flight,

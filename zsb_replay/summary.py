@@ -78,8 +78,8 @@ class Summary:
         final_b_std_m: Its 1-sigma (m).
         rms_vs_gps_m: RMS of (h - GPS) at the fixes, by height column.
         rms_vs_truth_m: RMS of (h - truth) over all rows, by height column (if truth).
-        nis_mean: Mean NIS over the fixes.
-        nis_inside_95: Share of fixes with NIS inside the 95 % chi-square(1) bound.
+        nis_mean: Mean NIS over the fixes the filter used (gated fixes excluded).
+        nis_inside_95: Share of those fixes with NIS inside the 95 % chi-square(1) bound.
         completeness: Share of the log's bytes read.
         warnings: Warnings of the run.
     """
@@ -162,15 +162,28 @@ def summarize(table: pa.Table, meta: dict[str, Any]) -> Summary:
     gps = _col(table, "gps_alt_m")
     at_fix = np.isfinite(gps)
     names = table.column_names
+    # A baro logged relative to the ground is compared on the GPS datum.
+    datum = float(meta.get("baro_datum_m", 0.0) or 0.0)
+
+    def height(col: str) -> F64:
+        values = _col(table, col)
+        return values + datum if col == "baro_alt_m" else values
+
     rms_gps = {
-        col: _rms(_col(table, col)[at_fix] - gps[at_fix]) for col in HEIGHT_COLUMNS if col in names
+        col: _rms(height(col)[at_fix] - gps[at_fix]) for col in HEIGHT_COLUMNS if col in names
     }
     rms_truth: dict[str, float] = {}
     if "h_true_m" in names:
         truth = _col(table, "h_true_m")
-        rms_truth = {col: _rms(_col(table, col) - truth) for col in HEIGHT_COLUMNS if col in names}
+        rms_truth = {col: _rms(height(col) - truth) for col in HEIGHT_COLUMNS if col in names}
+    # Fixes the innovation gate rejected (a fix on the row but no alpha) are not part of
+    # the filter's consistency figures.
+    gated = np.zeros(table.num_rows, dtype=bool)
+    if "alpha" in names:
+        alpha_null = table.column("alpha").is_null().to_numpy(zero_copy_only=False)
+        gated = at_fix & np.asarray(alpha_null, dtype=bool)
     nis = _col(table, "nis")
-    nis = nis[np.isfinite(nis)]
+    nis = nis[np.isfinite(nis) & ~gated]
     source = meta.get("source", {})
     counts = meta.get("counts", {})
     final = meta.get("final", {})
