@@ -57,8 +57,26 @@ def make_archive(cache: Path, n_logs: int, duration_s: float) -> Path:
     return archive
 
 
+def busy_core_s() -> float | None:
+    """Core-seconds the whole machine has been busy since boot (Linux /proc/stat)."""
+    try:
+        fields = Path("/proc/stat").read_text().splitlines()[0].split()[1:]
+    except OSError:
+        return None
+    user, nice, system, _idle, _iowait, irq, softirq, steal = (int(x) for x in fields[:8])
+    return (user + nice + system + irq + softirq + steal) / os.sysconf("SC_CLK_TCK")
+
+
+def background_cores(seconds: float = 5.0) -> float | None:
+    """Cores the machine keeps busy without us (other users' jobs), sampled for a while."""
+    start = busy_core_s()
+    time.sleep(seconds)
+    end = busy_core_s()
+    return None if start is None or end is None else (end - start) / seconds
+
+
 def time_batch(archive: Path, outdir: Path, jobs: int, *, force: bool) -> float:
-    """Wall time (s) of one ``zsb-replay batch`` process."""
+    """Wall time (s) of one ``zsb-replay batch`` process (and how busy the machine was)."""
     cmd = [
         sys.executable,
         "-m",
@@ -73,11 +91,17 @@ def time_batch(archive: Path, outdir: Path, jobs: int, *, force: bool) -> float:
     ]
     if force:
         cmd.append("--force")
-    t = time.perf_counter()
+    busy0, t = busy_core_s(), time.perf_counter()
     proc = subprocess.run(cmd, capture_output=True, text=True, check=False)
-    wall = time.perf_counter() - t
+    wall, busy1 = time.perf_counter() - t, busy_core_s()
+    if busy0 is not None and busy1 is not None:
+        print(
+            f"  (--jobs {jobs}: the machine was busy {(busy1 - busy0) / wall:.2f} cores on "
+            f"average during the run, ours and everyone else's)"
+        )
     if proc.returncode != 0:
-        sys.exit(f"batch failed ({proc.returncode}):\n{proc.stderr}")
+        tail = "\n".join(proc.stderr.splitlines()[-40:])
+        sys.exit(f"batch failed (exit code {proc.returncode}); its last lines:\n{tail}")
     return wall
 
 
@@ -102,6 +126,12 @@ def main() -> int:
         f"archive: {args.logs} x {args.duration_s:g} s flights (50 Hz baro, 10 Hz GPS), "
         f"{size_mb:.0f} MB of MCAP; {os.cpu_count()} cores"
     )
+    bg = background_cores()
+    if bg is not None:
+        print(
+            f"background load before the runs: {bg:.2f} cores busy (other processes); "
+            "the speed-up is only meaningful on an otherwise idle machine"
+        )
     walls: dict[int, float] = {}
     with tempfile.TemporaryDirectory(prefix="zsb-bench-batch-") as tmp:
         out = Path(tmp) / "out"

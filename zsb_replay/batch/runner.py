@@ -473,16 +473,27 @@ def _row(outcome: LogOutcome, thresholds: Thresholds, outdir: Path, task: LogTas
     )
 
 
-def _emit(outcome: LogOutcome) -> None:
+def _emit(outcome: LogOutcome, seen: dict[str, str]) -> None:
+    """Log a finished task: its records (with -v) and, for a crash, the traceback.
+
+    A traceback already logged for another log (the same bug hitting every log) is not
+    repeated: ``seen`` maps tracebacks to the first log that had them.
+    """
     if logger.isEnabledFor(logging.INFO):
         for level, message in outcome.log_records:
             logger.log(level, "%s", message)
-    if outcome.status == "crash":
+    if outcome.status != "crash":
+        return
+    tb = (outcome.traceback or "").rstrip()
+    first = seen.setdefault(tb, outcome.rel) if tb else outcome.rel
+    if tb and first != outcome.rel:
+        logger.error("%s: %s (the same traceback as for %s)", outcome.rel, outcome.message, first)
+    else:
         logger.error(
             "%s: %s (a bug in zsb-replay; please report it)%s",
             outcome.rel,
             outcome.message,
-            f"\n{outcome.traceback.rstrip()}" if outcome.traceback else "",
+            f"\n{tb}" if tb else "",
         )
 
 
@@ -590,9 +601,10 @@ def run_batch(
                 progress.advance(row)
         if tasks:
             jobs = options.jobs or default_jobs()
+            seen: dict[str, str] = {}
             with _make_executor(options, jobs) as executor:
                 for outcome in executor.run(tasks):
-                    _emit(outcome)
+                    _emit(outcome, seen)
                     row = _row(outcome, options.thresholds, outdir_abs, by_rel.get(outcome.rel))
                     rows.append(row)
                     if progress is not None:
