@@ -121,6 +121,7 @@ def _read_options(kw: dict[str, Any]) -> ReadOptions:
         time_source=kw.get("time_source") or "header",
         pressure_unit=kw.pop("pressure_unit"),
         csv=csv,
+        engine=kw.pop("reader_engine"),
     )
 
 
@@ -191,6 +192,15 @@ def _reading_options(func: F) -> F:
             default="drop",
             help="CSV: rows without a time stamp are dropped (default) or given a time "
             "interpolated by row position between their timed neighbours.",
+        ),
+        click.option(
+            "--reader-engine",
+            type=click.Choice(["auto", "fast", "library"]),
+            default="auto",
+            show_default=True,
+            help="How MCAP files and ROS bags are read: zsb-replay's fast column-wise walkers, "
+            "the mcap library / rosbags AnyReader, or auto (fast; the libraries for a file "
+            "the walkers do not handle).",
         ),
     ]
     for option in reversed(options):

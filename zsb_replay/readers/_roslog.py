@@ -8,13 +8,22 @@ reading (truncation, damaged records). :func:`build_sensor_log` turns a scan int
 ``--baro-field`` / ``--gps-field`` options against the types, decodes column-wise
 (:func:`~zsb_replay.readers._rosmsg.decode_fields`), picks header or log times and fills in
 :class:`~zsb_replay.schema.SourceInfo`.
+
+Two engines produce scans (``ReadOptions.engine``): zsb-replay's own container walkers
+(``fast``) and the libraries' own reading path (``library``: the ``mcap`` library, rosbags'
+``AnyReader``; :mod:`zsb_replay.readers._library`). A walker that meets a file it does not
+handle (an unknown compression, a layout it does not parse) raises
+:class:`UnsupportedLayoutError`, an internal signal that ``auto`` answers by reading the file
+with the library engine. :attr:`Scan.engine` says which engine read the file (it ends up in
+``SourceInfo.selection``); :attr:`Scan.decoder` is the library engine's full deserialiser
+for types other than the known ones and for ``--baro-field`` / ``--gps-field``.
 """
 
 from __future__ import annotations
 
 import logging
 import math
-from collections.abc import Callable, Iterable
+from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -32,10 +41,13 @@ if TYPE_CHECKING:
     from rosbags.typesys.store import Typestore
 
 __all__ = [
+    "COLUMNWISE_TYPES",
     "Collector",
     "Found",
+    "FullDecoder",
     "Scan",
     "ScanChannel",
+    "UnsupportedLayoutError",
     "build_sensor_log",
     "choose_ros_channel",
     "merge_channels",
@@ -44,6 +56,27 @@ __all__ = [
 ]
 
 logger = logging.getLogger(__name__)
+
+
+#: Types the library engine still decodes column-wise (the ones read without options).
+COLUMNWISE_TYPES: frozenset[str] = frozenset({rm.FLUID_PRESSURE, rm.NAV_SAT_FIX, rm.POINT_STAMPED})
+
+
+class UnsupportedLayoutError(Exception):
+    """Internal: a fast walker cannot handle this file (not damage: a layout it does not parse).
+
+    Raised by the container walkers for an unknown chunk compression, an MCAP layout they
+    skip (messages before the channel records that define them) or a bag layout they do not
+    parse. The readers answer it with the library engine (``engine="auto"``) or turn it into
+    a :class:`~zsb_replay.errors.LogError` (``engine="fast"``); it never reaches the user.
+
+    Args:
+        reason: What the walker does not handle (one line, no path).
+    """
+
+    def __init__(self, reason: str) -> None:
+        self.reason = reason
+        super().__init__(reason)
 
 
 def percent(share: float) -> str:
@@ -85,6 +118,10 @@ class ScanChannel:
         )
 
 
+#: The library engine's full deserialiser: (channel, typestore, dotted fields) -> columns.
+FullDecoder = Callable[[ScanChannel, "Typestore", Sequence[str]], rm.Decoded]
+
+
 @dataclass
 class Scan:
     """A read pass over a ROS container.
@@ -98,6 +135,12 @@ class Scan:
         completeness: Share of the file's bytes that were read (1.0 for a whole file).
         warnings: Recoverable problems met while reading.
         counts: Reader-level counts (``messages_read`` ...).
+        engine: What read the file (``fast walker ...``, ``mcap 1.6.0 (library engine)``),
+            reported as a ``reader:`` line in ``SourceInfo.selection``; empty = not said.
+        decoder: The full deserialiser the library engine decodes other types and field
+            options with; None = column-wise (with rosbags for what that cannot place).
+        truncation_note: Appended to the error for a file truncated before any baro/GPS
+            message (``"; ..."``: what another engine would recover), or empty.
     """
 
     path: Path
@@ -108,6 +151,9 @@ class Scan:
     completeness: float = 1.0
     warnings: list[str] = field(default_factory=list)
     counts: dict[str, int] = field(default_factory=dict)
+    engine: str = ""
+    decoder: FullDecoder | None = None
+    truncation_note: str = ""
 
     def infos(self) -> list[ChannelInfo]:
         """Every channel's listing entry."""
@@ -407,7 +453,8 @@ def _choose(ctx: _Context, infos: list[ChannelInfo], role: str, reasons: list[st
         raise CorruptLogError(
             ctx.path,
             f"log is truncated before any {what} (read {percent(scan.completeness)} of "
-            "the file); nothing to replay. Check the recording (disk full, power loss)",
+            "the file); nothing to replay. Check the recording (disk full, power loss)"
+            f"{scan.truncation_note}",
         ) from None
 
 
@@ -421,7 +468,8 @@ def _decode(
             raise CorruptLogError(
                 ctx.path,
                 f"log is truncated before any {role} message on {ch.topic!r} (read "
-                f"{percent(ctx.scan.completeness)} of the file); nothing to replay",
+                f"{percent(ctx.scan.completeness)} of the file); nothing to replay"
+                f"{ctx.scan.truncation_note}",
             )
         raise DataError(
             ctx.path,
@@ -433,7 +481,14 @@ def _decode(
     header = want_header and rm.has_header(store, name)
     all_fields = list(fields) + (list(rm.STAMP_FIELDS) if header else [])
     enc: rm.Encoding = "ros1" if ch.encoding == "ros1" else "cdr"
-    dec = rm.decode_fields(raw, store, name, enc, all_fields)
+    field_option = ctx.options.baro_field if role == "baro" else ctx.options.gps_field
+    if role not in ("baro", "gps"):
+        field_option = None
+    full = ctx.scan.decoder
+    if full is not None and (field_option is not None or name not in COLUMNWISE_TYPES):
+        dec = full(ch, store, all_fields)
+    else:
+        dec = rm.decode_fields(raw, store, name, enc, all_fields)
     ctx.errors += dec.errors
     if dec.errors:
         first = f" (first error: {dec.first_error})" if dec.first_error else ""
@@ -499,6 +554,8 @@ def build_sensor_log(scan: Scan, options: ReadOptions) -> SensorLog:
 
     baro_info = _choose(ctx, infos, "baro", reasons)
     gps_info = _choose(ctx, infos, "gps", reasons)
+    if scan.engine:
+        reasons.append(f"reader: {scan.engine}")
     baro_ch = by_info[id(baro_info)]
     gps_ch = by_info[id(gps_info)]
     if options.baro_field is not None:

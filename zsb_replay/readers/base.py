@@ -38,6 +38,7 @@ __all__ = [
 ]
 
 TimeSource = Literal["header", "log"]
+ReaderEngine = Literal["auto", "fast", "library"]
 
 
 @dataclass(frozen=True)
@@ -87,6 +88,11 @@ class ReadOptions:
             ``kPa``) when that is not what the message type says; None = as the type says.
             Applied downstream (in :func:`zsb_replay.align.align`), not by readers.
         csv: CSV column/unit options.
+        engine: How the ROS containers (MCAP, ROS 1 and ROS 2 bags) are read. ``fast``:
+            zsb-replay's own column-wise walkers only; ``library``: the ``mcap`` library and
+            rosbags' ``AnyReader`` (the reference path); ``auto`` (default): the fast
+            walkers, and the library engine for a file they do not handle (an unknown
+            compression, a layout they do not parse). Other formats ignore it.
     """
 
     baro_topic: str | None = None
@@ -96,6 +102,7 @@ class ReadOptions:
     time_source: TimeSource = "header"
     pressure_unit: str | None = None
     csv: CsvOptions = field(default_factory=CsvOptions)
+    engine: ReaderEngine = "auto"
 
 
 class LogReader(abc.ABC):

@@ -24,6 +24,14 @@ Damage handling:
   the file's bytes in complete records.
 * Bad magic, a record with an invalid opcode, a complete chunk that does not decompress or
   fails its CRC: :class:`~zsb_replay.errors.CorruptLogError`.
+
+What the walker does not handle (a chunk compression other than none/zstd/lz4; messages
+that come before the channel records defining them, as when the channels are written only
+in the summary) raises :class:`~zsb_replay.readers._roslog.UnsupportedLayoutError`; with
+``ReadOptions.engine="auto"`` (the default) :class:`McapReader` then reads the file with
+the ``mcap`` library (:func:`zsb_replay.readers._library.scan_mcap_library`), which is also
+the whole path with ``engine="library"``. Damage is not retried through the library: it
+reads complete chunks only, so it never recovers more of a damaged or cut file.
 """
 
 from __future__ import annotations
@@ -43,11 +51,13 @@ from numpy.typing import NDArray
 from ..errors import CorruptLogError, LogError
 from ..schema import ChannelInfo, SensorLog
 from . import _rosmsg as rm
+from ._library import run_engine, scan_mcap_library
 from ._roslog import (
     Collector,
     Found,
     Scan,
     ScanChannel,
+    UnsupportedLayoutError,
     build_sensor_log,
     choose_ros_channel,
     merge_channels,
@@ -56,7 +66,7 @@ from ._roslog import (
 )
 from .base import LogReader, ReadOptions, register_reader
 
-__all__ = ["MCAP_MAGIC", "McapReader", "scan_mcap"]
+__all__ = ["MCAP_MAGIC", "McapReader", "mcap_definitions", "scan_mcap"]
 
 logger = logging.getLogger(__name__)
 
@@ -117,6 +127,7 @@ class _McapWalker:
         self.kept = Collector(collect)
         self.warnings: list[str] = []
         self.orphans = 0
+        self.orphan_ids: set[int] = set()
         self.messages = 0
         self.partial_recovered = 0
         self.partial_bytes = 0  # bytes of a cut chunk record (after its opcode+length) used
@@ -158,6 +169,7 @@ class _McapWalker:
         self.messages += 1
         if ch is None:
             self.orphans += 1
+            self.orphan_ids.add(cid)
             return
         if ch.wanted and self.collect:
             self.kept.loose(cid, bytes(buf[pos + _MSG_DATA : end]), log_t)
@@ -243,12 +255,11 @@ class _McapWalker:
 
                 data = lz4.frame.decompress(comp_data)
             else:
-                raise LogError(
-                    self.path,
-                    f"chunk compression {comp!r} is not supported (zsb-replay reads none, "
-                    "zstd, lz4); recompress the file with `mcap compress`",
+                raise UnsupportedLayoutError(
+                    f"chunk compression {comp!r} is not supported by the fast walker (it "
+                    "reads none, zstd, lz4)"
                 )
-        except LogError:
+        except UnsupportedLayoutError:
             raise
         except Exception as exc:
             raise _DamagedError(f"a {comp} chunk does not decompress ({exc})") from None
@@ -341,6 +352,7 @@ class _McapWalker:
             self.messages += len(times)
             if ch is None:
                 self.orphans += len(times)
+                self.orphan_ids.add(cid)
                 continue
             t = np.asarray(times, dtype=np.int64)
             if ch.wanted:
@@ -377,23 +389,38 @@ class _McapWalker:
 
     def definitions(self) -> dict[str, list[rm.TypeDefinition]]:
         """The schemas, as type definitions by message encoding."""
-        defs: dict[str, list[rm.TypeDefinition]] = {}
         used = {ch.schema_id: ch.encoding for ch in self.chans.values()}
-        for sid, (name, enc, data) in self.schemas.items():
-            if enc in ("ros2msg", "ros1msg"):
-                fmt = "msg"
-            elif enc == "ros2idl":
-                fmt = "idl"
-            else:
-                continue
-            text = data.decode("utf-8", errors="replace")
-            if not text.strip():
-                continue
-            family = "ros1" if enc == "ros1msg" else "cdr"
-            if sid in used and used[sid] in rm.SUPPORTED_ENCODINGS:
-                family = used[sid]
-            defs.setdefault(family, []).append(rm.TypeDefinition(name, fmt, text))  # type: ignore[arg-type]
-        return defs
+        return mcap_definitions(self.schemas, used)
+
+
+def mcap_definitions(
+    schemas: dict[int, tuple[str, str, bytes]], used: dict[int, str]
+) -> dict[str, list[rm.TypeDefinition]]:
+    """An MCAP file's schemas as type definitions by message encoding (``cdr`` / ``ros1``).
+
+    Args:
+        schemas: Schema id -> (name, schema encoding, data).
+        used: Schema id -> message encoding of a channel that uses it.
+
+    Returns:
+        The ``ros2msg`` / ``ros2idl`` / ``ros1msg`` schemas with text, by message encoding.
+    """
+    defs: dict[str, list[rm.TypeDefinition]] = {}
+    for sid, (name, enc, data) in schemas.items():
+        if enc in ("ros2msg", "ros1msg"):
+            fmt = "msg"
+        elif enc == "ros2idl":
+            fmt = "idl"
+        else:
+            continue
+        text = data.decode("utf-8", errors="replace")
+        if not text.strip():
+            continue
+        family = "ros1" if enc == "ros1msg" else "cdr"
+        if sid in used and used[sid] in rm.SUPPORTED_ENCODINGS:
+            family = used[sid]
+        defs.setdefault(family, []).append(rm.TypeDefinition(name, fmt, text))  # type: ignore[arg-type]
+    return defs
 
 
 def scan_mcap(path: Path, wanted: Wanted, *, collect: bool = True, fmt: str = "mcap") -> Scan:
@@ -411,6 +438,9 @@ def scan_mcap(path: Path, wanted: Wanted, *, collect: bool = True, fmt: str = "m
     Raises:
         CorruptLogError: Bad magic, garbage records, a damaged chunk.
         LogError: The file cannot be read.
+        UnsupportedLayoutError: A chunk compression the walker does not read, or messages
+            before the channel records that define them (internal: the reader answers it
+            with the library engine).
     """
     try:
         fh = path.open("rb")
@@ -508,6 +538,12 @@ def _scan(path: Path, buf: mmap.mmap, wanted: Wanted, collect: bool, fmt: str) -
             f"damaged MCAP record near byte {pos} of {size} ({exc}); the file is corrupt",
         ) from None
 
+    late = sorted(w.orphan_ids & set(w.chans))
+    if late:
+        raise UnsupportedLayoutError(
+            f"messages of channel {late[0]} come before the channel record that defines it "
+            "(channels written only in the summary)"
+        )
     truncated = cut_at is not None
     completeness = 1.0
     if truncated:
@@ -570,8 +606,7 @@ class McapReader(LogReader):
         if self._scan is not None:
             return self._scan.infos()
         if self._listing is None:
-            scan = scan_mcap(self.path, wanted_channel(self.options), collect=False)
-            self._listing = scan.infos()
+            self._listing = self._read_scan(collect=False).infos()
         return list(self._listing)
 
     def choose(self, role: str, reasons: list[str] | None = None) -> ChannelInfo:
@@ -581,5 +616,16 @@ class McapReader(LogReader):
     def read(self) -> SensorLog:
         """Read the chosen baro and GPS channels (and the simulator's truth)."""
         if self._scan is None:
-            self._scan = scan_mcap(self.path, wanted_channel(self.options), collect=True)
+            self._scan = self._read_scan(collect=True)
         return build_sensor_log(self._scan, self.options)
+
+    def _read_scan(self, collect: bool) -> Scan:
+        """Scan with the engine the options ask for (see the module docstring)."""
+        path = self.path
+        wanted = wanted_channel(self.options)
+        return run_engine(
+            path,
+            self.options.engine,
+            fast=lambda: scan_mcap(path, wanted, collect=collect),
+            library=lambda: scan_mcap_library(path, wanted, collect=collect),
+        )

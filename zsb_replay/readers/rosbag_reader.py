@@ -3,21 +3,32 @@
 ROS 1: ``.bag`` files of format 2.0. ROS 2: a directory with ``metadata.yaml`` and sqlite3
 (``.db3``) or mcap storage.
 
-Bags are opened with rosbags' ``AnyReader``: connections, counts and raw payloads come
-from it; the type definitions are the bag's own (a bundled rosbags typestore supplies any
-the bag lacks). Decoding is column-wise (:mod:`zsb_replay.readers._rosmsg`).
+Two engines (``ReadOptions.engine``, ``--reader-engine``):
 
-When rosbags refuses a bag (the common case: a recording cut off by a power loss or a full
-disk, which leaves a ROS 1 bag without its index and a ROS 2 storage file shorter than its
-header says), what is readable is recovered instead:
+* ``fast``: zsb-replay's own walkers, which read the raw payloads column-wise and recover
+  what a recording cut off by a power loss or a full disk still holds (a ROS 1 bag without
+  its index, a ROS 2 storage file shorter than its header says):
 
-* ROS 1: a record walker (:mod:`zsb_replay.readers._rosbag1`);
-* ROS 2 sqlite3: sqlite itself, then the database's leaf pages
-  (:mod:`zsb_replay.readers._rosdb3`);
-* ROS 2 mcap: the MCAP reader's own record walker
-  (:func:`zsb_replay.readers.mcap_reader.scan_mcap`).
+  * ROS 1: a record walker (:mod:`zsb_replay.readers._rosbag1`);
+  * ROS 2 sqlite3: sqlite itself, then the database's leaf pages
+    (:mod:`zsb_replay.readers._rosdb3`);
+  * ROS 2 mcap: the MCAP reader's own record walker
+    (:func:`zsb_replay.readers.mcap_reader.scan_mcap`).
 
-Only when nothing usable is left is it an error.
+  They do not decompress ROS 2 bags (``compression_mode`` file/message) nor read chunk
+  compressions other than none/bz2/lz4 in ROS 1 bags.
+* ``library``: rosbags' ``AnyReader`` (the bag's own type definitions, rosbags' bundled
+  typestore where it has none; :func:`zsb_replay.readers._library.scan_bag_library`), and
+  the ``mcap`` library's stream reader for the MCAP storage of a ROS 2 bag that rosbags
+  refuses. A bag rosbags refuses otherwise is a
+  :class:`~zsb_replay.errors.CorruptLogError` that says the fast engine recovers it.
+* ``auto`` (default): the fast walkers; the library engine for a bag they do not handle
+  (a compressed ROS 2 bag, an unknown ROS 1 chunk compression), and rosbags as a second
+  opinion on a ROS 1 bag the record walker finds damaged (rosbags reads through the bag's
+  index, which may survive damage the walk stops at).
+
+Decoding is shared (:func:`zsb_replay.readers._roslog.build_sensor_log`). Only when nothing
+usable is left is it an error.
 """
 
 from __future__ import annotations
@@ -25,18 +36,23 @@ from __future__ import annotations
 import logging
 from collections.abc import Callable
 from pathlib import Path
-from typing import TYPE_CHECKING, Any, ClassVar
-
-import numpy as np
+from typing import Any, ClassVar
 
 from ..errors import CorruptLogError, LogError
 from ..schema import ChannelInfo, SensorLog
 from . import _rosmsg as rm
+from ._library import (
+    LibraryRefusedError,
+    library_version,
+    run_engine,
+    scan_bag_library,
+    scan_mcap_library,
+)
 from ._rosbag1 import ROSBAG_MAGIC, scan_bag1
 from ._rosdb3 import SQLITE_MAGIC, scan_db3
 from ._roslog import (
     Scan,
-    ScanChannel,
+    UnsupportedLayoutError,
     build_sensor_log,
     choose_ros_channel,
     merge_channels,
@@ -44,9 +60,6 @@ from ._roslog import (
 )
 from .base import LogReader, ReadOptions, register_reader
 from .mcap_reader import MCAP_MAGIC, scan_mcap
-
-if TYPE_CHECKING:
-    from rosbags.interfaces import Connection
 
 __all__ = ["Ros1BagReader", "Ros2BagReader", "RosbagReader"]
 
@@ -134,88 +147,6 @@ def _ros2_path(path: Path) -> bool:
     return path.suffix.lower() in (".db3",)
 
 
-def _anyreader_scan(path: Path, fmt: str, wanted: Wanted, collect: bool) -> Scan:
-    """Read a bag through rosbags' AnyReader (raises whatever rosbags raises)."""
-    from rosbags.highlevel import AnyReader
-    from rosbags.interfaces import MessageDefinitionFormat
-    from rosbags.typesys import Stores, get_typestore
-
-    ros1 = fmt == "ros1"
-    with AnyReader([path], default_typestore=get_typestore(Stores.EMPTY)) as reader:
-        conns: list[Connection] = list(reader.connections)
-        defs: dict[str, list[rm.TypeDefinition]] = {}
-        groups: dict[tuple[str, str, str], list[Connection]] = {}
-        for c in conns:
-            enc = "ros1" if ros1 else str(getattr(c.ext, "serialization_format", "cdr"))
-            msgtype = rm.ros1_name(c.msgtype) if ros1 else c.msgtype
-            groups.setdefault((c.topic, msgtype, enc), []).append(c)
-            if c.msgdef.format == MessageDefinitionFormat.MSG and c.msgdef.data.strip():
-                defs.setdefault(enc, []).append(rm.TypeDefinition(c.msgtype, "msg", c.msgdef.data))
-            elif c.msgdef.format == MessageDefinitionFormat.IDL and c.msgdef.data.strip():
-                defs.setdefault(enc, []).append(rm.TypeDefinition(c.msgtype, "idl", c.msgdef.data))
-        # Time spans without reading payloads: the ROS 1 index has every message's time.
-        spans: dict[int, tuple[int, int]] = {}
-        if ros1:
-            for sub in reader.readers:
-                indexes = getattr(sub, "indexes", {})
-                for c in conns:
-                    entries = indexes.get(c.id) if c.owner is sub else None
-                    if entries:
-                        spans[id(c)] = (entries[0].time, entries[-1].time)
-        want_conns = [c for key, cs in groups.items() if wanted(*key) for c in cs]
-        per: dict[int, tuple[list[int], list[bytes]]] = {id(c): ([], []) for c in want_conns}
-        n_read = 0
-        if want_conns and (collect or not ros1):
-            for conn, t, data in reader.messages(connections=want_conns):
-                lists = per[id(conn)]
-                lists[0].append(t)
-                if collect:
-                    lists[1].append(data)
-                n_read += 1
-        chans: list[ScanChannel] = []
-        for (topic, msgtype, enc), cs in groups.items():
-            times: list[int] = []
-            payloads: list[bytes] = []
-            count = 0
-            starts: list[int] = []
-            ends: list[int] = []
-            for c in cs:
-                count += int(c.msgcount)
-                if id(c) in per and per[id(c)][0]:
-                    times.extend(per[id(c)][0])
-                    payloads.extend(per[id(c)][1])
-                if id(c) in spans:
-                    starts.append(spans[id(c)][0])
-                    ends.append(spans[id(c)][1])
-            if times:
-                arr = np.asarray(times, dtype=np.int64)
-                starts.append(int(arr.min()))
-                ends.append(int(arr.max()))
-                count = int(arr.size)
-            raw = None
-            if collect and wanted(topic, msgtype, enc):
-                raw = rm.RawMessages.from_payloads(payloads, times)
-                count = len(raw)
-            chans.append(
-                ScanChannel(
-                    topic,
-                    msgtype,
-                    enc,
-                    count,
-                    min(starts) if starts else None,
-                    max(ends) if ends else None,
-                    raw,
-                )
-            )
-    return Scan(
-        path=path,
-        format=fmt,
-        channels=merge_channels(chans),
-        definitions=defs,
-        counts={"messages_read": n_read},
-    )
-
-
 def _storage_kind(path: Path) -> str | None:
     """``"mcap"`` or ``"sqlite3"`` by the file's magic, else None."""
     try:
@@ -228,11 +159,6 @@ def _storage_kind(path: Path) -> str | None:
     if head.startswith(SQLITE_MAGIC):
         return "sqlite3"
     return None
-
-
-def _rosbags_message(exc: BaseException) -> str:
-    text = " ".join(str(a) for a in getattr(exc, "args", ()) if a) or type(exc).__name__
-    return text.splitlines()[0] if text else type(exc).__name__
 
 
 @register_reader
@@ -261,19 +187,58 @@ class Ros1BagReader(RosbagReader):
             raise CorruptLogError(
                 path, f"not a ROS 1 bag of format 2.0 (bad magic{hint}); is it the right file?"
             )
+        engine = self.options.engine
+        return run_engine(
+            path,
+            engine,
+            fast=lambda: self._fast(wanted, collect, second_opinion=engine == "auto"),
+            library=lambda: self._library(wanted, collect),
+        )
+
+    def _fast(self, wanted: Wanted, collect: bool, *, second_opinion: bool) -> Scan:
+        """The record walker; rosbags' reading through the index when it finds damage."""
+        path = self.path
         try:
             return scan_bag1(path, wanted, collect=collect)
         except CorruptLogError as exc:
+            if not second_opinion:
+                raise
             damage = exc
+        except LogError as exc:
+            # The walker's only plain LogError after the file opened: a chunk compression
+            # it does not read (not damage).
+            if type(exc) is LogError and "compression" in exc.detail:
+                raise UnsupportedLayoutError(exc.detail) from None
+            raise
         # A second opinion: rosbags reads through the bag's index, which may survive damage
         # the record walk stops at.
         try:
-            scan = _anyreader_scan(path, "ros1", wanted, collect)
-        except Exception as exc:
-            logger.debug("%s: rosbags cannot read the bag either (%s)", path, _rosbags_message(exc))
+            scan = scan_bag_library([path], "ros1", wanted, collect=collect)
+        except LibraryRefusedError as refused:
+            logger.debug("%s: rosbags cannot read the bag either (%s)", path, refused.reason)
             raise damage from None
         scan.warnings.insert(0, f"{damage.detail}; rosbags read the bag through its index")
+        scan.engine = f"{scan.engine}, as a second opinion after the fast walker met damage"
         return scan
+
+    def _library(self, wanted: Wanted, collect: bool) -> Scan:
+        """Read with rosbags' AnyReader only."""
+        path = self.path
+        if path.suffix.lower() != ".bag":
+            raise LogError(
+                path,
+                "rosbags tells ROS 1 bags by their .bag suffix; rename the file to *.bag or "
+                "read it with --reader-engine fast",
+            )
+        try:
+            return scan_bag_library([path], "ros1", wanted, collect=collect)
+        except LibraryRefusedError as exc:
+            raise CorruptLogError(
+                path,
+                f"rosbags cannot read the bag ({exc.reason}); a bag cut off before its index "
+                "(power loss, full disk) is read record by record by the default engine "
+                "(--reader-engine auto)",
+            ) from None
 
 
 @register_reader
@@ -305,29 +270,83 @@ class Ros2BagReader(RosbagReader):
             raise LogError(path, "no such file or directory; check the path")
         files, meta = self._storage_files()
         mode = str(meta.get("compression_mode", "") or "").lower()
-        if files and mode in ("", "none") and all(_storage_kind(f) for f in files):
+
+        def fast() -> Scan:
+            if not files:
+                raise UnsupportedLayoutError("the bag has no .db3/.mcap storage file")
+            if mode not in ("", "none"):
+                raise UnsupportedLayoutError(
+                    f"its storage is {mode}-compressed (the fast walkers read uncompressed storage)"
+                )
+            bad = [f for f in files if not _storage_kind(f)]
+            if bad:
+                raise UnsupportedLayoutError(
+                    f"storage file {bad[0].name} is neither sqlite3 nor MCAP (bad magic)"
+                )
             # Uncompressed storage: read it directly (fast, and recovers truncated files).
             return self._direct(files, meta, wanted, collect)
+
+        return run_engine(
+            path,
+            self.options.engine,
+            fast=fast,
+            library=lambda: self._library(files, mode, wanted, collect),
+        )
+
+    def _library(self, files: list[Path], mode: str, wanted: Wanted, collect: bool) -> Scan:
+        """Read with rosbags' AnyReader; the mcap library for MCAP storage it refuses."""
+        path = self.path
+        closed = path.is_file() or (path / "metadata.yaml").is_file()
+        targets = [path] if closed or not files else files
         try:
-            scan = _anyreader_scan(path, "ros2", wanted, collect)
-        except Exception as exc:
-            reason = _rosbags_message(exc)
+            scan = scan_bag_library(targets, "ros2", wanted, collect=collect)
+        except LibraryRefusedError as exc:
+            reason = exc.reason
             logger.debug("%s: rosbags cannot read the bag (%s)", path, reason)
-            if not files:
-                raise CorruptLogError(
-                    path, f"rosbags cannot read the bag ({reason}) and it has no .db3/.mcap file"
-                ) from None
-            if mode not in ("", "none"):
-                raise CorruptLogError(
-                    path,
-                    f"rosbags cannot read the bag ({reason}); its {mode}-compressed storage "
-                    "cannot be recovered by zsb-replay",
-                ) from None
-            bad = next((f for f in files if not _storage_kind(f)), files[0])
+        else:
+            scan.path = path
+            if files and all(_storage_kind(f) == "mcap" for f in files):
+                scan.counts.setdefault("orphan_messages", 0)  # as the MCAP walker counts
+            if not closed:
+                scan.warnings.insert(
+                    0, "the bag has no metadata.yaml (the recording was not closed)"
+                )
+            return scan
+        if not files:
+            raise CorruptLogError(
+                path, f"rosbags cannot read the bag ({reason}) and it has no .db3/.mcap file"
+            )
+        if mode not in ("", "none"):
+            raise CorruptLogError(
+                path,
+                f"rosbags cannot read the bag ({reason}); its {mode}-compressed storage "
+                "cannot be recovered by zsb-replay",
+            )
+        bad = next((f for f in files if not _storage_kind(f)), None)
+        if bad is not None:
             raise CorruptLogError(
                 bad, f"bag storage file is neither sqlite3 nor MCAP (bad magic); rosbags: {reason}"
-            ) from None
-        self._add_spans(scan)
+            )
+        if any(_storage_kind(f) != "mcap" for f in files):
+            raise CorruptLogError(
+                path,
+                f"rosbags cannot read the bag ({reason}); the library engine does not "
+                "recover damaged sqlite3 storage (the default engine, --reader-engine auto, "
+                "reads what the database pages still hold)",
+            )
+        # MCAP storage rosbags refuses (a recording cut off): the mcap library's stream reader.
+        scan = self._direct(
+            files, self._storage_files()[1], wanted, collect, mcap_scan=scan_mcap_library
+        )
+        scan.warnings.insert(
+            0,
+            f"rosbags cannot read the bag ({reason}); its MCAP storage was read with the "
+            "mcap library",
+        )
+        scan.engine = (
+            f"mcap {library_version('mcap')} (library engine, stream read; rosbags "
+            f"{library_version('rosbags')} refused the bag)"
+        )
         return scan
 
     def _storage_files(self) -> tuple[list[Path], dict[str, Any]]:
@@ -358,9 +377,19 @@ class Ros2BagReader(RosbagReader):
         return files, meta
 
     def _direct(
-        self, files: list[Path], meta: dict[str, Any], wanted: Wanted, collect: bool
+        self,
+        files: list[Path],
+        meta: dict[str, Any],
+        wanted: Wanted,
+        collect: bool,
+        *,
+        mcap_scan: Callable[..., Scan] = scan_mcap,
     ) -> Scan:
-        """Read uncompressed storage files with zsb-replay's own MCAP / sqlite readers."""
+        """Read uncompressed storage files with zsb-replay's own MCAP / sqlite readers.
+
+        ``mcap_scan`` reads an MCAP storage file (the library engine passes the mcap
+        library's reader).
+        """
         path = self.path
         expected_total = meta.get("message_count")
         per_file: dict[str, int] = {}
@@ -370,7 +399,7 @@ class Ros2BagReader(RosbagReader):
         scans: list[Scan] = []
         for f in files:
             if _storage_kind(f) == "mcap":
-                scans.append(scan_mcap(f, wanted, collect=collect, fmt="ros2"))
+                scans.append(mcap_scan(f, wanted, collect=collect, fmt="ros2"))
             else:
                 expected = per_file.get(f.name)
                 if expected is None and len(files) == 1 and isinstance(expected_total, int):
@@ -401,31 +430,5 @@ class Ros2BagReader(RosbagReader):
             completeness=completeness,
             warnings=warnings,
             counts=counts,
+            truncation_note=next((s.truncation_note for s in scans if s.truncation_note), ""),
         )
-
-    def _add_spans(self, scan: Scan) -> None:
-        """Fill in the time spans of topics whose payloads were not read."""
-        if all(c.t_start_ns is not None or c.count == 0 for c in scan.channels):
-            return
-        try:
-            files, _meta = self._storage_files()
-            spans: dict[str, tuple[int, int]] = {}
-            for f in files:
-                with f.open("rb") as fh:
-                    head = fh.read(16)
-                if head.startswith(SQLITE_MAGIC):
-                    sub = scan_db3(f, lambda *_: False, collect=False)
-                elif head.startswith(MCAP_MAGIC):
-                    sub = scan_mcap(f, lambda *_: False, collect=False)
-                else:
-                    continue
-                for c in sub.channels:
-                    if c.t_start_ns is None or c.t_end_ns is None:
-                        continue
-                    lo, hi = spans.get(c.topic, (c.t_start_ns, c.t_end_ns))
-                    spans[c.topic] = (min(lo, c.t_start_ns), max(hi, c.t_end_ns))
-        except LogError:
-            return
-        for c in scan.channels:
-            if c.t_start_ns is None and c.topic in spans:
-                c.t_start_ns, c.t_end_ns = spans[c.topic]
