@@ -710,3 +710,23 @@ def test_cli_import_stays_light() -> None:
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert "HEAVY []" in out.stdout, out.stdout + out.stderr
     assert "--max-rms-m" in out.stdout
+
+
+def test_junit_and_index_survive_hostile_names_and_messages(tmp_path: Path) -> None:
+    from zsb_replay.batch.outputs import write_index_html, write_junit
+
+    rows = [
+        LogRow("a\x01b.csv", "csv", "error", "error", False, message="bad \x1b[31mred\x00"),
+        LogRow("<script>.mcap", None, "crash", "crash", False, message="x", traceback="tb"),
+        LogRow("ok.mcap", "mcap", "skipped", "ok", True, figures={"rms_gps_zsb_m": 1.5}),
+    ]
+    result = BatchResult(tmp_path, tmp_path, rows, found=3)
+    write_junit(result, tmp_path / "j.xml")
+    suite = ET.parse(tmp_path / "j.xml").getroot().find("testsuite")
+    assert suite is not None
+    assert (suite.get("failures"), suite.get("errors"), suite.get("skipped")) == ("1", "1", "1")
+    names = [c.get("name") for c in suite.findall("testcase")]
+    assert names == ["a\ufffdb.csv", "<script>.mcap", "ok.mcap"]
+    write_index_html(result, tmp_path / "index.html")
+    text = (tmp_path / "index.html").read_text()
+    assert "<script" not in text and "&lt;script&gt;.mcap" in text
