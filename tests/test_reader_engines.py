@@ -539,9 +539,9 @@ def test_auto_falls_back_on_an_unsupported_bag_layout(
     ros2 = write("ros2-mcap", tmp_path / "b", s)
     lib1, lib2 = read(bag, "library"), read(ros2, "library")
 
-    def compression(p: Path, *_a: Any, **_k: Any) -> Any:
+    def compression(*_a: Any, **_k: Any) -> Any:
         # what the record walker raises for a chunk compression it does not read
-        raise LogError(p, "chunk compression 'zstd' is not supported (none, bz2, lz4)")
+        raise UnsupportedLayoutError("chunk compression 'zstd' is not supported (none, bz2, lz4)")
 
     monkeypatch.setattr(rosbag_reader, "scan_bag1", compression)
     auto1 = read(bag, "auto")

@@ -36,7 +36,15 @@ from numpy.typing import NDArray
 
 from ..errors import CorruptLogError, LogError
 from . import _rosmsg as rm
-from ._roslog import Collector, Found, Scan, ScanChannel, merge_channels, percent
+from ._roslog import (
+    Collector,
+    Found,
+    Scan,
+    ScanChannel,
+    UnsupportedLayoutError,
+    merge_channels,
+    percent,
+)
 
 __all__ = ["ROSBAG_MAGIC", "scan_bag1"]
 
@@ -275,10 +283,9 @@ class _Walker:
         if usize > _MAX_CHUNK:
             raise _DamagedError(f"chunk claims {usize} bytes uncompressed")
         if comp not in ("none", "bz2", "lz4"):
-            raise LogError(
-                self.path,
-                f"chunk compression {comp!r} is not supported (none, bz2, lz4); "
-                "decompress the bag with `rosbag decompress`",
+            raise UnsupportedLayoutError(
+                f"chunk compression {comp!r} is not supported by the fast walker (none, bz2, "
+                "lz4); decompress the bag with `rosbag decompress`"
             )
         if complete:
             if idx and all(c in self.conns for c in idx):

@@ -204,12 +204,6 @@ class Ros1BagReader(RosbagReader):
             if not second_opinion:
                 raise
             damage = exc
-        except LogError as exc:
-            # The walker's only plain LogError after the file opened: a chunk compression
-            # it does not read (not damage).
-            if type(exc) is LogError and "compression" in exc.detail:
-                raise UnsupportedLayoutError(exc.detail) from None
-            raise
         # A second opinion: rosbags reads through the bag's index, which may survive damage
         # the record walk stops at.
         try:
