@@ -135,12 +135,15 @@ def main() -> int:
     walls: dict[int, float] = {}
     with tempfile.TemporaryDirectory(prefix="zsb-bench-batch-") as tmp:
         out = Path(tmp) / "out"
-        for jobs in (1, 2):
-            best = min(time_batch(archive, out, jobs, force=True) for _ in range(args.repeat))
-            walls[jobs] = best
-            print(f"--jobs {jobs}: {best:7.1f} s wall ({best / args.logs:.2f} s per log)")
+        # Interleaved (1, 2, 1, 2, ...) so that a change of the background load hits both.
+        for _ in range(args.repeat):
+            for jobs in (1, 2):
+                wall = time_batch(archive, out, jobs, force=True)
+                walls[jobs] = min(walls.get(jobs, wall), wall)
+                print(f"--jobs {jobs}: {wall:7.1f} s wall ({wall / args.logs:.2f} s per log)")
         skip = time_batch(archive, out, 2, force=False)
         print(f"rerun, nothing changed (--jobs 2, every log skipped after hashing): {skip:.1f} s")
+    print(f"best: --jobs 1 {walls[1]:.1f} s, --jobs 2 {walls[2]:.1f} s")
     speedup = walls[1] / walls[2]
     verdict = "ok" if speedup >= args.target else "MISSED"
     print(
