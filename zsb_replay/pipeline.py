@@ -31,13 +31,14 @@ from .filter import (
     ZsbOutput,
     ZsbParams,
     compensate,
+    compiled_status,
     imm_filter,
     imm_rows,
     kf2_filter,
     kf2_rows,
     kf2_rts,
+    run_zsb_filter,
     smooth_rows,
-    zsb_filter,
     zsb_smooth,
 )
 from .readers import ReadOptions, open_log
@@ -78,6 +79,7 @@ class ReplayResult:
             ``kf2``, ``kf2_smooth``, ``imm`` (those that were run).
         warnings: Every warning of the run (reader, alignment, filter), one line each.
         timings_s: Wall time of each stage (s).
+        kernel: The form of the ZSB loop that ran: ``"compiled"`` or ``"numpy"``.
     """
 
     flight: AlignedFlight
@@ -90,6 +92,7 @@ class ReplayResult:
     estimators: dict[str, RowEstimates] = field(default_factory=dict)
     warnings: list[str] = field(default_factory=list)
     timings_s: dict[str, float] = field(default_factory=dict)
+    kernel: str = "numpy"
 
     @property
     def row_fix(self) -> I64:
@@ -132,6 +135,7 @@ class ReplayResult:
             "counts": self.counts(),
             "final": self.final_estimates(),
             "estimators": ["zsb", *self.estimators],
+            "kernel": self.kernel,
             "warnings": list(self.warnings),
             "completeness": self.source.completeness,
         }
@@ -191,6 +195,7 @@ def replay(
     *,
     smooth: bool = False,
     compare: tuple[str, ...] = (),
+    kernel: str | None = None,
 ) -> ReplayResult:
     """Replay one log through the ZSB filter, in memory.
 
@@ -201,6 +206,9 @@ def replay(
         read_options: Channel choice and format options.
         smooth: Also run the forward-backward smoother (and KF2's RTS smoother).
         compare: Comparator estimators to run beside the ZSB (names of :data:`COMPARATORS`).
+        kernel: ``"auto"``, ``"compiled"`` or ``"numpy"``: which form of the ZSB loop runs
+            (same results to rounding); None reads ``ZSB_REPLAY_KERNEL`` (default auto:
+            the compiled kernel when it loads). See :mod:`zsb_replay.kernel`.
 
     Returns:
         The result.
@@ -208,7 +216,10 @@ def replay(
     Raises:
         ZsbError: Any problem with the log or the configuration.
     """
+    from .kernel import kernel_from_env, select_kernel
+
     path = Path(path)
+    wanted = kernel_from_env() if kernel is None else kernel
     config = config or Config()
     compare = parse_compare(",".join(compare))
     options = dataclasses.replace(
@@ -239,7 +250,11 @@ def replay(
         dt_s=flight.fix_dt_s,
         dl_m=flight.fix_dl_m,
     )
-    zsb = zsb_filter(params, fixes)
+    kernel_used = select_kernel(wanted)
+    zsb = run_zsb_filter(params, fixes, "auto" if wanted == "auto" else kernel_used)
+    if kernel_used == "compiled" and not compiled_status()[0]:  # it failed; numpy ran
+        logger.debug("ZSB kernel: numpy (the compiled kernel failed: %s)", compiled_status()[1])
+        kernel_used = "numpy"
     grid = (
         flight.fix_t_s,
         flight.fix_row,
@@ -255,7 +270,7 @@ def replay(
     smoother: SmootherOutput | None = None
     estimators: dict[str, RowEstimates] = {}
     if smooth:
-        smoother = zsb_smooth(params, fixes, zsb)
+        smoother = zsb_smooth(params, fixes, zsb, kernel=kernel_used)
         estimators["smooth"] = smooth_rows(params, smoother, *grid)
     if "kf2" in compare:
         kf2 = kf2_filter(params, fixes)
@@ -288,6 +303,7 @@ def replay(
         estimators=estimators,
         warnings=warnings,
         timings_s=timings,
+        kernel=kernel_used,
     )
 
 

@@ -1,6 +1,8 @@
 """The Zero-Scan-Back barometer/GPS filter (algorithm.md §2-3), pure numpy.
 
 * :func:`zsb_filter` / :class:`ZsbFilter` / :func:`zsb_step`: the recursion over GPS epochs.
+* :func:`run_zsb_filter`: the same as :func:`zsb_filter`, run by the compiled (numba)
+  kernel when it loads, else by the numpy form (``kernel="auto" | "compiled" | "numpy"``).
 * :func:`compensate`: the reference height of every baro sample from those estimates.
 * :func:`grid_pinning_warning`: says when the transition prior pins the scale factor.
 * :func:`zsb_smooth` / :func:`smooth_rows`: forward-backward smoothing (algorithm.md §4).
@@ -8,12 +10,14 @@
 * :func:`imm_filter` / :func:`imm_rows`: the reference [1] style IMM comparator.
 
 This package imports only numpy and the standard library, so it can be used, tested and
-compiled alone.
+compiled alone; numba is imported only by ``_compiled_zsb`` and only when the compiled
+kernel is first used.
 """
 
 from __future__ import annotations
 
 from .compensate import RowEstimates, compensate
+from .dispatch import KERNELS, compiled_status, resolve_kernel, run_zsb_filter
 from .imm import ImmOutput, imm_filter, imm_rows
 from .kf2 import Kf2Output, kf2_filter, kf2_rows, kf2_rts
 from .smoother import SmootherOutput, smooth_rows, zsb_smooth
@@ -35,6 +39,7 @@ from .zsb import (
 
 __all__ = [
     "F64",
+    "KERNELS",
     "PINNING_SPACING_FACTOR",
     "FixInputs",
     "ImmOutput",
@@ -47,6 +52,7 @@ __all__ = [
     "ZsbState",
     "ZsbStep",
     "compensate",
+    "compiled_status",
     "grid_pinning_warning",
     "imm_filter",
     "imm_rows",
@@ -55,6 +61,8 @@ __all__ = [
     "kf2_rows",
     "kf2_rts",
     "process_noise",
+    "resolve_kernel",
+    "run_zsb_filter",
     "smooth_rows",
     "zsb_filter",
     "zsb_smooth",

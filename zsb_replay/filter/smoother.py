@@ -1,7 +1,8 @@
 """Forward-backward (two-filter) smoothing of the ZSB estimates (algorithm.md §4), pure numpy.
 
-The same ZSB recursion (:func:`~zsb_replay.filter.zsb.zsb_filter`) runs a second time over
-the time-reversed fixes. Interval k..k+1 gets the same process noise in both directions
+The same ZSB recursion (:func:`~zsb_replay.filter.zsb.zsb_filter`, or its compiled form:
+both passes go through :func:`~zsb_replay.filter.dispatch.run_zsb_filter`) runs a second
+time over the time-reversed fixes. Interval k..k+1 gets the same process noise in both directions
 (Q from dt_{k+1}, dl_{k+1}), and the backward filter starts at the last fix the way the
 forward one starts at the first: a = a_init, b "auto" from that fix, P = p_b_init.
 
@@ -43,7 +44,8 @@ from .compensate import (
     check_row_inputs,
     row_heights,
 )
-from .zsb import F64, FixInputs, ZsbOutput, ZsbParams, process_noise, zsb_filter
+from .dispatch import run_zsb_filter
+from .zsb import F64, FixInputs, ZsbOutput, ZsbParams, process_noise
 
 __all__ = [
     "SmootherOutput",
@@ -149,7 +151,11 @@ def fuse(x_f: F64, v_f: F64, x_b: F64, v_b: F64) -> tuple[F64, F64, F64]:
 
 
 def zsb_smooth(
-    params: ZsbParams, fixes: FixInputs, forward: ZsbOutput | None = None
+    params: ZsbParams,
+    fixes: FixInputs,
+    forward: ZsbOutput | None = None,
+    *,
+    kernel: str = "numpy",
 ) -> SmootherOutput:
     """Two-filter smoothing of the ZSB estimates at every fix.
 
@@ -157,6 +163,10 @@ def zsb_smooth(
         params: Filter parameters (the backward pass uses them with b_init "auto").
         fixes: The fixes in time order.
         forward: The forward run of ``zsb_filter(params, fixes)`` if already computed.
+        kernel: Which form of the ZSB loop runs the passes: ``"numpy"`` (the reference
+            :func:`~zsb_replay.filter.zsb.zsb_filter`, the default), ``"compiled"`` or
+            ``"auto"`` (see :func:`~zsb_replay.filter.dispatch.run_zsb_filter`; the
+            pipeline passes the kernel it chose).
 
     Returns:
         The smoothed estimates; at the last fix exactly the forward ones.
@@ -166,11 +176,11 @@ def zsb_smooth(
     """
     n = len(fixes)
     if forward is None:
-        forward = zsb_filter(params, fixes)
+        forward = run_zsb_filter(params, fixes, kernel)
     elif len(forward) != n:
         raise ValueError(f"zsb_smooth: forward has {len(forward)} epochs, fixes have {n}")
     back_params = dataclasses.replace(params, b_init_m=None)
-    backward = _reverse(zsb_filter(back_params, backward_fixes(fixes)))
+    backward = _reverse(run_zsb_filter(back_params, backward_fixes(fixes), kernel))
 
     a = forward.a.copy()
     a_var = forward.a_var.copy()

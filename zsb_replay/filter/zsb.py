@@ -16,8 +16,9 @@ Three forms of the same maths:
 * :func:`zsb_filter`: all epochs of a flight at once, arrays out.
 
 All three call :func:`_epoch`, whose body is written per hypothesis so that a compiled
-kernel (a later numba module) can replace it with a plain loop; this numpy form stays the
-reference.
+kernel can replace it with a plain loop: :mod:`zsb_replay.filter._compiled_zsb` (numba)
+does, and :func:`zsb_replay.filter.dispatch.run_zsb_filter` chooses between the two. This
+numpy form stays the reference the compiled kernel is tested against.
 
 This module imports only numpy and the standard library; it raises :class:`ValueError`
 for programming errors (user input is validated upstream).
@@ -33,6 +34,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 __all__ = [
+    "EPOCH_COLUMNS",
     "F64",
     "PINNING_SPACING_FACTOR",
     "FixInputs",
@@ -41,6 +43,8 @@ __all__ = [
     "ZsbParams",
     "ZsbState",
     "ZsbStep",
+    "check_fixes",
+    "finish_output",
     "grid_pinning_warning",
     "initial_state",
     "process_noise",
@@ -577,10 +581,90 @@ class ZsbOutput:
         return int(self.a.size)
 
 
+def check_fixes(fixes: FixInputs) -> None:
+    """Check the measurements of a whole flight (shared by every form of the filter).
+
+    Args:
+        fixes: The measurements of every epoch.
+
+    Raises:
+        ValueError: On non-finite altitudes or a negative / non-finite r_ref, dt or dl.
+    """
+    if not (np.all(np.isfinite(fixes.z_baro_m)) and np.all(np.isfinite(fixes.z_ref_m))):
+        raise ValueError("FixInputs altitudes must be finite")
+    for name in ("r_ref_m2", "dt_s", "dl_m"):
+        arr = getattr(fixes, name)
+        if not np.all(np.isfinite(arr) & (arr >= 0.0)):
+            raise ValueError(f"FixInputs.{name} must be finite and >= 0")
+
+
+#: Order of the per-epoch estimate columns the loops fill (rows of a (7, n) array).
+EPOCH_COLUMNS = ("a", "a_var", "b_m", "p_b_m2", "cov_ab_m", "innovation_m", "innovation_var_m2")
+
+
+def finish_output(
+    params: ZsbParams,
+    cols: F64,
+    alpha: F64,
+    gated: NDArray[np.bool_],
+    q_a: F64,
+    q_b: F64,
+    n_eff: F64 | None = None,
+) -> ZsbOutput:
+    """Assemble a :class:`ZsbOutput` from the arrays a time loop filled.
+
+    Args:
+        params: Filter parameters.
+        cols: (7, n) estimates in the order of :data:`EPOCH_COLUMNS`.
+        alpha: (n, m) posterior probabilities (NaN rows for gated epochs).
+        gated: (n,) True where the fix failed the innovation gate.
+        q_a: (n,) Q_a per epoch (dimensionless^2).
+        q_b: (n,) Q_b per epoch (m^2).
+        n_eff: (n,) 1 / sum alpha^2 if the loop computed it, else computed here.
+
+    Returns:
+        The output, with the grid-pinning and innovation-gate warnings.
+    """
+    n = int(gated.size)
+    inn, s = cols[5], cols[6]
+    nis: F64 = inn * inn / s
+    if n_eff is None:
+        n_eff = 1.0 / np.sum(alpha * alpha, axis=1)
+    warnings: list[str] = []
+    warning = grid_pinning_warning(params, q_a)
+    if warning is not None:
+        warnings.append(warning)
+    n_gated = int(np.count_nonzero(gated))
+    if n_gated:
+        warnings.append(
+            f"{n_gated} of {n} fix(es) failed the innovation gate (NIS > "
+            f"{params.nis_gate:g}) and were not used"
+        )
+    return ZsbOutput(
+        a=cols[0],
+        a_var=cols[1],
+        b_m=cols[2],
+        p_b_m2=cols[3],
+        cov_ab_m=cols[4],
+        innovation_m=inn,
+        innovation_var_m2=s,
+        nis=nis,
+        n_eff=n_eff,
+        q_a=q_a,
+        q_b=q_b,
+        alpha=alpha,
+        warnings=tuple(warnings),
+        gated=gated,
+    )
+
+
 def zsb_filter(params: ZsbParams, fixes: FixInputs) -> ZsbOutput:
     """Run the ZSB recursion over every epoch of a flight.
 
-    Numpy-vectorised over hypotheses, a loop over time. ``n == 0`` gives empty arrays.
+    Numpy-vectorised over hypotheses, a loop over time: the reference form. The compiled
+    kernel (:mod:`zsb_replay.filter._compiled_zsb`, chosen by
+    :func:`zsb_replay.filter.dispatch.run_zsb_filter`) is tested against it. ``n == 0``
+    gives empty arrays.
 
     Args:
         params: Filter parameters.
@@ -594,34 +678,17 @@ def zsb_filter(params: ZsbParams, fixes: FixInputs) -> ZsbOutput:
     """
     n = len(fixes)
     m = params.m
+    check_fixes(fixes)
     z_baro, z_ref, r_ref = fixes.z_baro_m, fixes.z_ref_m, fixes.r_ref_m2
-    if not (np.all(np.isfinite(z_baro)) and np.all(np.isfinite(z_ref))):
-        raise ValueError("FixInputs altitudes must be finite")
-    for name in ("r_ref_m2", "dt_s", "dl_m"):
-        arr = getattr(fixes, name)
-        if not np.all(np.isfinite(arr) & (arr >= 0.0)):
-            raise ValueError(f"FixInputs.{name} must be finite and >= 0")
     q_a, q_b = process_noise(params, fixes.dt_s, fixes.dl_m)
 
-    cols = {
-        name: np.empty(n, dtype=np.float64)
-        for name in (
-            "a",
-            "a_var",
-            "b_m",
-            "p_b_m2",
-            "cov_ab_m",
-            "innovation_m",
-            "innovation_var_m2",
-        )
-    }
+    cols = np.empty((len(EPOCH_COLUMNS), n), dtype=np.float64)
     alpha = np.empty((n, m), dtype=np.float64)
     grid = params.a_grid
     h0 = float(params.h0_m)
     r_o = float(params.r_o_m2)
     state = initial_state(params)
-    a_col, a_var_col, b_col, p_col = cols["a"], cols["a_var"], cols["b_m"], cols["p_b_m2"]
-    cov_col, inn_col, s_col = cols["cov_ab_m"], cols["innovation_m"], cols["innovation_var_m2"]
+    a_col, a_var_col, b_col, p_col, cov_col, inn_col, s_col = cols
     gated = np.zeros(n, dtype=bool)
     gating = params.nis_gate > 0.0
     for k in range(n):
@@ -649,36 +716,7 @@ def zsb_filter(params: ZsbParams, fixes: FixInputs) -> ZsbOutput:
         a_col[k], a_var_col[k], b_col[k], p_col[k] = a, a_var, b, p
         cov_col[k], inn_col[k], s_col[k] = cov_ab, innov, innov_var
         state = ZsbState(a, b, p, True, a_var, cov_ab)
-
-    inn, s = cols["innovation_m"], cols["innovation_var_m2"]
-    nis: F64 = inn * inn / s
-    n_eff: F64 = 1.0 / np.sum(alpha * alpha, axis=1)
-    warnings: list[str] = []
-    warning = grid_pinning_warning(params, q_a)
-    if warning is not None:
-        warnings.append(warning)
-    n_gated = int(np.count_nonzero(gated))
-    if n_gated:
-        warnings.append(
-            f"{n_gated} of {n} fix(es) failed the innovation gate (NIS > "
-            f"{params.nis_gate:g}) and were not used"
-        )
-    return ZsbOutput(
-        a=cols["a"],
-        a_var=cols["a_var"],
-        b_m=cols["b_m"],
-        p_b_m2=cols["p_b_m2"],
-        cov_ab_m=cols["cov_ab_m"],
-        innovation_m=inn,
-        innovation_var_m2=s,
-        nis=nis,
-        n_eff=n_eff,
-        q_a=q_a,
-        q_b=q_b,
-        alpha=alpha,
-        warnings=tuple(warnings),
-        gated=gated,
-    )
+    return finish_output(params, cols, alpha, gated, q_a, q_b)
 
 
 def grid_pinning_warning(params: ZsbParams, q_a: F64) -> str | None:

@@ -1,0 +1,397 @@
+"""The compiled ZSB kernel against the numpy form, and the dispatcher that chooses between them.
+
+Every output of :func:`zsb_filter_compiled` (a, a_var, b, P, cov_ab, innovation, S, NIS,
+n_eff, alpha, gated, q_a, q_b, warnings) is held against :func:`zsb_filter` at every epoch
+to 1e-12 on the conformance scenarios of ``test_filter_zsb.py`` (Q_a = 0 point mass, tiny
+Q_a underflow, subnormal Q_a, m = 1, m = 201, b auto and given, the innovation gate), on a
+seeded sweep of grids and noise levels, and with the vectorised log/exp forced on and off.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+from test_filter_zsb import (
+    FIELDS,
+    SCENARIOS,
+    _gate_scenario,
+    _params,
+    fix_rows,
+    make_params,
+    ref_filter,
+    scenario,
+    simulate,
+    to_ref,
+)
+
+from zsb_replay.filter import (
+    KERNELS,
+    FixInputs,
+    ZsbOutput,
+    ZsbParams,
+    compiled_status,
+    dispatch,
+    resolve_kernel,
+    run_zsb_filter,
+    zsb_filter,
+    zsb_smooth,
+)
+
+numba = pytest.importorskip("numba")
+compiled = pytest.importorskip("zsb_replay.filter._compiled_zsb")
+
+TOL = 1e-12
+
+
+def assert_same(got: ZsbOutput, ref: ZsbOutput) -> None:
+    """Every output at every epoch to 1e-12 (absolute + relative), NaN where NaN."""
+    assert len(got) == len(ref)
+    for name in FIELDS:
+        g, r = getattr(got, name), getattr(ref, name)
+        assert g.shape == r.shape, name
+        assert np.array_equal(np.isnan(g), np.isnan(r)), name
+        ok = np.isnan(r) | (np.abs(g - r) <= TOL + TOL * np.abs(r))
+        assert ok.all(), (name, int(np.argmin(ok)), g[~ok][:3], r[~ok][:3])
+    assert got.alpha.shape == ref.alpha.shape
+    assert np.array_equal(np.isnan(got.alpha), np.isnan(ref.alpha))
+    np.testing.assert_allclose(got.alpha, ref.alpha, rtol=TOL, atol=TOL)
+    if ref.gated is None:  # the smoother's re-ordered backward pass carries none
+        assert got.gated is None
+    else:
+        assert got.gated is not None and np.array_equal(got.gated, ref.gated)
+    assert got.warnings == ref.warnings
+
+
+@pytest.mark.parametrize("name", SCENARIOS)
+def test_compiled_matches_numpy_on_every_scenario(name: str) -> None:
+    params, fixes = scenario(name)
+    ref = zsb_filter(params, fixes)
+    got = compiled.zsb_filter_compiled(params, fixes)
+    assert_same(got, ref)
+    np.testing.assert_allclose(got.alpha.sum(axis=1), 1.0, rtol=0, atol=1e-12)
+
+
+@pytest.mark.parametrize("vector_min", [1, 10**9], ids=["vector-log-exp", "libm-log-exp"])
+@pytest.mark.parametrize("name", ["large_q_a", "m201", "relative_baro_h0", "q_a_underflow"])
+def test_both_log_exp_paths_match_numpy(name: str, vector_min: int) -> None:
+    params, fixes = scenario(name)
+    assert_same(compiled._filter(params, fixes, vector_min), zsb_filter(params, fixes))
+
+
+def test_gate_matches_numpy_and_marks_the_same_fixes() -> None:
+    fixes, outliers = _gate_scenario()
+    params = _params(nis_gate=100.0)
+    ref = zsb_filter(params, fixes)
+    got = compiled.zsb_filter_compiled(params, fixes)
+    assert got.gated is not None
+    assert np.flatnonzero(got.gated).tolist() == outliers
+    assert_same(got, ref)
+    assert any("innovation gate" in w for w in got.warnings)
+
+
+def test_first_fix_is_never_gated() -> None:
+    fixes, _ = _gate_scenario()
+    z_ref = fixes.z_ref_m.copy()
+    z_ref[0] += 5000.0
+    bad_first = dataclasses.replace(fixes, z_ref_m=z_ref)
+    params = _params(nis_gate=1.0, b_init_m=0.0, p_b_init_m2=1.0)
+    got = compiled.zsb_filter_compiled(params, bad_first)
+    assert got.gated is not None and not got.gated[0]
+    assert_same(got, zsb_filter(params, bad_first))
+
+
+def sweep_cases() -> list[tuple[int, int, float, bool, float]]:
+    cases = []
+    for seed, m in enumerate((1, 2, 7, 41, 201)):
+        for q_a_per_s in (0.0, 1e-12, 1e-9, 1e-6, 1e-4):
+            for given_b in (False, True):
+                gate = 25.0 if (seed + given_b) % 2 else 0.0
+                cases.append((seed, m, q_a_per_s, given_b, gate))
+    return cases
+
+
+@pytest.mark.parametrize(("seed", "m", "q_a_per_s", "given_b", "gate"), sweep_cases())
+def test_seeded_sweep_matches_numpy(
+    seed: int, m: int, q_a_per_s: float, given_b: bool, gate: float
+) -> None:
+    rng = np.random.default_rng(seed)
+    fixes = simulate(100 + seed, 120, a_true=float(rng.uniform(-0.03, 0.03)))
+    params = make_params(
+        a_grid=ZsbParams.make_grid(-0.05, 0.05, m),
+        q_a_per_s=q_a_per_s,
+        q_a_per_m=q_a_per_s / 10.0,
+        a_init=float(rng.uniform(-0.01, 0.01)),
+        b_init_m=float(rng.normal(5.0, 3.0)) if given_b else None,
+        nis_gate=gate,
+    )
+    assert_same(compiled.zsb_filter_compiled(params, fixes), zsb_filter(params, fixes))
+
+
+def test_weights_far_below_the_largest_are_dropped_not_kept() -> None:
+    """A flight at 3 km with 0.3 m GPS: the weights fall off by hundreds of log units
+    across the grid. The numpy form keeps weights down to exp(-745); the kernel sets those
+    below exp(-600) of the largest to 0.
+
+    At 3 km the innovation is the difference of two 4500 m altitudes, so a last-bit
+    difference in a^ZSB shows up ~4500 times larger in it (and in the NIS): there the
+    numpy form and the independent plain-loop reference of test_filter_zsb.py already
+    differ by ~1e-12. The kernel is held to the same closeness to numpy as that reference.
+    """
+    fixes = simulate(21, 200, base_m=3000.0, swing_m=1500.0, gps_sd_m=(0.3, 0.5))
+    params = make_params(a_grid=ZsbParams.make_grid(-0.05, 0.05, 201), q_a_per_s=1e-5)
+    ref = zsb_filter(params, fixes)
+    got = compiled.zsb_filter_compiled(params, fixes)
+    tiny = (ref.alpha > 0.0) & (ref.alpha < math.exp(-601.0))
+    assert tiny.any()  # the numpy form has such weights here
+    assert np.all(got.alpha[tiny] == 0.0)
+    assert got.alpha[got.alpha > 0.0].min() > math.exp(-601.0)
+    np.testing.assert_allclose(got.alpha, ref.alpha, rtol=0, atol=1e-12)
+    plain = ref_filter(to_ref(params), fix_rows(fixes))
+    for name in FIELDS:
+        r = getattr(ref, name)
+        ref_dev = np.max(np.abs(np.array([e.values[name] for e in plain]) - r))
+        dev = np.max(np.abs(getattr(got, name) - r))
+        assert dev <= max(TOL + TOL * np.max(np.abs(r)), 4.0 * ref_dev), (name, dev, ref_dev)
+
+
+def test_empty_input_and_read_only_arrays() -> None:
+    params, fixes = scenario("realistic_auto_b")
+    empty = FixInputs(*(np.zeros(0) for _ in range(5)))
+    out = compiled.zsb_filter_compiled(params, empty)
+    assert len(out) == 0 and out.alpha.shape == (0, params.m)
+    frozen = {}
+    for f in dataclasses.fields(fixes):
+        arr = getattr(fixes, f.name).copy()
+        arr.setflags(write=False)
+        frozen[f.name] = arr
+    assert_same(
+        compiled.zsb_filter_compiled(params, FixInputs(**frozen)), zsb_filter(params, fixes)
+    )
+
+
+def test_bad_measurements_raise_the_same_value_errors() -> None:
+    params, fixes = scenario("realistic_auto_b")
+    bad = fixes.z_ref_m.copy()
+    bad[3] = np.nan
+    broken = dataclasses.replace(fixes, z_ref_m=bad)
+    with pytest.raises(ValueError, match="altitudes must be finite"):
+        compiled.zsb_filter_compiled(params, broken)
+    with pytest.raises(ValueError, match="altitudes must be finite"):
+        zsb_filter(params, broken)
+    neg = dataclasses.replace(fixes, dt_s=-fixes.dt_s)
+    with pytest.raises(ValueError, match="dt_s must be finite"):
+        compiled.zsb_filter_compiled(params, neg)
+    # R_o = 0, R_ref = 0, P = 0, Q_b = 0: S_i = 0 at the first epoch.
+    zero = make_params(r_o_m2=0.0, p_b_init_m2=0.0, q_b_per_m=0.0, q_b_per_s=0.0)
+    flat = dataclasses.replace(fixes, r_ref_m2=np.zeros(len(fixes)))
+    for form in (zsb_filter, compiled.zsb_filter_compiled):
+        with pytest.raises(ValueError, match="innovation variance is not positive"):
+            form(zero, flat)
+
+
+# --- the dispatcher ------------------------------------------------------------------
+
+
+def test_dispatcher_runs_the_chosen_kernel() -> None:
+    params, fixes = scenario("large_q_a")
+    assert KERNELS == ("auto", "compiled", "numpy")
+    assert compiled_status() == (True, "")
+    assert resolve_kernel("auto") == "compiled"
+    assert resolve_kernel("numpy") == "numpy"
+    ref = zsb_filter(params, fixes)
+    by_numpy = run_zsb_filter(params, fixes, "numpy")
+    assert np.array_equal(by_numpy.b_m, ref.b_m) and np.array_equal(by_numpy.alpha, ref.alpha)
+    fast = compiled.zsb_filter_compiled(params, fixes)
+    for name in ("auto", "compiled"):
+        got = run_zsb_filter(params, fixes, name)
+        assert np.array_equal(got.b_m, fast.b_m) and np.array_equal(got.alpha, fast.alpha)
+    with pytest.raises(ValueError, match="unknown ZSB kernel 'fortran'"):
+        run_zsb_filter(params, fixes, "fortran")
+
+
+def test_dispatcher_falls_back_when_the_compiled_kernel_cannot_load(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    params, fixes = scenario("realistic_auto_b")
+    monkeypatch.setattr(dispatch, "_loaded", [(None, "ImportError: No module named 'numba'")])
+    assert compiled_status() == (False, "ImportError: No module named 'numba'")
+    assert resolve_kernel("auto") == "numpy"
+    ref = zsb_filter(params, fixes)
+    assert np.array_equal(run_zsb_filter(params, fixes).b_m, ref.b_m)
+    with pytest.raises(ValueError, match=r"compiled ZSB kernel is not available.*numba"):
+        run_zsb_filter(params, fixes, "compiled")
+
+
+def test_dispatcher_gives_up_a_kernel_that_fails_while_running(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    params, fixes = scenario("realistic_auto_b")
+
+    def broken(p: ZsbParams, f: FixInputs) -> ZsbOutput:
+        raise RuntimeError("cache file truncated")
+
+    monkeypatch.setattr(dispatch, "_loaded", [(broken, "")])
+    with pytest.raises(RuntimeError, match="truncated"):
+        run_zsb_filter(params, fixes, "compiled")  # asked for explicitly: no fallback
+    out = run_zsb_filter(params, fixes, "auto")
+    assert np.array_equal(out.b_m, zsb_filter(params, fixes).b_m)
+    ok, reason = compiled_status()
+    assert not ok and "RuntimeError while running: cache file truncated" in reason
+    # Input errors are the caller's: raised, not swallowed, in both forms.
+    monkeypatch.setattr(dispatch, "_loaded", [(compiled.zsb_filter_compiled, "")])
+    bad = dataclasses.replace(fixes, r_ref_m2=-fixes.r_ref_m2 - 1.0)
+    with pytest.raises(ValueError, match="r_ref_m2 must be finite"):
+        run_zsb_filter(params, bad, "auto")
+    assert compiled_status() == (True, "")
+
+
+@pytest.mark.parametrize("name", ["realistic_auto_b", "m201"])
+def test_smoother_through_either_kernel(name: str) -> None:
+    params, fixes = scenario(name)
+    ref = zsb_smooth(params, fixes, kernel="numpy")
+    got = zsb_smooth(params, fixes, kernel="compiled")
+    for field in ("a", "a_var", "b_m", "b_var_m2", "cov_ab_m"):
+        np.testing.assert_allclose(getattr(got, field), getattr(ref, field), rtol=TOL, atol=TOL)
+    assert_same(got.backward, ref.backward)
+
+
+# --- the environment switch and the on-disk cache (fresh interpreters) ---------------
+
+
+def _python(code: str, env: dict[str, str], timeout: float = 120.0) -> dict[str, object]:
+    res = subprocess.run(
+        [sys.executable, "-c", code],
+        capture_output=True,
+        text=True,
+        env={**os.environ, **env},
+        timeout=timeout,
+        check=False,
+    )
+    assert res.returncode == 0, res.stderr
+    doc: dict[str, object] = json.loads(res.stdout.strip().splitlines()[-1])
+    doc["stderr"] = res.stderr
+    return doc
+
+
+@pytest.fixture(scope="module")
+def small_log(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    from conftest import make_streams
+
+    from zsb_replay.writers import write_flight
+
+    path = tmp_path_factory.mktemp("kernel") / "flight.csv"
+    write_flight(path, make_streams(400, 80, seed=3), "csv")
+    return path
+
+
+REPLAY = (
+    "import json, logging, sys\n"
+    "{pre}\n"
+    "logging.basicConfig(level=logging.DEBUG, stream=sys.stderr)\n"
+    "from zsb_replay.pipeline import replay\n"
+    "r = replay({log!r})\n"
+    "print(json.dumps({{'kernel': r.kernel, 'numba': 'numba' in sys.modules,\n"
+    "                  'b': float(r.zsb.b_m[-1])}}))\n"
+)
+
+
+def test_env_numpy_never_imports_numba(small_log: Path) -> None:
+    doc = _python(REPLAY.format(pre="", log=str(small_log)), {"ZSB_REPLAY_KERNEL": "numpy"})
+    assert doc["kernel"] == "numpy"
+    assert doc["numba"] is False
+    fast = _python(REPLAY.format(pre="", log=str(small_log)), {"ZSB_REPLAY_KERNEL": ""})
+    assert fast["kernel"] == "compiled" and fast["numba"] is True
+    assert math.isclose(float(fast["b"]), float(doc["b"]), rel_tol=1e-12, abs_tol=1e-12)
+
+
+def test_without_numba_the_numpy_form_runs_and_says_why(small_log: Path) -> None:
+    pre = "sys.modules['numba'] = None  # as if numba were not installed"
+    doc = _python(REPLAY.format(pre=pre, log=str(small_log)), {"ZSB_REPLAY_KERNEL": "auto"})
+    assert doc["kernel"] == "numpy"
+    assert "compiled kernel not available" in str(doc["stderr"])
+    assert "numba" in str(doc["stderr"])
+
+
+def test_bad_env_value_is_a_config_error(monkeypatch: pytest.MonkeyPatch, small_log: Path) -> None:
+    from zsb_replay.errors import ConfigError
+    from zsb_replay.kernel import kernel_from_env
+    from zsb_replay.pipeline import replay
+
+    monkeypatch.setenv("ZSB_REPLAY_KERNEL", "gpu")
+    with pytest.raises(ConfigError, match="ZSB_REPLAY_KERNEL='gpu' is not a kernel"):
+        kernel_from_env()
+    with pytest.raises(ConfigError, match="ZSB_REPLAY_KERNEL"):
+        replay(small_log)
+    monkeypatch.setenv("ZSB_REPLAY_KERNEL", " Numpy ")
+    assert kernel_from_env() == "numpy"
+    assert replay(small_log).kernel == "numpy"
+
+
+CACHE_RUN = (
+    "import json, sys\n"
+    "from pathlib import Path\n"
+    "import zsb_replay.kernel as K\n"
+    "K._numba_cache_candidates = lambda: [Path('/dev/null/pkg'), Path('/dev/null/home')]\n"
+    "chosen = K.prepare_cache_dir()\n"
+    "from zsb_replay.filter import _compiled_zsb as C\n"
+    "import test_filter_zsb as T\n"
+    "p, f = T.scenario('large_q_a')\n"
+    "C.zsb_filter_compiled(p, f)\n"
+    "st = C._zsb_loop.stats\n"
+    "print(json.dumps({'dir': chosen, 'hits': sum(st.cache_hits.values()),\n"
+    "                  'misses': sum(st.cache_misses.values())}))\n"
+)
+
+
+def test_read_only_install_caches_in_a_private_temp_folder(tmp_path: Path) -> None:
+    """Package and home not writable: NUMBA_CACHE_DIR goes to a private temp folder, the
+    first run compiles into it and the next one loads from it (no compile per run)."""
+    env = {
+        "TMPDIR": str(tmp_path),
+        "PYTHONPATH": os.pathsep.join(
+            [str(Path(__file__).parent), os.environ.get("PYTHONPATH", "")]
+        ),
+    }
+    env_clean = {k: v for k, v in os.environ.items() if k != "NUMBA_CACHE_DIR"}
+    first = _run_clean(CACHE_RUN, {**env_clean, **env})
+    folder = Path(str(first["dir"]))
+    assert folder.parent == tmp_path and folder.name.startswith("zsb-replay-numba-cache-")
+    assert first["misses"] >= 1  # compiled on the first run...
+    assert any(folder.rglob("*.nbi"))  # ...and cached there
+    second = _run_clean(CACHE_RUN, {**env_clean, **env})
+    assert second["dir"] == first["dir"]
+    assert second["hits"] >= 1 and second["misses"] == 0  # loaded, not compiled
+
+
+def _run_clean(code: str, env: dict[str, str]) -> dict[str, object]:
+    res = subprocess.run(
+        [sys.executable, "-c", code],
+        capture_output=True,
+        text=True,
+        env=env,
+        timeout=180,
+        check=False,
+    )
+    assert res.returncode == 0, res.stderr
+    out: dict[str, object] = json.loads(res.stdout.strip().splitlines()[-1])
+    return out
+
+
+def test_prepare_cache_dir_leaves_a_writable_setup_alone(monkeypatch: pytest.MonkeyPatch) -> None:
+    from zsb_replay import kernel
+
+    monkeypatch.delenv("NUMBA_CACHE_DIR", raising=False)
+    # numba is already imported in this process: never touch its configuration.
+    assert "numba" in sys.modules
+    assert kernel.prepare_cache_dir() is None
+    assert "NUMBA_CACHE_DIR" not in os.environ
+    assert kernel._writable_dir(Path(kernel.__file__).parent)
+    assert not kernel._writable_dir(Path("/dev/null/x"))
