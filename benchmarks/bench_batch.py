@@ -102,6 +102,14 @@ def time_batch(archive: Path, outdir: Path, jobs: int, *, force: bool) -> float:
     if proc.returncode != 0:
         tail = "\n".join(proc.stderr.splitlines()[-40:])
         sys.exit(f"batch failed (exit code {proc.returncode}); its last lines:\n{tail}")
+    import pyarrow.parquet as pq
+
+    summary = pq.read_table(outdir / "summary.parquet", columns=["cpu_s", "wall_s"]).to_pydict()
+    cpu, per_log = sum(summary["cpu_s"]), sum(summary["wall_s"])
+    print(
+        f"  (--jobs {jobs}: the workers used {cpu:.1f} s of CPU in {per_log:.1f} s of "
+        f"per-log wall time: they ran {cpu / per_log:.0%} of the time they were busy)"
+    )
     return wall
 
 

@@ -49,6 +49,7 @@ SUMMARY_COLUMNS: dict[str, tuple[str, str]] = {
     "message": ("str", "error message or broken thresholds"),
     **FIGURE_COLUMNS,
     "wall_s": ("float", "time this batch spent on the log (s)"),
+    "cpu_s": ("float", "CPU time of the worker process meanwhile (s)"),
     "run_wall_s": ("float", "wall time of the replay the figures come from (s)"),
     "processed_at": ("str", "UTC time the figures were computed (ISO 8601)"),
     "sha256": ("str", "SHA-256 of the log's bytes"),
@@ -116,6 +117,7 @@ class LogRow:
         figures: The summary figures (:data:`~zsb_replay.batch.worker.FIGURE_COLUMNS`).
         warnings: Warnings of the run the figures come from.
         wall_s: Time this batch spent on the log (s).
+        cpu_s: CPU time of the worker process meanwhile (s).
         run_wall_s: Wall time of the replay the figures come from (s).
         processed_at: UTC time the figures were computed (ISO 8601).
         sha256: Content hash of the log.
@@ -134,6 +136,7 @@ class LogRow:
     figures: dict[str, Any] = field(default_factory=dict)
     warnings: list[str] = field(default_factory=list)
     wall_s: float = 0.0
+    cpu_s: float = 0.0
     run_wall_s: float | None = None
     processed_at: str | None = None
     sha256: str | None = None

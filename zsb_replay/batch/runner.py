@@ -461,6 +461,7 @@ def _row(outcome: LogOutcome, thresholds: Thresholds, outdir: Path, task: LogTas
         figures=dict(outcome.figures),
         warnings=list(outcome.warnings),
         wall_s=outcome.wall_s,
+        cpu_s=outcome.cpu_s,
         run_wall_s=outcome.run_wall_s,
         processed_at=outcome.processed_at,
         sha256=outcome.sha256,

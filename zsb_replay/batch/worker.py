@@ -160,6 +160,8 @@ class LogOutcome:
         sha256: Content hash of the log, None when it could not be read.
         processed_at: UTC time (ISO 8601) the figures were computed.
         wall_s: Time this batch spent on the log (s): check, replay, report.
+        cpu_s: CPU time of the worker process meanwhile (s); well below ``wall_s`` means
+            it waited (for the disk, or for a core other processes held).
         run_wall_s: Wall time of the replay the figures come from (s).
         has_output: The Parquet output exists.
         has_report: The report exists.
@@ -177,6 +179,7 @@ class LogOutcome:
     sha256: str | None = None
     processed_at: str | None = None
     wall_s: float = 0.0
+    cpu_s: float = 0.0
     run_wall_s: float | None = None
     has_output: bool = False
     has_report: bool = False
@@ -564,7 +567,7 @@ def process_log(task: LogTask) -> LogOutcome:
     Returns:
         The outcome.
     """
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     with _captured(task.log_level) as records:
         try:
             out = _process(task, t0)
@@ -583,6 +586,7 @@ def process_log(task: LogTask) -> LogOutcome:
             )
             out.wall_s = time.perf_counter() - t0
     out.log_records = list(records)
+    out.cpu_s = time.process_time() - c0
     return out
 
 
