@@ -21,7 +21,7 @@ from zsb_replay.simulate import SimulationParams, simulate_flight
 from zsb_replay.writers import write_flight
 
 #: Columns that differ between two runs of the same logs (times of the run itself).
-RUN_COLUMNS = {"wall_s", "run_wall_s", "processed_at"}
+RUN_COLUMNS = {"wall_s", "cpu_s", "run_wall_s", "processed_at"}
 
 
 def _archive(root: Path) -> Path:
