@@ -169,7 +169,7 @@ def test_statuses_and_messages(first_run: BatchResult) -> None:
         assert rows[rel].passed and rows[rel].message == ""
         assert rows[rel].output == f"{rel}.parquet"
         assert rows[rel].sidecar == f"{rel}.json"
-        assert 0 < rows[rel].cpu_s and 0 < rows[rel].wall_s
+        assert rows[rel].cpu_s > 0 and rows[rel].wall_s > 0
     formats = {"mcap": "mcap", "mcap-ros1": "mcap", "ros1": "ros1", "ros2": "ros2", "csv": "csv"}
     assert {rel: rows[rel].format for rel in GOOD} == {r: formats[f] for r, f in GOOD.items()}
     assert rows["broken/garbage.ulg"].format == "ulog"  # by its suffix
