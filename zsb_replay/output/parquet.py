@@ -31,22 +31,65 @@ __all__ = ["METADATA_KEY", "build_table", "read_output", "write_parquet"]
 METADATA_KEY = b"zsb_replay"
 
 
+def _validity(valid: np.ndarray[Any, Any]) -> pa.Buffer | None:
+    """An Arrow validity bitmap (LSB first) for a boolean mask, or None when all valid."""
+    import pyarrow as pa
+
+    if valid.all():
+        return None
+    return pa.py_buffer(np.packbits(valid, bitorder="little"))
+
+
 def _f64(values: F64, *, nullable: bool) -> pa.Array:
+    """A float64 Arrow array over the values' own buffer (NaN = null when nullable).
+
+    Built with ``from_buffers`` rather than ``pa.array``: no copy, and ``pa.array`` imports
+    pandas (0.15 s) the first time it sees a numpy array.
+    """
     import pyarrow as pa
 
     values = np.ascontiguousarray(values, dtype=np.float64)
-    if not nullable:
-        return pa.array(values, type=pa.float64())
-    mask = np.isnan(values)
-    return pa.array(values, type=pa.float64(), mask=mask if mask.any() else None)
+    n = int(values.shape[0])
+    valid = None
+    if nullable:
+        mask = ~np.isnan(values)
+        valid = _validity(mask)
+        null_count = n - int(np.count_nonzero(mask))
+    else:
+        null_count = 0
+    return pa.Array.from_buffers(pa.float64(), n, [valid, pa.py_buffer(values)], null_count)
 
 
 def _per_row(values: F64, row_fix: np.ndarray[Any, Any]) -> F64:
     """Per-fix values shown on the row each fix is attached to (NaN elsewhere)."""
-    out = np.full(row_fix.shape[0], np.nan)
-    has = row_fix >= 0
-    out[has] = values[row_fix[has]]
+    padded = np.empty(values.shape[0] + 1, dtype=np.float64)
+    padded[:-1] = values
+    padded[-1] = np.nan
+    out: F64 = padded[row_fix]  # row_fix == -1 picks the NaN pad
     return out
+
+
+def _alpha_column(result: ReplayResult, row_fix: np.ndarray[Any, Any]) -> pa.Array:
+    """The ``alpha`` column: a float32 list of m per row, null without a fix or when gated."""
+    import pyarrow as pa
+
+    zsb = result.zsb
+    n = int(row_fix.shape[0])
+    m = int(result.params.a_grid.shape[0])
+    n_fix = int(zsb.alpha.shape[0])
+    # One float32 row per fix plus a zero row for the rows without one (row_fix == -1).
+    per_fix = np.zeros((n_fix + 1, m), dtype=np.float32)
+    per_fix[:n_fix] = zsb.alpha
+    usable = np.zeros(n_fix + 1, dtype=bool)
+    usable[:n_fix] = ~np.isnan(per_fix[:n_fix, 0]) if m else True  # gated fixes: no alpha
+    per_fix[~usable] = 0.0
+    values = per_fix[row_fix].reshape(-1)
+    valid = usable[row_fix]
+    items = pa.Array.from_buffers(pa.float32(), n * m, [None, pa.py_buffer(values)], 0)
+    null_count = n - int(np.count_nonzero(valid))
+    return pa.Array.from_buffers(
+        pa.list_(pa.float32(), m), n, [_validity(valid)], null_count, children=[items]
+    )
 
 
 def build_table(result: ReplayResult) -> pa.Table:
@@ -63,23 +106,16 @@ def build_table(result: ReplayResult) -> pa.Table:
     flight, rows, zsb = result.flight, result.rows, result.zsb
     row_fix = result.row_fix
     n = flight.n_rows
-    m = int(result.params.a_grid.shape[0])
-    has_fix = row_fix >= 0
 
     pressure = (
         flight.baro_pressure_pa if flight.baro_pressure_pa is not None else np.full(n, np.nan)
     )
-    alpha_vals = np.zeros((n, m), dtype=np.float32)
-    alpha_vals[has_fix] = zsb.alpha[row_fix[has_fix]].astype(np.float32)
-    no_alpha = ~has_fix | np.isnan(alpha_vals[:, 0])  # gated fixes have no alpha
-    alpha_vals[no_alpha] = 0.0
-    alpha = pa.FixedSizeListArray.from_arrays(
-        pa.array(alpha_vals.reshape(-1), type=pa.float32()),
-        m,
-        mask=pa.array(no_alpha) if no_alpha.any() else None,
+    t_ns = np.ascontiguousarray(flight.t_ns, dtype=np.int64)
+    timestamp = pa.Array.from_buffers(
+        pa.timestamp("ns", tz="UTC"), n, [None, pa.py_buffer(t_ns)], 0
     )
     columns: dict[str, pa.Array] = {
-        "timestamp": pa.array(flight.t_ns, type=pa.timestamp("ns", tz="UTC")),
+        "timestamp": timestamp,
         "t_s": _f64(flight.t_s, nullable=False),
         "baro_alt_m": _f64(flight.baro_alt_m, nullable=False),
         "baro_pressure_pa": _f64(pressure, nullable=True),
@@ -95,7 +131,7 @@ def build_table(result: ReplayResult) -> pa.Table:
         "innovation_var_m2": _f64(_per_row(zsb.innovation_var_m2, row_fix), nullable=True),
         "nis": _f64(_per_row(zsb.nis, row_fix), nullable=True),
         "n_eff": _f64(_per_row(zsb.n_eff, row_fix), nullable=True),
-        "alpha": alpha,
+        "alpha": _alpha_column(result, row_fix),
     }
     assert list(columns) == [c.name for c in OUTPUT_COLUMNS]
     known = [c.name for c in (*AUX_COLUMNS, *ESTIMATOR_COLUMNS)]
@@ -120,7 +156,7 @@ def build_table(result: ReplayResult) -> pa.Table:
     for name in sorted(extra, key=lambda x: (known.index(x) if x in known else len(known), x)):
         columns[name] = _f64(extra[name], nullable=True)
     meta = json.dumps(result.metadata(), allow_nan=False, default=_json_default)
-    table = pa.table(columns)
+    table = pa.Table.from_arrays(list(columns.values()), names=list(columns))
     return table.replace_schema_metadata({METADATA_KEY: meta.encode()})
 
 

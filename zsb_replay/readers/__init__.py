@@ -7,12 +7,15 @@
 
 The format is chosen by content (magic bytes, a ROS 2 bag directory's ``metadata.yaml``)
 and then by suffix. Each format module registers itself with
-:func:`~zsb_replay.readers.base.register_reader`; importing this package imports the
-format modules (which import their heavy libraries only when a log is opened).
+:func:`~zsb_replay.readers.base.register_reader`. A file that starts with a format's magic
+bytes (or a ROS 2 bag directory) imports only that format's module, which then confirms
+it; anything else imports every format module and asks each in priority order (the
+format modules import their heavy libraries only when a log is opened).
 """
 
 from __future__ import annotations
 
+from importlib import import_module
 from pathlib import Path
 
 from ..errors import CorruptLogError, LogError, UnknownFormatError
@@ -27,6 +30,48 @@ def _register_builtin() -> None:
     from . import csv_reader, dataflash_reader, mcap_reader, rosbag_reader, ulog_reader  # noqa: F401
 
 
+_BUILTIN_ORDER = ("csv_reader", "dataflash_reader", "mcap_reader", "rosbag_reader", "ulog_reader")
+
+
+def _priority(cls: type[LogReader]) -> int:
+    """Detection priority of a reader class (lower first).
+
+    The built-in formats in :func:`_register_builtin`'s order, however they came to be
+    imported, then any other registered reader.
+    """
+    module = cls.__module__.rpartition(".")[2]
+    if cls.__module__.startswith(__name__ + ".") and module in _BUILTIN_ORDER:
+        return _BUILTIN_ORDER.index(module)
+    return len(_BUILTIN_ORDER)
+
+
+# Magic bytes no other format's detect() accepts (the CSV reader refuses NUL bytes, which
+# all of these heads carry) -> the one module to import for it. Only a shortcut: that
+# reader's own detect() must still accept the file, else every format is asked.
+_MAGIC_MODULES: tuple[tuple[bytes, str], ...] = (
+    (b"\x89MCAP0\r\n", "mcap_reader"),
+    (b"#ROSBAG V2.0\n", "rosbag_reader"),
+    (b"ULog\x01\x12\x35", "ulog_reader"),
+    (b"\xa3\x95\x80", "dataflash_reader"),
+)
+
+
+def _by_magic(path: Path, head: bytes) -> type[LogReader] | None:
+    """The reader for a log its magic bytes (or bag directory) identify, importing only it."""
+    if path.is_dir():
+        module = "rosbag_reader"
+    else:
+        module = next((mod for magic, mod in _MAGIC_MODULES if head.startswith(magic)), "")
+        if not module:
+            return None
+    name = f"{__name__}.{module}"
+    import_module(name)
+    for cls in registered_readers():
+        if cls.__module__ == name and cls.detect(path, head):
+            return cls
+    return None
+
+
 def detect_reader(path: Path) -> type[LogReader]:
     """Find the reader class for a path.
 
@@ -35,7 +80,6 @@ def detect_reader(path: Path) -> type[LogReader]:
         CorruptLogError: The file is empty.
         UnknownFormatError: No registered format recognises it.
     """
-    _register_builtin()
     if not path.exists():
         raise LogError(path, "no such file or directory; check the path")
     head = b""
@@ -47,7 +91,11 @@ def detect_reader(path: Path) -> type[LogReader]:
             raise LogError(path, f"cannot read the file: {exc.strerror or exc}") from None
         if not head:
             raise CorruptLogError(path, "the file is empty; nothing to replay")
-    readers = registered_readers()
+    quick = _by_magic(path, head)
+    if quick is not None:
+        return quick
+    _register_builtin()
+    readers = sorted(registered_readers(), key=_priority)  # stable within a module
     for cls in readers:
         if cls.detect(path, head):
             return cls

@@ -44,7 +44,6 @@ from __future__ import annotations
 import logging
 import struct
 from collections.abc import Callable, Sequence
-from importlib import metadata
 from pathlib import Path
 from typing import IO, TYPE_CHECKING, Any, cast
 
@@ -113,6 +112,8 @@ class LibraryRefusedError(Exception):
 
 def library_version(dist: str) -> str:
     """Installed version of a distribution (``mcap``, ``rosbags``), ``?`` if unknown."""
+    from importlib import metadata  # 13 ms to import: only when an engine runs
+
     try:
         return metadata.version(dist)
     except metadata.PackageNotFoundError:  # pragma: no cover - installed with the project
