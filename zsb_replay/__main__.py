@@ -1,5 +1,5 @@
 """``python -m zsb_replay`` is the ``zsb-replay`` command."""
 
-from .cli import main
+from .cli import entry
 
-main(prog_name="zsb-replay")
+entry()

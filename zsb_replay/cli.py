@@ -9,6 +9,7 @@ from __future__ import annotations
 import functools
 import json
 import logging
+import os
 import sys
 import traceback
 from collections.abc import Callable, Sequence
@@ -29,6 +30,11 @@ __all__ = ["main"]
 F = TypeVar("F", bound=Callable[..., Any])
 
 logger = logging.getLogger("zsb_replay")
+
+# Set by a command whose work is complete and whose outputs are closed (``run``): the
+# console entry point (:func:`entry`) may then end the process without the interpreter's
+# teardown.
+_DONE: list[bool] = []
 
 
 class _DefaultGroup(click.Group):
@@ -306,6 +312,7 @@ def run(
         build_report(output, report_path, force=force)
         if not click.get_current_context().find_root().meta.get("quiet"):
             click.echo(f"zsb-replay: wrote {report_path}", err=True)
+    _DONE.append(True)
 
 
 def _fmt_time(t_ns: int | None) -> str:
@@ -510,5 +517,27 @@ from .batch.command import batch as _batch  # noqa: E402  (click and stdlib only
 main.add_command(_batch)
 
 
+def entry() -> None:
+    """The ``zsb-replay`` console command: :data:`main`, then a fast exit after a replay.
+
+    After a successful ``run`` (output written and closed, report built) the process ends
+    with ``os._exit`` once stdout, stderr and the log handlers are flushed, skipping the
+    interpreter's teardown of numba, LLVM and the loaded modules (~0.1 s of a ~0.7 s
+    replay). Every other command, and any error, exits normally. ``main`` itself (used by
+    tests and by programs that embed the CLI) never does this.
+    """
+    try:
+        main(prog_name="zsb-replay")
+    except SystemExit as exc:
+        if not _DONE or exc.code not in (None, 0):
+            raise
+    if not _DONE:
+        return
+    sys.stdout.flush()
+    sys.stderr.flush()
+    logging.shutdown()
+    os._exit(0)
+
+
 if __name__ == "__main__":  # pragma: no cover
-    main()
+    entry()

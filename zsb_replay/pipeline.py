@@ -13,7 +13,9 @@ from __future__ import annotations
 import dataclasses
 import hashlib
 import logging
+import threading
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -154,6 +156,33 @@ def file_sha256(path: Path) -> str:
     return digest.hexdigest()
 
 
+def _hash_in_background(path: Path) -> Callable[[], str]:
+    """Start :func:`file_sha256` of ``path`` in a thread; the returned call waits for it.
+
+    Raises (from the returned call):
+        LogError: The log cannot be read.
+    """
+    box: list[str | OSError] = []
+
+    def work() -> None:
+        try:
+            box.append(file_sha256(path))
+        except OSError as exc:
+            box.append(exc)
+
+    thread = threading.Thread(target=work, name="zsb-replay-sha256", daemon=True)
+    thread.start()
+
+    def result() -> str:
+        thread.join()
+        value = box[0]
+        if isinstance(value, OSError):
+            raise LogError(path, f"cannot read the file: {value.strerror or value}") from None
+        return value
+
+    return result
+
+
 def make_params(config: Config, h0_m: float) -> ZsbParams:
     """Filter parameters from the configuration and the flight's scale reference."""
     hyp, pn, meas, init = config.hypotheses, config.process_noise, config.measurement, config.init
@@ -228,12 +257,10 @@ def replay(
     timings: dict[str, float] = {}
     t = time.perf_counter()
     reader = open_log(path, options)
+    digest = _hash_in_background(path)  # hashlib releases the GIL: overlaps the read
     log = reader.read()
     timings["read_s"] = time.perf_counter() - t
-    try:
-        log.source.sha256 = file_sha256(path)
-    except OSError as exc:
-        raise LogError(path, f"cannot read the file: {exc.strerror or exc}") from None
+    log.source.sha256 = digest()
     for line in log.source.warnings:
         logger.warning("%s: %s", path, line)
 
