@@ -1,26 +1,40 @@
 """End-to-end benchmark: zsb-replay against the libraries' own read of the same log.
 
-Writes a one-hour flight (50 Hz FluidPressure, 10 Hz NavSatFix, no truth channel) as a
-ROS 2 bag with MCAP storage using rosbags' writer (plus the same flight as a ROS 1 bag and a
-ROS 2 sqlite3 bag, and as CSV), then times, in one run:
+Writes (once, cached) a one-hour flight (50 Hz FluidPressure, 10 Hz NavSatFix, no truth
+channel) as a ROS 2 bag with MCAP storage using rosbags' writer, plus the same flight as a
+ROS 1 bag, a ROS 2 sqlite3 bag and CSV, and a ten-hour flight as a ROS 2 MCAP. Then, in
+one run, prints every figure beside the target the performance issue sets for it:
 
-* rosbags alone: ``AnyReader`` + ``deserialize_cdr`` of every message (the reference);
-* mcap + mcap-ros2-support: ``iter_decoded_messages`` of the same .mcap file;
-* mcap ``iter_messages`` without decoding (log-time order and unordered);
-* ``zsb-replay LOG -o OUT.parquet`` end to end, as a separate process (wall time of the
-  whole process, start-up included), on the .mcap file and on each bag form;
-* the CSV reader alone.
+1. End to end: ``zsb-replay LOG -o OUT.parquet`` as a separate process (the installed
+   console command, cold, start-up and exit included, its full output), best wall time of
+   ``--repeat`` runs, as a ratio to rosbags' own read + deserialisation of the same form
+   (``AnyReader`` + ``deserialize``, in-process, best of ``--repeat``): at most 0.5x for the
+   MCAP, 0.8x for the ROS 1 and ROS 2 sqlite3 bags. Also mcap + mcap-ros2-support and the
+   raw readers for reference, and the CSV reader alone (>= 5 M rows/s).
+2. Filter kernel on the one-hour flight's 36,000 fixes: fixes/s of the compiled kernel and
+   of the numpy form at m = 41 and m = 201, with the default process noise (the scale
+   factor pinned to one candidate, as the filter warns) and with a Q_a large enough for
+   the weight to spread over many candidates (n_eff ~ 4-20): >= 1.5 M fixes/s at m = 41,
+   >= 300 k at m = 201, >= 20x the numpy form, every output equal to 1e-12.
+3. Scale: the ten-hour flight end to end, at most 11x the one-hour time, peak RSS of the
+   zsb-replay process under 1 GB (``ru_maxrss`` of that child, from ``os.wait4``).
+4. Start-up: ``zsb-replay --help`` wall time (< 0.3 s), and ``--help`` and ``inspect``
+   import none of pandas, matplotlib, numba (``sys.modules`` of a fresh interpreter).
 
-Every figure is printed with its ratio to the reference and, where the performance issue
-sets one, its target; the exit code is 1 when a target is missed.
+The exit code is 1 when a target is missed. Run it on a quiet machine; the figures are
+best-of ``--repeat``.
 
-Usage: ``python benchmarks/bench_pipeline.py [--duration-s 3600] [--cache DIR] [--repeat 3]``
+Usage: ``python benchmarks/bench_pipeline.py [--duration-s 3600] [--scale-hours 10]
+[--cache DIR] [--repeat 3]`` (``--scale-hours 0`` skips the ten-hour flight).
 """
 
 from __future__ import annotations
 
 import argparse
+import dataclasses
+import json
 import os
+import platform
 import shutil
 import subprocess
 import sys
@@ -30,6 +44,26 @@ from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
+
+HEAVY = ("pandas", "matplotlib", "numba")
+
+
+class Report:
+    """Collects figure lines and counts missed targets."""
+
+    def __init__(self) -> None:
+        self.missed = 0
+
+    def line(self, label: str, value: str, target: str = "", ok: bool | None = None) -> None:
+        verdict = "" if ok is None else ("met" if ok else "MISSED")
+        if ok is False:
+            self.missed += 1
+        print(f"  {label:<60} {value:>16}   {target:<18} {verdict}")
+
+    @staticmethod
+    def section(title: str) -> None:
+        print()
+        print(title)
 
 
 def best_of(repeat: int, func: Callable[[], object]) -> float:
@@ -42,13 +76,31 @@ def best_of(repeat: int, func: Callable[[], object]) -> float:
     return min(times)
 
 
-def make_logs(cache: Path, duration_s: float) -> dict[str, Path]:
-    """Write (once) the flight in every form the benchmark needs."""
-    import dataclasses
-
+def write_forms(cache: Path, duration_s: float, forms: dict[str, Path]) -> None:
+    """Write (once) the flight of ``duration_s`` in the forms whose path does not exist."""
     from zsb_replay.simulate import SimulationParams, simulate_flight
     from zsb_replay.writers import write_flight
 
+    if all(p.exists() for p in forms.values()):
+        return
+    cache.mkdir(parents=True, exist_ok=True)
+    t = time.perf_counter()
+    params = SimulationParams(duration_s=duration_s, baro_rate_hz=50.0, gps_rate_hz=10.0)
+    streams = simulate_flight(params, seed=42).streams
+    # The benchmark flight carries only the two sensors (no truth channel).
+    streams = dataclasses.replace(
+        streams, truth_t_ns=None, h_true_m=None, a_true=None, b_true_m=None, truth_log_t_ns=None
+    )
+    print(f"  simulated {duration_s:g} s in {time.perf_counter() - t:.1f} s")
+    for fmt, path in forms.items():
+        if not path.exists():
+            t = time.perf_counter()
+            write_flight(path, streams, fmt)
+            print(f"  wrote {path.name} ({fmt}) in {time.perf_counter() - t:.1f} s")
+
+
+def make_logs(cache: Path, duration_s: float) -> dict[str, Path]:
+    """The flight in every form the benchmark compares (written once, then cached)."""
     tag = f"flight_{int(duration_s)}s"
     paths = {
         "ros2-mcap": cache / f"{tag}_ros2_mcap",
@@ -56,20 +108,7 @@ def make_logs(cache: Path, duration_s: float) -> dict[str, Path]:
         "ros2": cache / f"{tag}_ros2_sqlite",
         "csv": cache / f"{tag}.csv",
     }
-    if all(p.exists() for p in paths.values()):
-        return paths
-    cache.mkdir(parents=True, exist_ok=True)
-    params = SimulationParams(duration_s=duration_s, baro_rate_hz=50.0, gps_rate_hz=10.0)
-    streams = simulate_flight(params, seed=42).streams
-    # The benchmark flight carries only the two sensors (no truth channel).
-    streams = dataclasses.replace(
-        streams, truth_t_ns=None, h_true_m=None, a_true=None, b_true_m=None, truth_log_t_ns=None
-    )
-    for fmt, path in paths.items():
-        if not path.exists():
-            t = time.perf_counter()
-            write_flight(path, streams, fmt)
-            print(f"  wrote {path.name} ({fmt}) in {time.perf_counter() - t:.1f} s")
+    write_forms(cache, duration_s, paths)
     return paths
 
 
@@ -134,21 +173,40 @@ def mcap_raw(path: Path, ordered: bool) -> int:
     return n
 
 
-def zsb_replay_process(log: Path, repeat: int, extra: tuple[str, ...] = ()) -> float:
-    """Best wall time (s) of the whole ``zsb-replay LOG -o OUT`` process."""
+def zsb_command() -> list[str]:
+    """The installed console command (else ``python -m zsb_replay``, the same entry)."""
     exe = shutil.which("zsb-replay")
-    cmd = [exe] if exe else [sys.executable, "-m", "zsb_replay"]
+    return [exe] if exe else [sys.executable, "-m", "zsb_replay"]
+
+
+def timed_child(cmd: list[str], env: dict[str, str] | None = None) -> tuple[float, float]:
+    """Run a command; (wall time s, peak RSS MB of that child process)."""
+    t = time.perf_counter()
+    proc = subprocess.Popen(cmd, env=env)
+    _, status, usage = os.wait4(proc.pid, 0)
+    wall = time.perf_counter() - t
+    proc.returncode = os.waitstatus_to_exitcode(status)
+    if proc.returncode != 0:
+        raise RuntimeError(f"{' '.join(cmd)} exited with {proc.returncode}")
+    return wall, usage.ru_maxrss / 1024.0  # Linux: KiB
+
+
+def zsb_replay_process(
+    log: Path, repeat: int, extra: tuple[str, ...] = (), env: dict[str, str] | None = None
+) -> tuple[float, float]:
+    """Best wall time (s) and peak RSS (MB) of the whole ``zsb-replay LOG -o OUT`` process."""
     out_dir = Path(tempfile.mkdtemp(prefix="zsb-bench-"))
-    times = []
+    walls, rss = [], []
     try:
         for i in range(repeat):
             out = out_dir / f"out{i}.parquet"
-            t = time.perf_counter()
-            subprocess.run([*cmd, "-q", str(log), "-o", str(out), *extra], check=True)
-            times.append(time.perf_counter() - t)
+            cmd = [*zsb_command(), "-q", str(log), "-o", str(out), *extra]
+            wall, peak = timed_child(cmd, env={**os.environ, **(env or {})})
+            walls.append(wall)
+            rss.append(peak)
     finally:
         shutil.rmtree(out_dir, ignore_errors=True)
-    return min(times)
+    return min(walls), max(rss)
 
 
 def csv_rows_per_s(path: Path, repeat: int) -> tuple[float, int]:
@@ -162,102 +220,250 @@ def csv_rows_per_s(path: Path, repeat: int) -> tuple[float, int]:
     return rows / t, rows
 
 
+# --------------------------------------------------------------------------- sections
+
+
+def end_to_end(rep: Report, logs: dict[str, Path], repeat: int) -> float:
+    """Library references and zsb-replay end to end; returns the .mcap end-to-end time."""
+    mcap = mcap_file(logs["ros2-mcap"])
+    n = mcap_raw(mcap, ordered=False)
+    rep.section(
+        f"1. End to end (ROS 2 MCAP by rosbags' writer: {size_mb(logs['ros2-mcap']):.1f} MB, "
+        f"{n} messages; best of {repeat})"
+    )
+    ref = best_of(repeat, lambda: rosbags_read(logs["ros2-mcap"]))
+    rep.line("rosbags AnyReader + deserialize (reference)", f"{ref:.3f} s", "1.00x")
+    for label, func in (
+        ("rosbags raw bytes, no decode", lambda: rosbags_raw(logs["ros2-mcap"])),
+        ("mcap + mcap-ros2-support iter_decoded_messages", lambda: mcap_decoded(mcap)),
+        ("mcap iter_messages, log-time order", lambda: mcap_raw(mcap, True)),
+        ("mcap iter_messages, unordered", lambda: mcap_raw(mcap, False)),
+    ):
+        seconds = best_of(repeat, func)
+        rep.line(label, f"{seconds:.3f} s {seconds / ref:5.2f}x")
+    wall_mcap, rss = zsb_replay_process(mcap, repeat)
+    rep.line(
+        "zsb-replay end to end, .mcap file",
+        f"{wall_mcap:.3f} s {wall_mcap / ref:5.2f}x",
+        "<= 0.5x",
+        wall_mcap / ref <= 0.5,
+    )
+    rep.line("  peak RSS of that process", f"{rss:.0f} MB")
+    wall_dir, _ = zsb_replay_process(logs["ros2-mcap"], repeat)
+    rep.line(
+        "zsb-replay end to end, ROS 2 bag dir (mcap)",
+        f"{wall_dir:.3f} s {wall_dir / ref:5.2f}x",
+        "<= 0.5x",
+        wall_dir / ref <= 0.5,
+    )
+    wall_numpy, _ = zsb_replay_process(mcap, 1, env={"ZSB_REPLAY_KERNEL": "numpy"})
+    rep.line("zsb-replay end to end, .mcap, ZSB_REPLAY_KERNEL=numpy (1 run)", f"{wall_numpy:.3f} s")
+    for fmt, label in (("ros1", "ROS 1 bag"), ("ros2", "ROS 2 bag (sqlite3)")):
+        ref_fmt = best_of(repeat, lambda p=logs[fmt]: rosbags_read(p))
+        rep.line(f"rosbags read + deserialise, {label} (reference)", f"{ref_fmt:.3f} s", "1.00x")
+        wall, _ = zsb_replay_process(logs[fmt], repeat)
+        rep.line(
+            f"zsb-replay end to end, {label}",
+            f"{wall:.3f} s {wall / ref_fmt:5.2f}x",
+            "<= 0.8x",
+            wall / ref_fmt <= 0.8,
+        )
+    rate, nrows = csv_rows_per_s(logs["csv"], repeat)
+    rep.line(
+        f"CSV reader alone ({nrows} rows)",
+        f"{rate / 1e6:.2f} M rows/s",
+        ">= 5 M rows/s",
+        rate >= 5e6,
+    )
+    return wall_mcap
+
+
+def stage_profile(rep: Report, log: Path) -> None:
+    """Where the time of one in-process replay goes (informational)."""
+    from zsb_replay.pipeline import run
+
+    out = Path(tempfile.mkdtemp(prefix="zsb-bench-")) / "out.parquet"
+    try:
+        result = run(log, out, force=True)
+    finally:
+        shutil.rmtree(out.parent, ignore_errors=True)
+    stages = ", ".join(f"{k.removesuffix('_s')} {v:.3f} s" for k, v in result.timings_s.items())
+    rep.line("in-process stages of one replay (first in this process)", "", "")
+    print(f"    {stages}; kernel {result.kernel}")
+
+
+def kernel_figures(rep: Report, log: Path, repeat: int) -> None:
+    """Compiled and numpy kernels on the flight's fixes, at m = 41 and m = 201."""
+    from zsb_replay.filter import FixInputs, ZsbParams, compiled_status, zsb_filter
+    from zsb_replay.filter._compiled_zsb import zsb_filter_compiled
+    from zsb_replay.pipeline import replay
+
+    ok, why = compiled_status()
+    if not ok:
+        rep.line("compiled kernel", f"unavailable: {why}", "", False)
+        return
+    result = replay(log, kernel="numpy")
+    f = result.flight
+    fixes = FixInputs(f.fix_baro_m, f.fix_gps_alt_m, f.fix_var_m2, f.fix_dt_s, f.fix_dl_m)
+    n = len(fixes)
+    base = result.params
+    rep.section(f"2. Filter kernel ({n} fixes of the {f.n_rows}-row flight; best of {repeat})")
+    fields = (
+        "a", "a_var", "b_m", "p_b_m2", "cov_ab_m", "innovation_m", "innovation_var_m2", "nis",
+        "n_eff", "alpha",
+    )  # fmt: skip
+    targets = {41: 1.5e6, 201: 3e5}
+    zsb_filter_compiled(base, fixes)  # load from the on-disk cache
+    for m in (41, 201):
+        for regime, q_a_per_s in (("default Q_a (pinned)", None), ("Q_a_per_s = 1e-5", 1e-5)):
+            grid = ZsbParams.make_grid(float(base.a_grid[0]), float(base.a_grid[-1]), m)
+            params = dataclasses.replace(base, a_grid=grid)
+            if q_a_per_s is not None:
+                params = dataclasses.replace(params, q_a_per_s=q_a_per_s)
+            fast = best_of(repeat, lambda p=params: zsb_filter_compiled(p, fixes))
+            t = time.perf_counter()
+            ref = zsb_filter(params, fixes)
+            slow = time.perf_counter() - t
+            got = zsb_filter_compiled(params, fixes)
+            worst = 0.0
+            for name in fields:
+                r, g = getattr(ref, name), getattr(got, name)
+                both = ~np.isnan(r)
+                dev = np.abs(g[both] - r[both]) / (1.0 + np.abs(r[both]))
+                worst = max(worst, float(dev.max()) if dev.size else 0.0)
+            label = f"m = {m:3d}, {regime}, n_eff median {np.median(ref.n_eff):.1f}"
+            rate = n / fast
+            rep.line(
+                f"compiled, {label}",
+                f"{rate / 1e6:.2f} M fixes/s",
+                f">= {targets[m] / 1e6:g} M fixes/s",
+                rate >= targets[m],
+            )
+            rep.line(
+                "  numpy form / ratio",
+                f"{n / slow / 1e3:.1f} k/s {slow / fast:5.0f}x",
+                ">= 20x",
+                slow / fast >= 20.0,
+            )
+            rep.line(
+                "  largest |compiled - numpy| / (1 + |numpy|), all outputs",
+                f"{worst:.1e}",
+                "<= 1e-12",
+                worst <= 1e-12,
+            )
+
+
+def scale_figure(rep: Report, cache: Path, hours: float, one_hour_s: float, repeat: int) -> None:
+    """The ten-hour flight end to end: time against the one hour, and peak RSS."""
+    tag = f"flight_{int(hours * 3600)}s"
+    path = cache / f"{tag}_ros2_mcap"
+    write_forms(cache, hours * 3600.0, {"ros2-mcap": path})
+    mcap = mcap_file(path)
+    rep.section(f"3. Scale ({hours:g} h flight, {size_mb(path):.0f} MB MCAP; best of {repeat})")
+    wall, rss = zsb_replay_process(mcap, repeat)
+    ratio = wall / one_hour_s
+    rep.line(
+        f"zsb-replay end to end, {hours:g} h .mcap",
+        f"{wall:.3f} s {ratio:5.2f}x 1 h",
+        f"<= {1.1 * hours:g}x 1 h",
+        ratio <= 1.1 * hours,
+    )
+    rep.line(
+        "  peak RSS of the zsb-replay process (wait4 ru_maxrss)",
+        f"{rss:.0f} MB",
+        "< 1024 MB",
+        rss < 1024.0,
+    )
+
+
+PROBE = """
+import json, sys
+sys.argv = ["zsb-replay", *json.loads(sys.argv[1])]
+from zsb_replay.cli import main
+try:
+    main(prog_name="zsb-replay")
+except SystemExit:
+    pass
+sys.stderr.write("\\nMODULES " + json.dumps(sorted({m.split(".")[0] for m in sys.modules})) + "\\n")
+"""
+
+
+def imported_by(args: list[str]) -> set[str]:
+    """Top-level modules ``zsb-replay ARGS`` imports, in a fresh interpreter."""
+    res = subprocess.run(
+        [sys.executable, "-c", PROBE, json.dumps(args)],
+        capture_output=True,
+        text=True,
+        check=True,
+    )
+    line = next(x for x in res.stderr.splitlines() if x.startswith("MODULES "))
+    return set(json.loads(line.removeprefix("MODULES ")))
+
+
+def startup_figures(rep: Report, log: Path, repeat: int) -> None:
+    """``--help`` wall time and the heavy modules ``--help`` and ``inspect`` import."""
+    rep.section(f"4. Start-up (best of {max(repeat, 5)})")
+    cmd = [*zsb_command(), "--help"]
+    walls = []
+    for _ in range(max(repeat, 5)):
+        t = time.perf_counter()
+        subprocess.run(cmd, check=True, stdout=subprocess.DEVNULL)
+        walls.append(time.perf_counter() - t)
+    rep.line("zsb-replay --help, wall time", f"{min(walls):.3f} s", "< 0.3 s", min(walls) < 0.3)
+    t = time.perf_counter()
+    subprocess.run([sys.executable, "-c", "pass"], check=True)
+    rep.line("  (python -c pass, for scale)", f"{time.perf_counter() - t:.3f} s")
+    for label, args in (("--help", ["--help"]), ("inspect LOG.mcap", ["inspect", str(log)])):
+        heavy = sorted(imported_by(args) & set(HEAVY))
+        rep.line(
+            f"zsb-replay {label} imports of {', '.join(HEAVY)}",
+            ", ".join(heavy) or "none",
+            "none",
+            not heavy,
+        )
+
+
+def machine() -> str:
+    """One line about the machine and the versions that matter."""
+    import numba
+    import pyarrow
+
+    cpu = platform.processor() or platform.machine()
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                cpu = line.split(":", 1)[1].strip()
+                break
+    except OSError:
+        pass
+    return (
+        f"{cpu}, {os.cpu_count()} cores; Python {platform.python_version()}, numpy "
+        f"{np.__version__}, numba {numba.__version__}, pyarrow {pyarrow.__version__}"
+    )
+
+
 def main() -> int:
     """Run the benchmark; exit 1 when a target is missed."""
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
     ap.add_argument("--duration-s", type=float, default=3600.0)
+    ap.add_argument("--scale-hours", type=float, default=10.0)
     ap.add_argument("--cache", type=Path, default=Path(tempfile.gettempdir()) / "zsb-bench")
     ap.add_argument("--repeat", type=int, default=3)
     args = ap.parse_args()
 
-    print(
-        f"machine: {os.cpu_count()} cores, Python {sys.version.split()[0]}, numpy {np.__version__}"
-    )
+    print(f"machine: {machine()}")
     print(f"flight: {args.duration_s:g} s at 50 Hz baro / 10 Hz GPS (cache {args.cache})")
     logs = make_logs(args.cache, args.duration_s)
-    mcap = mcap_file(logs["ros2-mcap"])
-    n = mcap_raw(mcap, ordered=False)
-    print(f"ROS 2 MCAP by rosbags' writer: {size_mb(logs['ros2-mcap']):.1f} MB, {n} messages")
-
-    rows: list[tuple[str, float, float, float | None]] = []  # label, seconds, reference, target
-    ref = best_of(args.repeat, lambda: rosbags_read(logs["ros2-mcap"]))
-    rows.append(("rosbags AnyReader + deserialize_cdr (reference)", ref, ref, None))
-    rows.append(
-        (
-            "rosbags raw bytes, no decode",
-            best_of(args.repeat, lambda: rosbags_raw(logs["ros2-mcap"])),
-            ref,
-            None,
-        )
-    )
-    rows.append(
-        (
-            "mcap + mcap-ros2-support iter_decoded_messages",
-            best_of(args.repeat, lambda: mcap_decoded(mcap)),
-            ref,
-            None,
-        )
-    )
-    rows.append(
-        (
-            "mcap iter_messages, log-time order",
-            best_of(args.repeat, lambda: mcap_raw(mcap, True)),
-            ref,
-            None,
-        )
-    )
-    rows.append(
-        (
-            "mcap iter_messages, unordered",
-            best_of(args.repeat, lambda: mcap_raw(mcap, False)),
-            ref,
-            None,
-        )
-    )
-    rows.append(
-        ("zsb-replay end to end, .mcap file", zsb_replay_process(mcap, args.repeat), ref, 0.5)
-    )
-    rows.append(
-        (
-            "zsb-replay end to end, ROS 2 bag dir (mcap)",
-            zsb_replay_process(logs["ros2-mcap"], args.repeat),
-            ref,
-            0.5,
-        )
-    )
-    for fmt, label in (("ros1", "ROS 1 bag"), ("ros2", "ROS 2 bag (sqlite3)")):
-        ref_fmt = best_of(args.repeat, lambda p=logs[fmt]: rosbags_read(p))
-        rows.append((f"rosbags read + deserialise, {label} (reference)", ref_fmt, ref_fmt, None))
-        rows.append(
-            (
-                f"zsb-replay end to end, {label}",
-                zsb_replay_process(logs[fmt], args.repeat),
-                ref_fmt,
-                0.8,
-            )
-        )
-
-    missed = 0
+    rep = Report()
+    one_hour = end_to_end(rep, logs, args.repeat)
+    stage_profile(rep, mcap_file(logs["ros2-mcap"]))
+    kernel_figures(rep, mcap_file(logs["ros2-mcap"]), args.repeat)
+    if args.scale_hours > 0:
+        scale_figure(rep, args.cache, args.scale_hours, one_hour, args.repeat)
+    startup_figures(rep, mcap_file(logs["ros2-mcap"]), args.repeat)
     print()
-    print(f"{'stage':<58} {'seconds':>8} {'ratio':>7} {'target':>8}")
-    for label, seconds, reference, target in rows:
-        ratio = seconds / reference
-        verdict = ""
-        if target is not None:
-            ok = ratio <= target
-            missed += not ok
-            verdict = f"<= {target:.1f}x {'met' if ok else 'MISSED'}"
-        print(f"{label:<58} {seconds:8.3f} {ratio:6.2f}x {verdict}")
-
-    rate, nrows = csv_rows_per_s(logs["csv"], args.repeat)
-    ok = rate >= 5e6
-    missed += not ok
-    print(
-        f"{'CSV reader alone (' + str(nrows) + ' rows)':<58} {rate / 1e6:7.2f} M rows/s   target >= 5 M rows/s {'met' if ok else 'MISSED'}"
-    )
-    print()
-    print("all targets met" if not missed else f"{missed} target(s) missed")
-    return 1 if missed else 0
+    print("all targets met" if not rep.missed else f"{rep.missed} target(s) missed")
+    return 1 if rep.missed else 0
 
 
 if __name__ == "__main__":

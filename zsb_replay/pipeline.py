@@ -259,6 +259,7 @@ def replay(
     reader = open_log(path, options)
     digest = _hash_in_background(path)  # hashlib releases the GIL: overlaps the read
     log = reader.read()
+    del reader  # it holds the raw payloads (0.4 GB for a 10-hour flight); the log has its data
     timings["read_s"] = time.perf_counter() - t
     log.source.sha256 = digest()
     for line in log.source.warnings:
@@ -266,6 +267,8 @@ def replay(
 
     t = time.perf_counter()
     flight = align(log, config, pressure_unit=options.pressure_unit)
+    source = log.source
+    del log  # the aligned flight holds copies of everything the rest needs
     timings["align_s"] = time.perf_counter() - t
 
     t = time.perf_counter()
@@ -318,10 +321,10 @@ def replay(
         flight.counts["fixes_used"] = flight.n_fixes - n_gated
         rejected = flight.counts.setdefault("fixes_rejected", {})
         rejected["innovation_gate"] = n_gated
-    warnings = [*log.source.warnings, *flight.warnings, *zsb.warnings]
+    warnings = [*source.warnings, *flight.warnings, *zsb.warnings]
     return ReplayResult(
         flight=flight,
-        source=log.source,
+        source=source,
         config=config,
         params=params,
         zsb=zsb,

@@ -25,10 +25,14 @@ if TYPE_CHECKING:
 
     from ..pipeline import ReplayResult
 
-__all__ = ["METADATA_KEY", "build_table", "read_output", "write_parquet"]
+__all__ = ["METADATA_KEY", "ROW_GROUP_ROWS", "build_table", "read_output", "write_parquet"]
 
 #: The Parquet schema metadata key holding the run's JSON metadata.
 METADATA_KEY = b"zsb_replay"
+
+#: Rows per Parquet row group (2^18: about 1.5 hours at 50 Hz). The table is built and
+#: written one row group at a time.
+ROW_GROUP_ROWS = 1 << 18
 
 
 def _validity(valid: np.ndarray[Any, Any]) -> pa.Buffer | None:
@@ -70,7 +74,10 @@ def _per_row(values: F64, row_fix: np.ndarray[Any, Any]) -> F64:
 
 
 def _alpha_column(result: ReplayResult, row_fix: np.ndarray[Any, Any]) -> pa.Array:
-    """The ``alpha`` column: a float32 list of m per row, null without a fix or when gated."""
+    """The ``alpha`` column of the rows that ``row_fix`` stands for.
+
+    A float32 list of m per row; null for a row without a fix, or whose fix was gated.
+    """
     import pyarrow as pa
 
     zsb = result.zsb
@@ -92,11 +99,22 @@ def _alpha_column(result: ReplayResult, row_fix: np.ndarray[Any, Any]) -> pa.Arr
     )
 
 
-def build_table(result: ReplayResult) -> pa.Table:
-    """The output table of one replay, with its metadata.
+def build_table(
+    result: ReplayResult,
+    start: int = 0,
+    stop: int | None = None,
+    *,
+    row_fix: np.ndarray[Any, Any] | None = None,
+    meta: bytes | None = None,
+) -> pa.Table:
+    """The output table of one replay (or of its rows ``start:stop``), with its metadata.
 
     Args:
         result: A replay result.
+        start: First row.
+        stop: End row (exclusive); None for all.
+        row_fix: ``result.row_fix`` if already computed.
+        meta: The encoded metadata JSON if already computed.
 
     Returns:
         A pyarrow Table whose schema carries the ``zsb_replay`` metadata.
@@ -104,29 +122,30 @@ def build_table(result: ReplayResult) -> pa.Table:
     import pyarrow as pa
 
     flight, rows, zsb = result.flight, result.rows, result.zsb
-    row_fix = result.row_fix
-    n = flight.n_rows
+    sl = slice(start, flight.n_rows if stop is None else stop)
+    row_fix = (result.row_fix if row_fix is None else row_fix)[sl]
+    n = int(row_fix.shape[0])
 
     pressure = (
-        flight.baro_pressure_pa if flight.baro_pressure_pa is not None else np.full(n, np.nan)
+        flight.baro_pressure_pa[sl] if flight.baro_pressure_pa is not None else np.full(n, np.nan)
     )
-    t_ns = np.ascontiguousarray(flight.t_ns, dtype=np.int64)
+    t_ns = np.ascontiguousarray(flight.t_ns[sl], dtype=np.int64)
     timestamp = pa.Array.from_buffers(
         pa.timestamp("ns", tz="UTC"), n, [None, pa.py_buffer(t_ns)], 0
     )
     columns: dict[str, pa.Array] = {
         "timestamp": timestamp,
-        "t_s": _f64(flight.t_s, nullable=False),
-        "baro_alt_m": _f64(flight.baro_alt_m, nullable=False),
+        "t_s": _f64(flight.t_s[sl], nullable=False),
+        "baro_alt_m": _f64(flight.baro_alt_m[sl], nullable=False),
         "baro_pressure_pa": _f64(pressure, nullable=True),
-        "gps_alt_m": _f64(flight.row_gps_alt_m, nullable=True),
-        "gps_var_m2": _f64(flight.row_gps_var_m2, nullable=True),
-        "a_zsb": _f64(rows.a, nullable=True),
-        "a_var_zsb": _f64(rows.a_var, nullable=True),
-        "b_zsb_m": _f64(rows.b_m, nullable=True),
-        "b_var_zsb_m2": _f64(rows.b_var_m2, nullable=True),
-        "h_zsb_m": _f64(rows.h_m, nullable=True),
-        "h_std_zsb_m": _f64(rows.h_std_m, nullable=True),
+        "gps_alt_m": _f64(flight.row_gps_alt_m[sl], nullable=True),
+        "gps_var_m2": _f64(flight.row_gps_var_m2[sl], nullable=True),
+        "a_zsb": _f64(rows.a[sl], nullable=True),
+        "a_var_zsb": _f64(rows.a_var[sl], nullable=True),
+        "b_zsb_m": _f64(rows.b_m[sl], nullable=True),
+        "b_var_zsb_m2": _f64(rows.b_var_m2[sl], nullable=True),
+        "h_zsb_m": _f64(rows.h_m[sl], nullable=True),
+        "h_std_zsb_m": _f64(rows.h_std_m[sl], nullable=True),
         "innovation_m": _f64(_per_row(zsb.innovation_m, row_fix), nullable=True),
         "innovation_var_m2": _f64(_per_row(zsb.innovation_var_m2, row_fix), nullable=True),
         "nis": _f64(_per_row(zsb.nis, row_fix), nullable=True),
@@ -154,10 +173,16 @@ def build_table(result: ReplayResult) -> pa.Table:
     if "imm" in est:
         extra.update(a_imm=est["imm"].a, b_imm_m=est["imm"].b_m, h_imm_m=est["imm"].h_m)
     for name in sorted(extra, key=lambda x: (known.index(x) if x in known else len(known), x)):
-        columns[name] = _f64(extra[name], nullable=True)
-    meta = json.dumps(result.metadata(), allow_nan=False, default=_json_default)
+        columns[name] = _f64(extra[name][sl], nullable=True)
+    if meta is None:
+        meta = _metadata_json(result)
     table = pa.Table.from_arrays(list(columns.values()), names=list(columns))
-    return table.replace_schema_metadata({METADATA_KEY: meta.encode()})
+    return table.replace_schema_metadata({METADATA_KEY: meta})
+
+
+def _metadata_json(result: ReplayResult) -> bytes:
+    """The ``zsb_replay`` metadata of a replay, encoded."""
+    return json.dumps(result.metadata(), allow_nan=False, default=_json_default).encode()
 
 
 def _json_default(obj: object) -> object:
@@ -179,17 +204,32 @@ def write_parquet(result: ReplayResult, path: Path, *, force: bool = False) -> N
     """
     import pyarrow.parquet as pq
 
-    table = build_table(result)
-    floats = [f.name for f in table.schema if str(f.type) in ("double", "float")]
-    with atomic_output(path, force=force) as tmp:
-        pq.write_table(
-            table,
+    n = result.flight.n_rows
+    row_fix = result.row_fix
+    meta = _metadata_json(result)
+    # One row group per ROW_GROUP_ROWS rows, each built just before it is written: the
+    # memory the output needs stays that of one row group (a 10-hour flight at 50 Hz has
+    # 1.8 M rows; its alpha column alone is 0.3 GB as one table).
+    bounds = list(range(0, n, ROW_GROUP_ROWS)) or [0]
+    first = build_table(result, 0, min(n, ROW_GROUP_ROWS), row_fix=row_fix, meta=meta)
+    floats = [f.name for f in first.schema if str(f.type) in ("double", "float")]
+    with (
+        atomic_output(path, force=force) as tmp,
+        pq.ParquetWriter(
             tmp,
+            first.schema,
             compression="zstd",
             use_dictionary=False,
             use_byte_stream_split=floats,
             write_statistics=True,
-        )
+        ) as writer,
+    ):
+        writer.write_table(first, row_group_size=ROW_GROUP_ROWS)
+        del first
+        for start in bounds[1:]:
+            stop = min(n, start + ROW_GROUP_ROWS)
+            part = build_table(result, start, stop, row_fix=row_fix, meta=meta)
+            writer.write_table(part, row_group_size=ROW_GROUP_ROWS)
 
 
 def read_output(path: Path) -> tuple[pa.Table, dict[str, Any]]:
