@@ -16,6 +16,7 @@ import os
 import subprocess
 import sys
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -266,7 +267,7 @@ def test_smoother_through_either_kernel(name: str) -> None:
 # --- the environment switch and the on-disk cache (fresh interpreters) ---------------
 
 
-def _python(code: str, env: dict[str, str], timeout: float = 120.0) -> dict[str, object]:
+def _python(code: str, env: dict[str, str], timeout: float = 120.0) -> dict[str, Any]:
     res = subprocess.run(
         [sys.executable, "-c", code],
         capture_output=True,
@@ -276,7 +277,7 @@ def _python(code: str, env: dict[str, str], timeout: float = 120.0) -> dict[str,
         check=False,
     )
     assert res.returncode == 0, res.stderr
-    doc: dict[str, object] = json.loads(res.stdout.strip().splitlines()[-1])
+    doc: dict[str, Any] = json.loads(res.stdout.strip().splitlines()[-1])
     doc["stderr"] = res.stderr
     return doc
 
@@ -371,7 +372,7 @@ def test_read_only_install_caches_in_a_private_temp_folder(tmp_path: Path) -> No
     assert second["hits"] >= 1 and second["misses"] == 0  # loaded, not compiled
 
 
-def _run_clean(code: str, env: dict[str, str]) -> dict[str, object]:
+def _run_clean(code: str, env: dict[str, str]) -> dict[str, Any]:
     res = subprocess.run(
         [sys.executable, "-c", code],
         capture_output=True,
@@ -381,7 +382,7 @@ def _run_clean(code: str, env: dict[str, str]) -> dict[str, object]:
         check=False,
     )
     assert res.returncode == 0, res.stderr
-    out: dict[str, object] = json.loads(res.stdout.strip().splitlines()[-1])
+    out: dict[str, Any] = json.loads(res.stdout.strip().splitlines()[-1])
     return out
 
 
