@@ -33,6 +33,7 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
+import logging
 import os
 import platform
 import shutil
@@ -450,6 +451,8 @@ def main() -> int:
     ap.add_argument("--cache", type=Path, default=Path(tempfile.gettempdir()) / "zsb-bench")
     ap.add_argument("--repeat", type=int, default=3)
     args = ap.parse_args()
+    # The in-process parts replay the flight too: its grid-pinning warning is expected.
+    logging.getLogger("zsb_replay").setLevel(logging.ERROR)
 
     print(f"machine: {machine()}")
     print(f"flight: {args.duration_s:g} s at 50 Hz baro / 10 Hz GPS (cache {args.cache})")

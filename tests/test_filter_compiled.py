@@ -309,7 +309,7 @@ def test_env_numpy_never_imports_numba(small_log: Path) -> None:
     assert doc["kernel"] == "numpy"
     assert doc["numba"] is False
     fast = _python(REPLAY.format(pre="", log=str(small_log)), {"ZSB_REPLAY_KERNEL": ""})
-    assert fast["kernel"] == "compiled" and fast["numba"] is True
+    assert fast["kernel"] == "compiled"  # numba itself only if the native file is not cached
     assert math.isclose(float(fast["b"]), float(doc["b"]), rel_tol=1e-12, abs_tol=1e-12)
 
 
@@ -396,3 +396,114 @@ def test_prepare_cache_dir_leaves_a_writable_setup_alone(monkeypatch: pytest.Mon
     assert "NUMBA_CACHE_DIR" not in os.environ
     assert kernel._writable_dir(Path(kernel.__file__).parent)
     assert not kernel._writable_dir(Path("/dev/null/x"))
+
+
+# --- the native path: the same kernel as a cached object file, loaded without numba --
+
+
+@pytest.fixture
+def native_cache(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> Path:
+    from zsb_replay import native
+
+    folder = tmp_path / "native-cache"
+    monkeypatch.setattr(native, "_folders", lambda: [folder])
+    monkeypatch.delenv("ZSB_REPLAY_NATIVE", raising=False)
+    return folder
+
+
+@pytest.fixture(scope="module")
+def native_kernel(tmp_path_factory: pytest.TempPathFactory) -> Any:
+    from zsb_replay import native
+
+    folder = tmp_path_factory.mktemp("native")
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(native, "_folders", lambda: [folder])
+        kernel = native.build_native_kernel()
+    assert kernel is not None
+    return kernel
+
+
+@pytest.mark.parametrize("name", SCENARIOS)
+def test_native_matches_numpy_on_every_scenario(name: str, native_kernel: Any) -> None:
+    params, fixes = scenario(name)
+    assert_same(native_kernel(params, fixes), zsb_filter(params, fixes))
+
+
+def test_native_gate_sweep_and_errors(native_kernel: Any) -> None:
+    fixes, outliers = _gate_scenario()
+    params = _params(nis_gate=100.0)
+    got = native_kernel(params, fixes)
+    assert got.gated is not None and np.flatnonzero(got.gated).tolist() == outliers
+    assert_same(got, zsb_filter(params, fixes))
+    for seed, m, q_a_per_s, given_b, gate in sweep_cases()[::3]:
+        fx = simulate(100 + seed, 120)
+        prm = make_params(
+            a_grid=ZsbParams.make_grid(-0.05, 0.05, m),
+            q_a_per_s=q_a_per_s,
+            b_init_m=4.0 if given_b else None,
+            nis_gate=gate,
+        )
+        assert_same(native_kernel(prm, fx), zsb_filter(prm, fx))
+    empty = FixInputs(*(np.zeros(0) for _ in range(5)))
+    assert len(native_kernel(params, empty)) == 0
+    zero = make_params(r_o_m2=0.0, p_b_init_m2=0.0, q_b_per_m=0.0, q_b_per_s=0.0)
+    flat = dataclasses.replace(fixes, r_ref_m2=np.zeros(len(fixes)))
+    with pytest.raises(ValueError, match="innovation variance is not positive"):
+        native_kernel(zero, flat)
+
+
+def test_native_cache_is_reused_checked_and_can_be_turned_off(
+    native_cache: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    from zsb_replay import native
+
+    assert native.load_native_kernel() is None  # nothing cached yet
+    built = native.build_native_kernel()
+    assert built is not None and built.path.parent == native_cache
+    again = native.load_native_kernel()
+    assert again is not None and again.path == built.path
+    params, fixes = scenario("m201")
+    assert np.array_equal(again(params, fixes).alpha, built(params, fixes).alpha)
+    # A damaged object file is refused (checksum), not run.
+    data = bytearray(built.path.read_bytes())
+    data[len(data) // 2] ^= 0xFF
+    built.path.write_bytes(bytes(data))
+    assert native.load_native_kernel() is None
+    # The switch.
+    assert native.build_native_kernel() is not None
+    monkeypatch.setenv("ZSB_REPLAY_NATIVE", "0")
+    assert native.load_native_kernel() is None
+    assert native.build_native_kernel() is None
+
+
+def test_undefined_symbols_of_the_object(native_kernel: Any) -> None:
+    from zsb_replay import native
+
+    names = native._undefined_symbols(native_kernel.path.read_bytes())
+    assert names is not None and {"log", "exp"} <= names
+    assert native._undefined_symbols(b"MZ not an ELF file") is None
+
+
+NATIVE_RUN = (
+    "import json, sys\n"
+    "from pathlib import Path\n"
+    "import zsb_replay.native as N\n"
+    "N._folders = lambda: [Path({folder!r})]\n"
+    "from zsb_replay.pipeline import replay\n"
+    "r = replay({log!r})\n"
+    "print(json.dumps({{'kernel': r.kernel, 'numba': 'numba' in sys.modules,\n"
+    "                  'b': float(r.zsb.b_m[-1])}}))\n"
+)
+
+
+def test_second_process_runs_the_native_kernel_without_numba(
+    small_log: Path, tmp_path: Path
+) -> None:
+    code = NATIVE_RUN.format(folder=str(tmp_path / "cache"), log=str(small_log))
+    env = {"ZSB_REPLAY_KERNEL": "auto", "ZSB_REPLAY_NATIVE": "1"}
+    first = _python(code, env)
+    assert first["kernel"] == "compiled" and first["numba"] is True  # built it
+    second = _python(code, env)
+    assert second["kernel"] == "compiled" and second["numba"] is False  # loaded it
+    numpy_form = _python(code, {"ZSB_REPLAY_KERNEL": "numpy"})
+    assert math.isclose(second["b"], numpy_form["b"], rel_tol=1e-12, abs_tol=1e-12)

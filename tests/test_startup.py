@@ -92,11 +92,14 @@ def test_inspect_imports_no_heavy_module(fmt: str, logs: dict[str, Path], tmp_pa
 def test_replay_imports_neither_pandas_nor_matplotlib(
     logs: dict[str, Path], tmp_path: Path
 ) -> None:
+    import pyarrow.parquet as pq
+
     out = tmp_path / "out.parquet"
     loaded = loaded_by(["-q", str(logs["mcap"]), "-o", str(out)], tmp_path)
     assert out.stat().st_size > 0
     assert sorted(loaded & {"pandas", "matplotlib"}) == []
-    assert "numba" in loaded  # the compiled kernel ran (default ZSB_REPLAY_KERNEL=auto)
+    meta = pq.read_schema(out).metadata[b"zsb_replay"]
+    assert json.loads(meta)["kernel"] == "compiled"  # default ZSB_REPLAY_KERNEL=auto
     numpy_only = loaded_by(
         ["-q", str(logs["mcap"]), "-o", str(out), "--force"],
         tmp_path,

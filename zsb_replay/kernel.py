@@ -4,9 +4,11 @@
 the numpy form), ``compiled`` (the compiled kernel or an error) or ``numpy`` (the numpy
 reference form; numba is then never imported).
 
-The compiled kernel is cached on disk by numba the first time it runs (about a second),
-so later runs only load it. numba looks for a writable place in this order:
-``NUMBA_CACHE_DIR`` if set, the ``__pycache__`` folder next to
+The compiled kernel is cached on disk the first time it runs (about a second), so later
+runs only load it: as a native object file loaded with llvmlite alone when possible
+(:mod:`zsb_replay.native`, ~0.03 s; ``ZSB_REPLAY_NATIVE=0`` turns that off), else through
+numba's own cache (~0.26 s: importing numba and its registries). numba looks for a
+writable place in this order: ``NUMBA_CACHE_DIR`` if set, the ``__pycache__`` folder next to
 ``zsb_replay/filter/_compiled_zsb.py``, then its user-wide cache (``$XDG_CACHE_HOME/numba``
 or ``~/.cache/numba``). When none of those is writable (a read-only install with a
 read-only home), :func:`prepare_cache_dir` points ``NUMBA_CACHE_DIR`` at a private folder
@@ -109,13 +111,20 @@ def select_kernel(kernel: str | None = None) -> str:
     Raises:
         ConfigError: An unknown name, or ``compiled`` when it cannot be loaded.
     """
-    from .filter.dispatch import compiled_status, resolve_kernel
+    from .filter.dispatch import compiled_loaded, compiled_status, resolve_kernel, use_compiled
 
     name = kernel_from_env() if kernel is None else kernel
     if name not in _CHOICES:
         raise ConfigError(f"unknown ZSB kernel {name!r}; choose from {', '.join(_CHOICES)}")
-    if name != "numpy":
-        prepare_cache_dir()
+    if name != "numpy" and not compiled_loaded():
+        from .native import build_native_kernel, load_native_kernel
+
+        native = load_native_kernel()  # without numba: ~0.03 s instead of ~0.26 s
+        if native is None:
+            prepare_cache_dir()
+            native = build_native_kernel()  # imports numba; the next run loads the file
+        if native is not None:
+            use_compiled(native)
     try:
         resolved = resolve_kernel(name)
     except ValueError as exc:

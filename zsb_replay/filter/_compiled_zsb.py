@@ -40,6 +40,7 @@ This module is the only place in ``zsb_replay.filter`` that imports numba.
 from __future__ import annotations
 
 import math
+from typing import Any
 
 import numpy as np
 from numba import njit
@@ -56,7 +57,7 @@ from .zsb import (
     process_noise,
 )
 
-__all__ = ["zsb_filter_compiled"]
+__all__ = ["NATIVE_ABI", "WORK_ROWS", "build_native", "zsb_filter_compiled"]
 
 _LOG_2PI = math.log(2.0 * math.pi)
 
@@ -76,6 +77,10 @@ _SKIP_LOG = _DROP_LOG + 5.0
 #: Arguments of the vectorised exp are clamped here first (the result is then dropped):
 #: no intermediate of the dropped lanes is subnormal.
 _EXP_FLOOR = -_DROP_LOG - 1.0
+
+#: Rows of the scratch array the loop works in (per candidate: 1 + a_i, its square, b_i, P_i,
+#: S_i, r_i^2 / S_i, the prior, log S_i, log w_i, w_i and three for log/exp).
+WORK_ROWS = 13
 
 #: Below this many candidates with a weight, log and exp are the C library's scalar calls;
 #: from it on, the vectorisable forms :func:`_log_range` / :func:`_exp_range`.
@@ -332,11 +337,14 @@ def _zsb_loop(
     gated: NDArray[np.bool_],
     n_eff: F64,
     vector_min: int,
+    work: F64,
 ) -> int:  # pragma: no cover  (compiled: coverage cannot see inside)
     """All epochs of the ZSB recursion; fills ``cols`` (7, n), ``alpha``, ``gated``, ``n_eff``.
 
     ``alpha`` must come in zero-filled: only the candidates that may carry weight are
     written. ``vector_min``: from this many such candidates on, the vectorisable log/exp.
+    ``work``: (:data:`WORK_ROWS`, m) float64 scratch. The loop allocates nothing, so the
+    same code also runs without numba's runtime (:func:`build_native`).
 
     Returns:
         -1 on success, else the index of the first epoch with an innovation variance
@@ -344,24 +352,24 @@ def _zsb_loop(
     """
     n = z_baro.shape[0]
     m = grid.shape[0]
-    opa = np.empty(m)
-    opa2 = np.empty(m)
+    opa = work[0]
+    opa2 = work[1]
     for i in range(m):
         opa[i] = 1.0 + grid[i]
         opa2[i] = opa[i] * opa[i]
-    b_i = np.empty(m)
-    p_i = np.empty(m)
-    s_i = np.empty(m)
+    b_i = work[2]
+    p_i = work[3]
+    s_i = work[4]
     s_bits = s_i.view(np.int64)
-    rs_i = np.empty(m)
-    prior = np.empty(m)
-    log_s = np.empty(m)
-    log_w = np.empty(m)
-    w_i = np.empty(m)
-    scratch_f = np.empty(m)
+    rs_i = work[5]
+    prior = work[6]
+    log_s = work[7]
+    log_w = work[8]
+    w_i = work[9]
+    scratch_f = work[10]
     scratch_bits = scratch_f.view(np.int64)
-    scratch_k_f = np.empty(m)
-    scratch_k_i = np.empty(m, dtype=np.int64)
+    scratch_k_f = work[11]
+    scratch_k_i = work[12].view(np.int64)
     neg_inf = -np.inf
     nan = np.nan
     # State carried between epochs.
@@ -566,6 +574,7 @@ def _filter(params: ZsbParams, fixes: FixInputs, vector_min: int) -> ZsbOutput:
         gated,
         n_eff,
         vector_min,
+        np.empty((WORK_ROWS, m), dtype=np.float64),
     )
     if status >= 0:
         raise ValueError(
@@ -573,3 +582,69 @@ def _filter(params: ZsbParams, fixes: FixInputs, vector_min: int) -> ZsbOutput:
             f"or a measurement is not finite) at epoch {status}"
         )
     return finish_output(params, cols, alpha, gated, q_a, q_b, n_eff=n_eff)
+
+
+#: Version of the C signature :func:`build_native` compiles (part of the cache key).
+NATIVE_ABI = 1
+
+
+def build_native() -> tuple[bytes, str, tuple[str, ...]]:
+    """Compile :func:`_zsb_loop` behind a C signature into a relocatable object file.
+
+    The object runs without numba being imported: ``zsb_replay.native`` caches it on disk
+    and loads it with llvmlite alone (about 0.03 s, where importing numba and loading its
+    own cache costs about 0.26 s per process). The C signature (:data:`NATIVE_ABI` 1)::
+
+        int64 f(const double *grid, int64 m, double h0, double r_o, double a_init,
+                double b_init, int64 b_auto, double p_b_init, double nis_gate,
+                const double *z_baro, const double *z_ref, const double *r_ref,
+                const double *q_a, const double *q_b, int64 n,
+                double *cols /* 7 x n */, double *alpha /* n x m, zeroed */,
+                uint8 *gated /* n */, double *n_eff /* n */, int64 vector_min,
+                double *work /* WORK_ROWS x m */)
+
+    returns what :func:`_zsb_loop` returns. All arrays C-contiguous.
+
+    This uses numba internals (``cfunc._library``, its final LLVM module and the code
+    generator's target machine); the caller treats any failure as "no native kernel".
+
+    Returns:
+        (object file bytes, the C function's symbol name, the symbols the object
+        leaves undefined that its own module declares).
+    """
+    from numba import cfunc, types
+    from numba.np.numpy_support import carray
+
+    f64p = types.CPointer(types.float64)  # type: ignore[no-untyped-call]
+    i64, f64 = types.int64, types.float64
+    sig = i64(
+        f64p, i64, f64, f64, f64, f64, i64, f64, f64,
+        f64p, f64p, f64p, f64p, f64p, i64,
+        f64p, f64p, types.CPointer(types.uint8), f64p, i64, f64p,  # type: ignore[no-untyped-call]
+    )  # fmt: skip
+
+    @cfunc(sig, error_model="numpy")
+    def zsb_native(  # pragma: no cover  (compiled)
+        grid_p: Any, m: int, h0: float, r_o: float, a_init: float, b_init: float,
+        b_auto: int, p_b_init: float, nis_gate: float, zb_p: Any, zr_p: Any, rr_p: Any,
+        qa_p: Any, qb_p: Any, n: int, cols_p: Any, alpha_p: Any, gated_p: Any,
+        neff_p: Any, vector_min: int, work_p: Any,
+    ) -> int:  # fmt: skip
+        return int(
+            _zsb_loop(
+                carray(grid_p, (m,)), h0, r_o, a_init, b_init, b_auto != 0, p_b_init,
+                nis_gate, carray(zb_p, (n,)), carray(zr_p, (n,)), carray(rr_p, (n,)),
+                carray(qa_p, (n,)), carray(qb_p, (n,)), carray(cols_p, (7, n)),
+                carray(alpha_p, (n, m)), carray(gated_p, (n,)).view(np.bool_),
+                carray(neff_p, (n,)), vector_min, carray(work_p, (WORK_ROWS, m)),
+            )
+        )  # fmt: skip
+
+    library: Any = zsb_native._library  # type: ignore[attr-defined]  # numba internal
+    library._ensure_finalized()
+    module = library._final_module
+    obj = bytes(library._codegen._tm.emit_object(module))
+    declared = {f.name for f in module.functions if f.is_declaration}
+    declared |= {g.name for g in module.global_variables if g.is_declaration}
+    externals = tuple(sorted(x for x in declared if not x.startswith("llvm.")))
+    return obj, str(zsb_native.native_name), externals

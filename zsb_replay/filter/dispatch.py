@@ -20,9 +20,11 @@ from .zsb import FixInputs, ZsbOutput, ZsbParams, zsb_filter
 
 __all__ = [
     "KERNELS",
+    "compiled_loaded",
     "compiled_status",
     "resolve_kernel",
     "run_zsb_filter",
+    "use_compiled",
 ]
 
 #: The kernel names :func:`run_zsb_filter` accepts.
@@ -44,6 +46,20 @@ def _load_compiled() -> tuple[_Filter | None, str]:
         else:
             _loaded.append((zsb_filter_compiled, ""))
     return _loaded[0]
+
+
+def use_compiled(func: _Filter) -> None:
+    """Use ``func`` as the compiled kernel from now on (instead of importing numba's).
+
+    ``zsb_replay.native`` registers the kernel it loaded from its object-file cache this
+    way; ``func`` must honour the :func:`~zsb_replay.filter.zsb.zsb_filter` contract.
+    """
+    _loaded[:] = [(func, "")]
+
+
+def compiled_loaded() -> bool:
+    """Whether a compiled kernel was loaded or registered already (imports nothing)."""
+    return bool(_loaded) and _loaded[0][0] is not None
 
 
 def _mark_broken(reason: str) -> None:
