@@ -32,6 +32,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import functools
 import json
 import logging
 import os
@@ -260,7 +261,7 @@ def end_to_end(rep: Report, logs: dict[str, Path], repeat: int) -> float:
     wall_numpy, _ = zsb_replay_process(mcap, 1, env={"ZSB_REPLAY_KERNEL": "numpy"})
     rep.line("zsb-replay end to end, .mcap, ZSB_REPLAY_KERNEL=numpy (1 run)", f"{wall_numpy:.3f} s")
     for fmt, label in (("ros1", "ROS 1 bag"), ("ros2", "ROS 2 bag (sqlite3)")):
-        ref_fmt = best_of(repeat, lambda p=logs[fmt]: rosbags_read(p))
+        ref_fmt = best_of(repeat, functools.partial(rosbags_read, logs[fmt]))
         rep.line(f"rosbags read + deserialise, {label} (reference)", f"{ref_fmt:.3f} s", "1.00x")
         wall, _ = zsb_replay_process(logs[fmt], repeat)
         rep.line(
@@ -297,6 +298,7 @@ def kernel_figures(rep: Report, log: Path, repeat: int) -> None:
     """Compiled and numpy kernels on the flight's fixes, at m = 41 and m = 201."""
     from zsb_replay.filter import FixInputs, ZsbParams, compiled_status, zsb_filter
     from zsb_replay.filter._compiled_zsb import zsb_filter_compiled
+    from zsb_replay.native import native_or_none
     from zsb_replay.pipeline import replay
 
     ok, why = compiled_status()
@@ -315,27 +317,21 @@ def kernel_figures(rep: Report, log: Path, repeat: int) -> None:
     )  # fmt: skip
     targets = {41: 1.5e6, 201: 3e5}
     zsb_filter_compiled(base, fixes)  # load from the on-disk cache
+    native = native_or_none()
     for m in (41, 201):
         for regime, q_a_per_s in (("default Q_a (pinned)", None), ("Q_a_per_s = 1e-5", 1e-5)):
             grid = ZsbParams.make_grid(float(base.a_grid[0]), float(base.a_grid[-1]), m)
             params = dataclasses.replace(base, a_grid=grid)
             if q_a_per_s is not None:
                 params = dataclasses.replace(params, q_a_per_s=q_a_per_s)
-            fast = best_of(repeat, lambda p=params: zsb_filter_compiled(p, fixes))
+            fast = best_of(repeat, functools.partial(zsb_filter_compiled, params, fixes))
             t = time.perf_counter()
             ref = zsb_filter(params, fixes)
             slow = time.perf_counter() - t
-            got = zsb_filter_compiled(params, fixes)
-            worst = 0.0
-            for name in fields:
-                r, g = getattr(ref, name), getattr(got, name)
-                both = ~np.isnan(r)
-                dev = np.abs(g[both] - r[both]) / (1.0 + np.abs(r[both]))
-                worst = max(worst, float(dev.max()) if dev.size else 0.0)
             label = f"m = {m:3d}, {regime}, n_eff median {np.median(ref.n_eff):.1f}"
             rate = n / fast
             rep.line(
-                f"compiled, {label}",
+                f"compiled (numba dispatcher), {label}",
                 f"{rate / 1e6:.2f} M fixes/s",
                 f">= {targets[m] / 1e6:g} M fixes/s",
                 rate >= targets[m],
@@ -346,12 +342,29 @@ def kernel_figures(rep: Report, log: Path, repeat: int) -> None:
                 ">= 20x",
                 slow / fast >= 20.0,
             )
-            rep.line(
-                "  largest |compiled - numpy| / (1 + |numpy|), all outputs",
-                f"{worst:.1e}",
-                "<= 1e-12",
-                worst <= 1e-12,
-            )
+            forms = [("numba dispatcher", zsb_filter_compiled(params, fixes))]
+            if native is not None:
+                t_native = best_of(repeat, functools.partial(native, params, fixes))
+                rep.line(
+                    "  native (the same code, loaded by llvmlite)",
+                    f"{n / t_native / 1e6:.2f} M fixes/s",
+                    f">= {targets[m] / 1e6:g} M fixes/s",
+                    n / t_native >= targets[m],
+                )
+                forms.append(("native", native(params, fixes)))
+            for form, got in forms:
+                worst = 0.0
+                for name in fields:
+                    r, g = getattr(ref, name), getattr(got, name)
+                    both = ~np.isnan(r)
+                    dev = np.abs(g[both] - r[both]) / (1.0 + np.abs(r[both]))
+                    worst = max(worst, float(dev.max()) if dev.size else 0.0)
+                rep.line(
+                    f"  largest |{form} - numpy| / (1 + |numpy|), all outputs",
+                    f"{worst:.1e}",
+                    "<= 1e-12",
+                    worst <= 1e-12,
+                )
 
 
 def scale_figure(rep: Report, cache: Path, hours: float, one_hour_s: float, repeat: int) -> None:
