@@ -507,3 +507,30 @@ def test_second_process_runs_the_native_kernel_without_numba(
     assert second["kernel"] == "compiled" and second["numba"] is False  # loaded it
     numpy_form = _python(code, {"ZSB_REPLAY_KERNEL": "numpy"})
     assert math.isclose(second["b"], numpy_form["b"], rel_tol=1e-12, abs_tol=1e-12)
+
+
+def test_numba_loaded_after_the_native_kernel_still_works(native_kernel: Any) -> None:
+    """The native loader binds numba's runtime helpers to traps when numba is not loaded;
+    numba, imported later in the same process, must rebind them to the real ones."""
+    code = (
+        "import json, sys\n"
+        "from pathlib import Path\n"
+        "import numpy as np\n"
+        "import zsb_replay.native as N\n"
+        f"N._folders = lambda: [Path({str(native_kernel.path.parent)!r})]\n"
+        "k = N.load_native_kernel()\n"
+        "first = 'numba' in sys.modules\n"
+        "import numba\n"
+        "@numba.njit\n"
+        "def churn(n):\n"
+        "    s = 0.0\n"
+        "    for i in range(n):\n"
+        "        a = np.ones(10)\n"
+        "        s += a[1:].sum()\n"
+        "    return s\n"
+        "print(json.dumps({'loaded': k is not None, 'numba_first': first,\n"
+        "                  'churn': churn(1000)}))\n"
+    )
+    doc = _python(code, {})
+    assert doc["loaded"] is True and doc["numba_first"] is False
+    assert doc["churn"] == 9000.0

@@ -33,6 +33,9 @@ The kernel is compiled once and cached on disk (``cache=True``: ``NUMBA_CACHE_DI
 set, else ``__pycache__`` next to this file, else numba's user-wide cache); importing
 this module raises if numba is missing or no cache location is writable, and the
 dispatcher (:mod:`zsb_replay.filter.dispatch`) then falls back to the numpy form.
+:func:`build_native` compiles the same loop behind a C signature into an object file that
+:mod:`zsb_replay.native` caches and later loads without numba (the pipeline's first
+choice: it saves the 0.26 s that importing numba and loading its cache cost per process).
 
 This module is the only place in ``zsb_replay.filter`` that imports numba.
 """
@@ -115,7 +118,7 @@ def _span(lo: int, hi: int) -> range:  # pragma: no cover  (compiled)
     """range(lo, hi) with unsigned indices (lo, hi >= 0).
 
     numba wraps negative signed indices around (``x[-1]``); with unsigned ones it need
-    not, and the loops over candidates vectorise: 2.3x faster for the whole kernel.
+    not, and the loops over candidates vectorise: 2.2x faster for the whole kernel.
     """
     return range(np.uint64(lo), np.uint64(hi))
 
