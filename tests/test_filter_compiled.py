@@ -534,3 +534,22 @@ def test_numba_loaded_after_the_native_kernel_still_works(native_kernel: Any) ->
     doc = _python(code, {})
     assert doc["loaded"] is True and doc["numba_first"] is False
     assert doc["churn"] == 9000.0
+
+
+def test_private_temp_folder_refuses_a_shared_one(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    import tempfile
+
+    from zsb_replay import kernel
+
+    monkeypatch.setattr(tempfile, "gettempdir", lambda: str(tmp_path))
+    folder = kernel.private_temp_folder()
+    assert folder is not None and folder.parent == tmp_path
+    assert (folder.stat().st_mode & 0o777) == 0o700
+    folder.chmod(0o777)  # someone else could plant machine code in it
+    assert kernel.private_temp_folder() is None
+    folder.chmod(0o700)
+    folder.rmdir()
+    folder.symlink_to(tmp_path)  # a link is not this user's private folder either
+    assert kernel.private_temp_folder() is None

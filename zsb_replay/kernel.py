@@ -20,13 +20,20 @@ from __future__ import annotations
 
 import logging
 import os
+import stat
 import sys
 import tempfile
 from pathlib import Path
 
 from .errors import ConfigError
 
-__all__ = ["ENV_VAR", "kernel_from_env", "prepare_cache_dir", "select_kernel"]
+__all__ = [
+    "ENV_VAR",
+    "kernel_from_env",
+    "prepare_cache_dir",
+    "private_temp_folder",
+    "select_kernel",
+]
 
 logger = logging.getLogger(__name__)
 
@@ -64,6 +71,33 @@ def _writable_dir(path: Path) -> bool:
     return False
 
 
+def private_temp_folder() -> Path | None:
+    """This user's cache folder in the temporary directory, created if needed.
+
+    The temporary directory is shared: a folder there is used only if it is a real
+    directory (not a link), owned by this user and writable by nobody else, since what is
+    cached in it is machine code this process will run.
+
+    Returns:
+        The folder, or None when it cannot be made or is not safe to use.
+    """
+    uid = os.getuid() if hasattr(os, "getuid") else None
+    folder = Path(tempfile.gettempdir()) / f"zsb-replay-numba-cache-{uid or 'user'}"
+    try:
+        folder.mkdir(mode=0o700, exist_ok=True)
+        st = folder.lstat()
+    except OSError as exc:
+        logger.debug("no private cache folder (%s): %s", folder, exc)
+        return None
+    if not stat.S_ISDIR(st.st_mode) or (uid is not None and st.st_uid != uid):
+        logger.debug("%s is not a directory of this user: not used", folder)
+        return None
+    if st.st_mode & 0o022:
+        logger.debug("%s is writable by others: not used", folder)
+        return None
+    return folder if _writable_dir(folder) else None
+
+
 def _numba_cache_candidates() -> list[Path]:
     """Where numba would cache the kernel without NUMBA_CACHE_DIR (in its order)."""
     in_tree = Path(__file__).resolve().parent / "filter" / "__pycache__"
@@ -84,15 +118,8 @@ def prepare_cache_dir() -> str | None:
         return None
     if any(_writable_dir(p) for p in _numba_cache_candidates()):
         return None
-    uid = os.getuid() if hasattr(os, "getuid") else "user"
-    fallback = Path(tempfile.gettempdir()) / f"zsb-replay-numba-cache-{uid}"
-    try:
-        fallback.mkdir(mode=0o700, exist_ok=True)
-    except OSError as exc:
-        logger.debug("no writable numba cache folder (%s): %s", fallback, exc)
-        return None
-    if not _writable_dir(fallback):
-        logger.debug("no writable numba cache folder (%s is not writable)", fallback)
+    fallback = private_temp_folder()
+    if fallback is None:
         return None
     os.environ["NUMBA_CACHE_DIR"] = str(fallback)
     logger.debug("numba cache: the package and home folders are read-only; using %s", fallback)

@@ -109,8 +109,11 @@ def _folders() -> list[Path]:
         folders.append(Path(os.environ["NUMBA_CACHE_DIR"]) / "zsb-replay")
     xdg = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
     folders.append(Path(xdg) / "zsb-replay")
-    uid = os.getuid() if hasattr(os, "getuid") else "user"
-    folders.append(Path(tempfile.gettempdir()) / f"zsb-replay-numba-cache-{uid}")
+    from .kernel import private_temp_folder
+
+    private = private_temp_folder()  # only if this user's and writable by nobody else
+    if private is not None:
+        folders.append(private)
     return folders
 
 
