@@ -13,6 +13,7 @@ import os
 import subprocess
 import sys
 from pathlib import Path
+from typing import Any
 
 import pytest
 from conftest import make_streams
@@ -76,17 +77,83 @@ def test_help_imports_no_heavy_module(tmp_path: Path) -> None:
     assert sorted(loaded & {"pyarrow", "mcap", "rosbags", "numpy"}) == []
 
 
-CSV_PANDAS = pytest.mark.xfail(
-    strict=True,
-    reason="the CSV reader converts with pyarrow's Python-scalar paths (pa.scalar, pc.fill_null "
-    "with a Python value, Array.to_numpy), each of which makes pyarrow import pandas",
-)
-
-
-@pytest.mark.parametrize("fmt", ["mcap", "ros1", "ros2", pytest.param("csv", marks=CSV_PANDAS)])
+@pytest.mark.parametrize("fmt", ["mcap", "ros1", "ros2", "csv"])
 def test_inspect_imports_no_heavy_module(fmt: str, logs: dict[str, Path], tmp_path: Path) -> None:
     loaded = loaded_by(["inspect", str(logs[fmt])], tmp_path)
     assert sorted(loaded & set(HEAVY)) == []
+
+
+RUN_PROBE = """
+import json, sys
+from zsb_replay.pipeline import run
+from zsb_replay.readers.base import CsvOptions, ReadOptions
+log, out, fmt, report = sys.argv[1:5]
+options = ReadOptions(csv=CsvOptions(time_format=fmt or None))
+result = run(log, out, read_options=options)
+with open(report, "w") as fh:
+    json.dump(
+        {
+            "t_ns": result.flight.t_ns.tolist(),
+            "fixes": result.flight.n_fixes,
+            "modules": sorted({m.split(".")[0] for m in sys.modules}),
+        },
+        fh,
+    )
+"""
+
+
+def _run_in_subprocess(log: Path, out: Path, time_format: str = "") -> dict[str, Any]:
+    """``zsb_replay.pipeline.run`` on a log in a fresh interpreter: times, fixes, modules."""
+    report = out.with_suffix(".json")
+    res = subprocess.run(
+        [sys.executable, "-c", RUN_PROBE, str(log), str(out), time_format, str(report)],
+        capture_output=True,
+        text=True,
+        timeout=120,
+        check=False,
+    )
+    assert res.returncode == 0, res.stderr
+    doc: dict[str, Any] = json.loads(report.read_text())
+    return doc
+
+
+def test_csv_replay_imports_no_pandas(logs: dict[str, Path], tmp_path: Path) -> None:
+    out = tmp_path / "csv.parquet"
+    from zsb_replay.pipeline import replay
+
+    doc = _run_in_subprocess(logs["csv"], out)
+    same = replay(logs["csv"])  # in this process, whatever it has imported
+    assert doc["t_ns"] == same.flight.t_ns.tolist()
+    assert doc["fixes"] == same.flight.n_fixes > 0
+    assert out.stat().st_size > 0
+    assert "pyarrow" in doc["modules"]  # the reader and the output really used pyarrow
+    assert sorted(set(doc["modules"]) & {"pandas", "matplotlib"}) == []
+
+
+@pytest.mark.parametrize(
+    ("stamps", "time_format"),
+    [
+        # ISO 8601, naive and with a zone, mixed, and a row without a time stamp.
+        (["2023-04-28T13:20:10.5Z", "2023-04-28 13:20:11.25", "", "2023-04-28T15:20:12+02:00"], ""),
+        # A strptime format ending in a fraction (the balloon loggers' layout).
+        (
+            ["04/28/2023 13:20:10.5", "04/28/2023 13:20:11.25", "", "04/28/2023 13:20:12.0"],
+            "%m/%d/%Y %H:%M:%S.%f",
+        ),
+    ],
+)
+def test_csv_replay_of_text_times_imports_no_pandas(
+    stamps: list[str], time_format: str, tmp_path: Path
+) -> None:
+    rows = ["time,baro_alt_m,gps_alt_m"]
+    rows += [f"{s},{100 + i},{100.5 + i}" for i, s in enumerate(stamps)]
+    log = tmp_path / "text_times.csv"
+    log.write_text("\n".join(rows) + "\n")
+    doc = _run_in_subprocess(log, tmp_path / "out.parquet", time_format)
+    base = 1_682_688_010_000_000_000  # 2023-04-28T13:20:10Z; naive times are UTC
+    # The row without a time stamp is dropped.
+    assert doc["t_ns"] == [base + 500_000_000, base + 1_250_000_000, base + 2_000_000_000]
+    assert sorted(set(doc["modules"]) & {"pandas", "matplotlib"}) == []
 
 
 def test_replay_imports_neither_pandas_nor_matplotlib(

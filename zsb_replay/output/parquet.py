@@ -16,6 +16,9 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from .._arrow import f64_array as _f64
+from .._arrow import from_numpy
+from .._arrow import validity_bitmap as _validity
 from ..atomic import atomic_output
 from ..errors import LogError
 from ..schema import AUX_COLUMNS, ESTIMATOR_COLUMNS, F64, OUTPUT_COLUMNS
@@ -33,35 +36,6 @@ METADATA_KEY = b"zsb_replay"
 #: Rows per Parquet row group (2^18: about 1.5 hours at 50 Hz). The table is built and
 #: written one row group at a time.
 ROW_GROUP_ROWS = 1 << 18
-
-
-def _validity(valid: np.ndarray[Any, Any]) -> pa.Buffer | None:
-    """An Arrow validity bitmap (LSB first) for a boolean mask, or None when all valid."""
-    import pyarrow as pa
-
-    if valid.all():
-        return None
-    return pa.py_buffer(np.packbits(valid, bitorder="little"))
-
-
-def _f64(values: F64, *, nullable: bool) -> pa.Array:
-    """A float64 Arrow array over the values' own buffer (NaN = null when nullable).
-
-    Built with ``from_buffers`` rather than ``pa.array``: no copy, and ``pa.array`` imports
-    pandas (0.15 s) the first time it sees a numpy array.
-    """
-    import pyarrow as pa
-
-    values = np.ascontiguousarray(values, dtype=np.float64)
-    n = int(values.shape[0])
-    valid = None
-    if nullable:
-        mask = ~np.isnan(values)
-        valid = _validity(mask)
-        null_count = n - int(np.count_nonzero(mask))
-    else:
-        null_count = 0
-    return pa.Array.from_buffers(pa.float64(), n, [valid, pa.py_buffer(values)], null_count)
 
 
 def _per_row(values: F64, row_fix: np.ndarray[Any, Any]) -> F64:
@@ -92,7 +66,7 @@ def _alpha_column(result: ReplayResult, row_fix: np.ndarray[Any, Any]) -> pa.Arr
     per_fix[~usable] = 0.0
     values = per_fix[row_fix].reshape(-1)
     valid = usable[row_fix]
-    items = pa.Array.from_buffers(pa.float32(), n * m, [None, pa.py_buffer(values)], 0)
+    items = from_numpy(values, pa.float32())
     null_count = n - int(np.count_nonzero(valid))
     return pa.Array.from_buffers(
         pa.list_(pa.float32(), m), n, [_validity(valid)], null_count, children=[items]
@@ -130,9 +104,7 @@ def build_table(
         flight.baro_pressure_pa[sl] if flight.baro_pressure_pa is not None else np.full(n, np.nan)
     )
     t_ns = np.ascontiguousarray(flight.t_ns[sl], dtype=np.int64)
-    timestamp = pa.Array.from_buffers(
-        pa.timestamp("ns", tz="UTC"), n, [None, pa.py_buffer(t_ns)], 0
-    )
+    timestamp = from_numpy(t_ns, pa.timestamp("ns", tz="UTC"))
     columns: dict[str, pa.Array] = {
         "timestamp": timestamp,
         "t_s": _f64(flight.t_s[sl], nullable=False),

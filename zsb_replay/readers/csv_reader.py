@@ -42,6 +42,12 @@ writing ``t,p,`` without its GPS fields) are read with the missing trailing fiel
 
 Parsing is ``pyarrow.csv`` (multi-threaded, only the columns that are used, typed), with a
 vectorised numpy pass that pads short rows when a file has any; no Python loop per row.
+Columns reach numpy through their Arrow buffers (:mod:`zsb_replay._arrow`), never through
+pyarrow's Python-value paths, so that reading a CSV does not import pandas (0.15 s). Text
+times are parsed by pyarrow: ISO 8601 (naive, with a zone, or a mix) and ``strptime``
+formats, also those ending in ``.%f``, ``,%f`` or ``:%f``. Only text it cannot parse (an
+unparseable cell among ISO 8601 times, a format with ``%z``/``%Z``, or ``%f`` elsewhere)
+goes to ``pandas.to_datetime``, which then imports pandas.
 """
 
 # Heavy modules (pyarrow, pandas) are imported inside the functions that use them, by
@@ -60,6 +66,15 @@ from typing import Any, ClassVar
 import numpy as np
 from numpy.typing import NDArray
 
+from .._arrow import (
+    null_scalar,
+    string_array,
+    string_scalar,
+    to_numpy_bool,
+    to_numpy_f64,
+    to_numpy_i64,
+    valid_mask,
+)
 from ..errors import ChannelError, ConfigError, CorruptLogError, DataError, LogError
 from ..schema import AuxSeries, BaroSeries, ChannelInfo, GpsSeries, SensorLog, SourceInfo
 from .base import CsvOptions, LogReader, ReadOptions, register_reader
@@ -248,6 +263,8 @@ _NUMBER_RE = re.compile(
 # The same syntax for Arrow's RE2 (what its string -> float64 cast accepts).
 _ARROW_NUMBER_RE = r"^[+-]?(\d+\.?\d*([eE][+-]?\d+)?|\.\d+([eE][+-]?\d+)?|inf|infinity|nan)$"
 _ARROW_INT_RE = r"^[+-]?\d+$"
+# An ISO 8601 time stamp that ends in a zone (Z, +hh, +hhmm, +hh:mm), for RE2.
+_ISO_ZONE_RE = r"[T ][0-9:.,]*(Z|[+-][0-9]{2}(:?[0-9]{2})?)$"
 _DECIMAL_COMMA_RE = re.compile(r"^[+-]?\d+,\d+$")
 _TRUE_WORDS = ["1", "true", "t", "yes", "y"]
 _FALSE_WORDS = ["0", "false", "f", "no", "n"]
@@ -1100,13 +1117,15 @@ def _read_table(
 
 
 def _as_string_array(arr: Any) -> Any:
+    """A column as text with surrounding spaces stripped; empty cells are null."""
     import pyarrow as pa
     import pyarrow.compute as pc
 
     if not pa.types.is_string(arr.type):
         arr = pc.cast(arr, pa.string())
     trimmed = pc.utf8_trim_whitespace(arr)
-    return pc.if_else(pc.equal(trimmed, ""), pa.scalar(None, pa.string()), trimmed)
+    empty = pc.equal(trimmed, string_scalar(""))
+    return pc.if_else(empty, null_scalar(pa.string()), trimmed)
 
 
 def _to_float(arr: Any, decimal_point: str = ".") -> tuple[F64, int]:
@@ -1119,26 +1138,26 @@ def _to_float(arr: Any, decimal_point: str = ".") -> tuple[F64, int]:
     import pyarrow.compute as pc
 
     if pa.types.is_floating(arr.type) or pa.types.is_integer(arr.type):
-        out = pc.cast(arr, pa.float64()).to_numpy(zero_copy_only=False)
-        return np.asarray(out, dtype=np.float64), 0
+        values, _ = to_numpy_f64(arr)
+        return values, 0
     text = _as_string_array(arr)
     if decimal_point != ".":
         text = pc.replace_substring(text, decimal_point, ".")
     present = len(text) - text.null_count
     ok = pc.match_substring_regex(text, _ARROW_NUMBER_RE, ignore_case=True)
-    masked = pc.if_else(ok, text, pa.scalar(None, pa.string()))
+    masked = pc.if_else(ok, text, null_scalar(pa.string()))
     try:
-        values = pc.cast(masked, pa.float64())
+        parsed = pc.cast(masked, pa.float64())
     except pa.ArrowInvalid:  # pragma: no cover - the regex only lets Arrow's syntax through
         import pandas as pd
 
-        values = pa.array(
+        parsed = pa.array(
             pd.to_numeric(masked.to_numpy(zero_copy_only=False), errors="coerce"),
             type=pa.float64(),
         )
-    bad = present - (len(values) - values.null_count)
-    out = values.to_numpy(zero_copy_only=False)
-    return np.asarray(out, dtype=np.float64), int(bad)
+    bad = present - (len(parsed) - parsed.null_count)
+    values, _ = to_numpy_f64(parsed)
+    return values, int(bad)
 
 
 def _to_fix(arr: Any) -> tuple[B1, B1, int]:
@@ -1147,15 +1166,12 @@ def _to_fix(arr: Any) -> tuple[B1, B1, int]:
     import pyarrow.compute as pc
 
     if pa.types.is_boolean(arr.type):
-        known_b = np.asarray(arr.is_valid().to_numpy(zero_copy_only=False), dtype=bool)
-        ok_b = np.asarray(pc.fill_null(arr, False).to_numpy(zero_copy_only=False), dtype=bool)
+        ok_b, known_b = to_numpy_bool(arr)
         return known_b, ok_b, 0
     text = pc.utf8_lower(_as_string_array(arr))
-    true_words = pc.is_in(text, value_set=pa.array(_TRUE_WORDS))
-    false_words = pc.is_in(text, value_set=pa.array(_FALSE_WORDS))
+    t, _ = to_numpy_bool(pc.is_in(text, value_set=string_array(_TRUE_WORDS)))
+    f, _ = to_numpy_bool(pc.is_in(text, value_set=string_array(_FALSE_WORDS)))
     numbers, bad = _to_float(text)
-    t = np.asarray(true_words.to_numpy(zero_copy_only=False), dtype=bool)
-    f = np.asarray(false_words.to_numpy(zero_copy_only=False), dtype=bool)
     words = t | f
     numeric_known = ~np.isnan(numbers) & ~words
     known = words | numeric_known
@@ -1168,7 +1184,9 @@ def _to_fix(arr: Any) -> tuple[B1, B1, int]:
 def _join_date_time(date: Any, time: Any) -> Any:
     import pyarrow.compute as pc
 
-    return pc.binary_join_element_wise(_as_string_array(date), _as_string_array(time), " ")
+    return pc.binary_join_element_wise(
+        _as_string_array(date), _as_string_array(time), string_scalar(" ")
+    )
 
 
 def _to_time_ns(arr: Any, unit: str, time_format: str | None) -> tuple[I64, B1]:
@@ -1180,26 +1198,22 @@ def _to_time_ns(arr: Any, unit: str, time_format: str | None) -> tuple[I64, B1]:
         return _parse_text_times(_as_string_array(arr), time_format)
     factor = _TIME_NS_PER_UNIT[unit]
     if pa.types.is_integer(arr.type):
-        valid = np.asarray(arr.is_valid().to_numpy(zero_copy_only=False), dtype=bool)
-        raw = np.asarray(pc.fill_null(arr, 0).to_numpy(), dtype=np.int64)
+        raw, valid = to_numpy_i64(arr)
         limit = np.iinfo(np.int64).max // factor
-        valid &= np.abs(raw) <= limit
+        valid = valid & (np.abs(raw) <= limit)
         return np.where(valid, raw, 0) * factor, valid
     if pa.types.is_string(arr.type):
         text = _as_string_array(arr)
-        is_int = np.asarray(
-            pc.fill_null(pc.match_substring_regex(text, _ARROW_INT_RE), False).to_numpy(
-                zero_copy_only=False
-            ),
-            dtype=bool,
-        )
+        null_text = null_scalar(pa.string())
+        is_int = pc.match_substring_regex(text, _ARROW_INT_RE)
         try:
-            ints = pc.cast(pc.if_else(is_int, text, pa.scalar(None, pa.string())), pa.int64())
+            ints = pc.cast(pc.if_else(is_int, text, null_text), pa.int64())
+            rest = pc.if_else(is_int, null_text, text)
         except pa.ArrowInvalid:  # more digits than int64 holds: read them as floats
-            is_int[:] = False
             ints = pa.nulls(len(text), type=pa.int64())
+            rest = text
         t_int, v_int = _to_time_ns(ints, unit, None)
-        floats, _ = _to_float(pc.if_else(is_int, pa.scalar(None, pa.string()), text))
+        floats, _ = _to_float(rest)
         t_flt, v_flt = _float_time_ns(floats, factor)
         return np.where(v_int, t_int, t_flt), v_int | v_flt
     floats, _ = _to_float(arr)
@@ -1218,40 +1232,95 @@ def _float_time_ns(x: F64, factor: int) -> tuple[I64, B1]:
 
 
 def _parse_text_times(text: Any, time_format: str | None) -> tuple[I64, B1]:
-    """Text times (ISO 8601, or ``strptime`` format) to UTC epoch ns; naive = UTC."""
-    import pyarrow as pa
-    import pyarrow.compute as pc
+    """Text times (ISO 8601, or ``strptime`` format) to UTC epoch ns; naive = UTC.
 
-    result: Any = None
-    if time_format is None:
-        for target in (pa.timestamp("ns"), pa.timestamp("ns", tz="UTC")):
-            try:
-                result = pc.cast(text, target)
-                break
-            except (pa.ArrowInvalid, pa.ArrowNotImplementedError):
-                continue
-    elif not any(d in time_format for d in ("%f", "%z", "%Z")):
-        try:
-            result = pc.strptime(text, format=time_format, unit="ns", error_is_null=True)
-        except (pa.ArrowInvalid, pa.ArrowNotImplementedError):
-            result = None
-    if result is not None:
-        valid = np.asarray(result.is_valid().to_numpy(zero_copy_only=False), dtype=bool)
-        ints = pc.fill_null(pc.cast(result, pa.int64()), 0).to_numpy()
-        return np.asarray(ints, dtype=np.int64), valid
+    pyarrow parses ISO 8601 (naive, with a zone, or a mix of both), ``strptime`` formats
+    without ``%f``/``%z``/``%Z``, and formats ending in ``<sep>%f`` (``sep`` one of
+    ``.,:``; the fraction is 1-9 digits, as pandas reads it). Other text (ISO 8601 that
+    Arrow's parser refuses, an unparseable cell among ISO times, ``%z``/``%Z``, ``%f``
+    elsewhere) goes to ``pandas.to_datetime``, which imports pandas.
+
+    Raises:
+        ConfigError: pandas refuses the time format.
+    """
+    parsed = _iso_times(text) if time_format is None else _format_times(text, time_format)
+    if parsed is not None:
+        return parsed
     import pandas as pd
 
     objects = text.to_numpy(zero_copy_only=False)
     try:
-        parsed = pd.to_datetime(objects, utc=True, format=time_format or "ISO8601", errors="coerce")
+        result = pd.to_datetime(objects, utc=True, format=time_format or "ISO8601", errors="coerce")
     except (ValueError, TypeError) as exc:
         raise ConfigError(
             f"cannot use time format {time_format!r}: {exc}", key="--csv-time-format"
         ) from None
-    index = pd.DatetimeIndex(parsed).as_unit("ns")
+    index = pd.DatetimeIndex(result).as_unit("ns")
     valid = ~np.asarray(index.isna(), dtype=bool)
     ints = np.where(valid, index.asi8, 0).astype(np.int64)
     return ints, valid
+
+
+def _iso_times(text: Any) -> tuple[I64, B1] | None:
+    """ISO 8601 text to epoch ns with pyarrow's cast, or None when a cell does not parse."""
+    import pyarrow as pa
+    import pyarrow.compute as pc
+
+    errors = (pa.ArrowInvalid, pa.ArrowNotImplementedError)
+    for target in (pa.timestamp("ns"), pa.timestamp("ns", tz="UTC")):
+        try:
+            return to_numpy_i64(pc.cast(text, target))
+        except errors:
+            continue
+    # Some cells with a zone and some without: each kind cast on its own.
+    null_text = null_scalar(pa.string())
+    zoned = pc.match_substring_regex(text, _ISO_ZONE_RE, ignore_case=True)
+    try:
+        naive = pc.cast(pc.if_else(zoned, null_text, text), pa.timestamp("ns"))
+        aware = pc.cast(pc.if_else(zoned, text, null_text), pa.timestamp("ns", tz="UTC"))
+    except errors:
+        return None
+    t_naive, v_naive = to_numpy_i64(naive)
+    t_aware, v_aware = to_numpy_i64(aware)
+    return np.where(v_aware, t_aware, t_naive), v_naive | v_aware
+
+
+def _format_times(text: Any, time_format: str) -> tuple[I64, B1] | None:
+    """Text times in a ``strptime`` format to epoch ns with pyarrow, or None for pandas."""
+    import pyarrow as pa
+    import pyarrow.compute as pc
+
+    errors = (pa.ArrowInvalid, pa.ArrowNotImplementedError)
+    if "%z" in time_format or "%Z" in time_format:
+        return None
+    if "%f" not in time_format:
+        try:
+            result = pc.strptime(text, format=time_format, unit="ns", error_is_null=True)
+        except errors:
+            return None
+        return to_numpy_i64(result)
+    head_format, sep = time_format[:-3], time_format[-3:-2]
+    if (
+        len(time_format) < 3
+        or not time_format.endswith("%f")
+        or sep not in (".", ",", ":")
+        or "%f" in head_format
+        or "%%" in time_format
+    ):
+        return None
+    # "<head><sep><digits>": the head with strptime, the digits as a fraction of a second.
+    parts = pc.extract_regex(text, rf"^(?P<head>.*)[{sep}](?P<frac>[0-9]{{1,9}})$")
+    try:
+        whole = pc.strptime(parts.field("head"), format=head_format, unit="ns", error_is_null=True)
+        frac = pc.cast(pc.utf8_rpad(parts.field("frac"), width=9, padding="0"), pa.int64())
+    except errors:
+        return None
+    whole_ns, valid = to_numpy_i64(whole)
+    frac_ns, _ = to_numpy_i64(frac)
+    valid &= valid_mask(parts)
+    if not valid.any() and len(text) > text.null_count:
+        return None  # nothing parsed: pandas says whether the format itself is wrong
+    return np.where(valid, whole_ns + frac_ns, 0), valid
 
 
 def _channel_infos(loaded: _Loaded) -> list[ChannelInfo]:
