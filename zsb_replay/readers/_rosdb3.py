@@ -24,8 +24,6 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-
 from ..errors import CorruptLogError, LogError
 from . import _rosmsg as rm
 from ._roslog import Scan, ScanChannel, merge_channels, percent
@@ -87,13 +85,14 @@ def _finish(
     topics: list[_Topic],
     defs: list[rm.TypeDefinition],
     rows: dict[int, tuple[list[int], list[bytes]]],
-    counts: dict[int, list[int]],
+    spans: dict[int, tuple[int, int, int]],
     collect: bool,
     wanted: Wanted,
 ) -> list[ScanChannel]:
+    """Channels from the topics, their (count, first, last) spans and collected rows."""
     chans: list[ScanChannel] = []
     for t in topics:
-        times = np.asarray(counts.get(t.id, []), dtype=np.int64)
+        count, first, last = spans.get(t.id, (0, 0, 0))
         raw = None
         if collect and wanted(t.name, t.msgtype, t.serialization):
             tt, payloads = rows.get(t.id, ([], []))
@@ -103,9 +102,9 @@ def _finish(
                 topic=t.name,
                 msgtype=t.msgtype,
                 encoding=t.serialization,
-                count=int(times.size),
-                t_start_ns=int(times.min()) if times.size else None,
-                t_end_ns=int(times.max()) if times.size else None,
+                count=count,
+                t_start_ns=first if count else None,
+                t_end_ns=last if count else None,
                 raw=raw,
             )
         )
@@ -133,25 +132,36 @@ def _scan_sqlite(path: Path, wanted: Wanted, collect: bool) -> Scan:
                 if text and enc in ("ros2msg", "ros2idl"):
                     defs.append(rm.TypeDefinition(name, "msg" if enc == "ros2msg" else "idl", text))
         keep = [t.id for t in topics if wanted(t.name, t.msgtype, t.serialization)]
+        # Read straight from the file's pages (the bag is opened immutable, read-only).
+        con.execute("PRAGMA mmap_size=4294967296")
         rows: dict[int, tuple[list[int], list[bytes]]] = {}
-        counts: dict[int, list[int]] = {}
-        marks = ",".join(str(int(k)) for k in keep) or "-1"
-        query = (
-            f"SELECT topic_id, timestamp, CASE WHEN topic_id IN ({marks}) THEN data END "  # noqa: S608 - ints
-            "FROM messages"
-        )
+        spans: dict[int, tuple[int, int, int]] = {}  # topic id -> (count, first, last)
         n = 0
-        for tid, ts, data in con.execute(query):
-            n += 1
-            counts.setdefault(tid, []).append(ts)
-            if collect and data is not None:
-                entry = rows.setdefault(tid, ([], []))
-                entry[0].append(ts)
-                entry[1].append(bytes(data))
+        if collect:
+            # The wanted channels' rows, one query each, transposed in C (no per-row Python).
+            for tid in keep:
+                got = con.execute(
+                    "SELECT timestamp, data FROM messages WHERE topic_id = ?", (tid,)
+                ).fetchall()
+                if got:
+                    ts, data = zip(*got, strict=True)
+                    rows[tid] = (list(ts), list(data))
+                    spans[tid] = (len(ts), min(ts), max(ts))
+                    n += len(ts)
+        rest = [t.id for t in topics if t.id not in spans]
+        if rest:
+            # Every other channel needs only its count and time span: aggregated by sqlite.
+            marks = ",".join(str(int(k)) for k in rest)
+            for tid, count, first, last in con.execute(
+                "SELECT topic_id, COUNT(*), MIN(timestamp), MAX(timestamp) FROM messages "  # noqa: S608 - ints
+                f"WHERE topic_id IN ({marks}) GROUP BY topic_id"
+            ):
+                spans[int(tid)] = (int(count), int(first), int(last))
+                n += int(count)
     finally:
         con.close()
     chans = _finish(
-        path, topics=topics, defs=defs, rows=rows, counts=counts, collect=collect, wanted=wanted
+        path, topics=topics, defs=defs, rows=rows, spans=spans, collect=collect, wanted=wanted
     )
     return Scan(path, "ros2", chans, {"cdr": defs}, counts={"messages_read": n})
 
@@ -459,8 +469,9 @@ def _recover(
     ]
     if bad_pages:
         warnings.append(f"{bad_pages} damaged database pages were skipped")
+    spans = {tid: (len(ts), min(ts), max(ts)) for tid, ts in counts.items() if ts}
     chans = _finish(
-        path, topics=topics, defs=defs, rows=rows, counts=counts, collect=collect, wanted=wanted
+        path, topics=topics, defs=defs, rows=rows, spans=spans, collect=collect, wanted=wanted
     )
     return Scan(
         path,
