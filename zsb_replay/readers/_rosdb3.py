@@ -1,6 +1,8 @@
 """ROS 2 sqlite3 storage (``.db3``) without rosbags, for damaged or truncated files.
 
-First sqlite itself is asked (read-only, immutable). When it refuses the file (sqlite
+First sqlite itself is asked (read-only, immutable), through apsw where it is installed (it
+comes with rosbags; it returns rows about a third faster than the standard library's
+``sqlite3``), else through ``sqlite3``. When it refuses the file (sqlite
 refuses a file shorter than its header says, "database disk image is malformed", so a
 truncated recording gives nothing at all), the table b-tree leaf pages are read directly
 (the sqlite file format: 100-byte header on page 1, pages of ``page_size`` bytes, leaf
@@ -72,11 +74,28 @@ def scan_db3(
         raise LogError(path, f"cannot read the file: {exc.strerror or exc}") from None
     if not head.startswith(SQLITE_MAGIC):
         raise CorruptLogError(path, "not an sqlite3 database (bad magic); is it a ROS 2 bag?")
+    con, errors = _connect(path)
     try:
-        return _scan_sqlite(path, wanted, collect)
-    except sqlite3.DatabaseError as exc:
+        return _scan_sqlite(path, con, wanted, collect)
+    except errors as exc:
         sqlite_error = str(exc)
+    finally:
+        con.close()
     return _scan_pages(path, wanted, collect, expected_messages, sqlite_error)
+
+
+def _connect(path: Path) -> tuple[Any, tuple[type[Exception], ...]]:
+    """A read-only, immutable connection, and the exceptions sqlite raises for a bad file."""
+    uri = f"{path.resolve().as_uri()}?immutable=1&mode=ro"
+    try:
+        import apsw
+    except ImportError:
+        return sqlite3.connect(uri, uri=True), (sqlite3.DatabaseError,)
+    flags = apsw.SQLITE_OPEN_READONLY | apsw.SQLITE_OPEN_URI
+    try:
+        return apsw.Connection(uri, flags=flags), (apsw.Error,)
+    except apsw.Error:  # pragma: no cover - opening is lazy; errors come with the first query
+        return sqlite3.connect(uri, uri=True), (sqlite3.DatabaseError,)
 
 
 def _finish(
@@ -111,55 +130,47 @@ def _finish(
     return merge_channels(chans)
 
 
-def _scan_sqlite(path: Path, wanted: Wanted, collect: bool) -> Scan:
-    uri = f"{path.resolve().as_uri()}?immutable=1&mode=ro"
-    con = sqlite3.connect(uri, uri=True)
-    try:
-        tables = {r[0] for r in con.execute("SELECT name FROM sqlite_master WHERE type='table'")}
-        if not {"topics", "messages"} <= tables:
-            raise CorruptLogError(
-                path, "the database has no topics/messages tables; not a ROS 2 bag"
-            )
-        topic_rows = con.execute(
-            "SELECT id, name, type, serialization_format FROM topics"
-        ).fetchall()
-        topics = [_Topic(int(a), str(b), str(c), str(d)) for a, b, c, d in topic_rows]
-        defs: list[rm.TypeDefinition] = []
-        if "message_definitions" in tables:
-            for name, enc, text in con.execute(
-                "SELECT topic_type, encoding, encoded_message_definition FROM message_definitions"
-            ):
-                if text and enc in ("ros2msg", "ros2idl"):
-                    defs.append(rm.TypeDefinition(name, "msg" if enc == "ros2msg" else "idl", text))
-        keep = [t.id for t in topics if wanted(t.name, t.msgtype, t.serialization)]
-        # Read straight from the file's pages (the bag is opened immutable, read-only).
-        con.execute("PRAGMA mmap_size=4294967296")
-        rows: dict[int, tuple[list[int], list[bytes]]] = {}
-        spans: dict[int, tuple[int, int, int]] = {}  # topic id -> (count, first, last)
-        n = 0
-        if collect:
-            # The wanted channels' rows, one query each, transposed in C (no per-row Python).
-            for tid in keep:
-                got = con.execute(
-                    "SELECT timestamp, data FROM messages WHERE topic_id = ?", (tid,)
-                ).fetchall()
-                if got:
-                    ts, data = zip(*got, strict=True)
-                    rows[tid] = (list(ts), list(data))
-                    spans[tid] = (len(ts), min(ts), max(ts))
-                    n += len(ts)
-        rest = [t.id for t in topics if t.id not in spans]
-        if rest:
-            # Every other channel needs only its count and time span: aggregated by sqlite.
-            marks = ",".join(str(int(k)) for k in rest)
-            for tid, count, first, last in con.execute(
-                "SELECT topic_id, COUNT(*), MIN(timestamp), MAX(timestamp) FROM messages "  # noqa: S608 - ints
-                f"WHERE topic_id IN ({marks}) GROUP BY topic_id"
-            ):
-                spans[int(tid)] = (int(count), int(first), int(last))
-                n += int(count)
-    finally:
-        con.close()
+def _scan_sqlite(path: Path, con: Any, wanted: Wanted, collect: bool) -> Scan:
+    """Channels and wanted payloads through sqlite (raises sqlite's own errors)."""
+    tables = {r[0] for r in con.execute("SELECT name FROM sqlite_master WHERE type='table'")}
+    if not {"topics", "messages"} <= tables:
+        raise CorruptLogError(path, "the database has no topics/messages tables; not a ROS 2 bag")
+    topic_rows = con.execute("SELECT id, name, type, serialization_format FROM topics").fetchall()
+    topics = [_Topic(int(a), str(b), str(c), str(d)) for a, b, c, d in topic_rows]
+    defs: list[rm.TypeDefinition] = []
+    if "message_definitions" in tables:
+        for name, enc, text in con.execute(
+            "SELECT topic_type, encoding, encoded_message_definition FROM message_definitions"
+        ):
+            if text and enc in ("ros2msg", "ros2idl"):
+                defs.append(rm.TypeDefinition(name, "msg" if enc == "ros2msg" else "idl", text))
+    keep = [t.id for t in topics if wanted(t.name, t.msgtype, t.serialization)]
+    # Read straight from the file's pages (the bag is opened immutable, read-only).
+    con.execute("PRAGMA mmap_size=4294967296")
+    rows: dict[int, tuple[list[int], list[bytes]]] = {}
+    spans: dict[int, tuple[int, int, int]] = {}  # topic id -> (count, first, last)
+    n = 0
+    if collect:
+        # The wanted channels' rows, one query each, transposed in C (no per-row Python).
+        for tid in keep:
+            got = con.execute(
+                "SELECT timestamp, data FROM messages WHERE topic_id = ?", (tid,)
+            ).fetchall()
+            if got:
+                ts, data = zip(*got, strict=True)
+                rows[tid] = (list(ts), list(data))
+                spans[tid] = (len(ts), min(ts), max(ts))
+                n += len(ts)
+    rest = [t.id for t in topics if t.id not in spans]
+    if rest:
+        # Every other channel needs only its count and time span: aggregated by sqlite.
+        marks = ",".join(str(int(k)) for k in rest)
+        for tid, count, first, last in con.execute(
+            "SELECT topic_id, COUNT(*), MIN(timestamp), MAX(timestamp) FROM messages "  # noqa: S608 - ints
+            f"WHERE topic_id IN ({marks}) GROUP BY topic_id"
+        ):
+            spans[int(tid)] = (int(count), int(first), int(last))
+            n += int(count)
     chans = _finish(
         path, topics=topics, defs=defs, rows=rows, spans=spans, collect=collect, wanted=wanted
     )
