@@ -21,10 +21,14 @@ import mmap
 import re
 import sqlite3
 import struct
-from collections.abc import Callable, Iterator
+from collections.abc import Callable, Iterator, Mapping, Sequence
 from dataclasses import dataclass
+from operator import itemgetter
 from pathlib import Path
 from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
 
 from ..errors import CorruptLogError, LogError
 from . import _rosmsg as rm
@@ -103,7 +107,7 @@ def _finish(
     *,
     topics: list[_Topic],
     defs: list[rm.TypeDefinition],
-    rows: dict[int, tuple[list[int], list[bytes]]],
+    rows: Mapping[int, tuple[Sequence[int] | NDArray[np.int64], list[bytes]]],
     spans: dict[int, tuple[int, int, int]],
     collect: bool,
     wanted: Wanted,
@@ -147,7 +151,7 @@ def _scan_sqlite(path: Path, con: Any, wanted: Wanted, collect: bool) -> Scan:
     keep = [t.id for t in topics if wanted(t.name, t.msgtype, t.serialization)]
     # Read straight from the file's pages (the bag is opened immutable, read-only).
     con.execute("PRAGMA mmap_size=4294967296")
-    rows: dict[int, tuple[list[int], list[bytes]]] = {}
+    rows: dict[int, tuple[NDArray[np.int64], list[bytes]]] = {}
     spans: dict[int, tuple[int, int, int]] = {}  # topic id -> (count, first, last)
     n = 0
     if collect:
@@ -157,10 +161,10 @@ def _scan_sqlite(path: Path, con: Any, wanted: Wanted, collect: bool) -> Scan:
                 "SELECT timestamp, data FROM messages WHERE topic_id = ?", (tid,)
             ).fetchall()
             if got:
-                ts, data = zip(*got, strict=True)
-                rows[tid] = (list(ts), list(data))
-                spans[tid] = (len(ts), min(ts), max(ts))
-                n += len(ts)
+                ts = np.fromiter(map(itemgetter(0), got), dtype=np.int64, count=len(got))
+                rows[tid] = (ts, list(map(itemgetter(1), got)))
+                spans[tid] = (len(got), int(ts.min()), int(ts.max()))
+                n += len(got)
     rest = [t.id for t in topics if t.id not in spans]
     if rest:
         # Every other channel needs only its count and time span: aggregated by sqlite.

@@ -494,9 +494,11 @@ class RawMessages:
         return self.data[s : s + int(self.lengths[i])].tobytes()
 
     @classmethod
-    def from_payloads(cls, payloads: Sequence[bytes], log_t_ns: Sequence[int]) -> RawMessages:
+    def from_payloads(
+        cls, payloads: Sequence[bytes], log_t_ns: Sequence[int] | NDArray[np.int64]
+    ) -> RawMessages:
         """Build from a list of payloads and their log times."""
-        lengths = np.fromiter((len(p) for p in payloads), dtype=np.int64, count=len(payloads))
+        lengths = np.fromiter(map(len, payloads), dtype=np.int64, count=len(payloads))
         starts = np.zeros(len(payloads), dtype=np.int64)
         if len(payloads) > 1:
             np.cumsum(lengths[:-1], out=starts[1:])
