@@ -292,9 +292,7 @@ class Collector:
     def finish(self) -> None:
         """Join the kept buffers (call once, after the last chunk)."""
         if self._loose_meta:
-            lens = np.fromiter(
-                (len(p) for p in self._loose), dtype=np.int64, count=len(self._loose)
-            )
+            lens = np.fromiter(map(len, self._loose), dtype=np.int64, count=len(self._loose))
             offsets = np.zeros(lens.shape[0], dtype=np.int64)
             if lens.shape[0] > 1:
                 np.cumsum(lens[:-1], out=offsets[1:])
