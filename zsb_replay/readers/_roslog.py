@@ -35,7 +35,7 @@ from ..errors import ChannelError, CorruptLogError, DataError
 from ..schema import AuxSeries, BaroSeries, ChannelInfo, GpsSeries, SensorLog, SourceInfo
 from ..writers.streams import TRUTH_TOPIC
 from . import _rosmsg as rm
-from .base import ReadOptions, choose_channel
+from .base import LogReader, ReadOptions, choose_channel
 
 if TYPE_CHECKING:
     from rosbags.typesys.store import Typestore
@@ -657,3 +657,43 @@ def build_sensor_log(scan: Scan, options: ReadOptions) -> SensorLog:
     for w in ctx.warnings:  # the pipeline reports them; keep the library quiet
         logger.debug("%s: %s", scan.path, w)
     return SensorLog(baro=baro, gps=gps, source=source, aux=aux)
+
+
+class ScanReader(LogReader):
+    """Base of the ROS container readers: one scan, listed, chosen from and decoded.
+
+    Subclasses implement :meth:`_read_scan` (the container walk, or the library engine);
+    the channel listing, the channel choice and the decoding into a
+    :class:`~zsb_replay.schema.SensorLog` are the same for every ROS container.
+
+    Args:
+        path: The log.
+        options: Reading options.
+    """
+
+    def __init__(self, path: Path, options: ReadOptions) -> None:
+        super().__init__(Path(path), options)
+        self._scan: Scan | None = None
+        self._listing: list[ChannelInfo] | None = None
+
+    def channels(self) -> list[ChannelInfo]:
+        """Every channel with its message count and log-time span."""
+        if self._scan is not None:
+            return self._scan.infos()
+        if self._listing is None:
+            self._listing = self._read_scan(collect=False).infos()
+        return list(self._listing)
+
+    def choose(self, role: str, reasons: list[str] | None = None) -> ChannelInfo:
+        """The channel :meth:`read` uses for a role (same rule, same options)."""
+        return choose_ros_channel(self.path, self.channels(), role, self.options, reasons)
+
+    def read(self) -> SensorLog:
+        """Read the chosen baro and GPS channels (and the simulator's truth)."""
+        if self._scan is None:
+            self._scan = self._read_scan(collect=True)
+        return build_sensor_log(self._scan, self.options)
+
+    def _read_scan(self, collect: bool) -> Scan:  # pragma: no cover - abstract
+        """Scan the log: channel spans, and the wanted payloads when ``collect``."""
+        raise NotImplementedError

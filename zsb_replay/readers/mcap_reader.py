@@ -49,7 +49,6 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ..errors import CorruptLogError, LogError
-from ..schema import ChannelInfo, SensorLog
 from . import _rosmsg as rm
 from ._library import run_engine, scan_mcap_library
 from ._roslog import (
@@ -57,14 +56,13 @@ from ._roslog import (
     Found,
     Scan,
     ScanChannel,
+    ScanReader,
     UnsupportedLayoutError,
-    build_sensor_log,
-    choose_ros_channel,
     merge_channels,
     percent,
     wanted_channel,
 )
-from .base import LogReader, ReadOptions, register_reader
+from .base import register_reader
 
 __all__ = ["MCAP_MAGIC", "McapReader", "mcap_definitions", "scan_mcap"]
 
@@ -580,7 +578,7 @@ def _scan(path: Path, buf: mmap.mmap, wanted: Wanted, collect: bool, fmt: str) -
 
 
 @register_reader
-class McapReader(LogReader):
+class McapReader(ScanReader):
     """MCAP files with ROS 2 (``cdr``) or ROS 1 (``ros1``) messages.
 
     Args:
@@ -591,33 +589,10 @@ class McapReader(LogReader):
     format: ClassVar[str] = "mcap"
     suffixes: ClassVar[tuple[str, ...]] = (".mcap",)
 
-    def __init__(self, path: Path, options: ReadOptions) -> None:
-        super().__init__(path, options)
-        self._scan: Scan | None = None
-        self._listing: list[ChannelInfo] | None = None
-
     @classmethod
     def detect(cls, path: Path, head: bytes) -> bool:
         """An MCAP file starts with the 8-byte MCAP magic."""
         return head.startswith(MCAP_MAGIC)
-
-    def channels(self) -> list[ChannelInfo]:
-        """Every channel with its message count and log-time span."""
-        if self._scan is not None:
-            return self._scan.infos()
-        if self._listing is None:
-            self._listing = self._read_scan(collect=False).infos()
-        return list(self._listing)
-
-    def choose(self, role: str, reasons: list[str] | None = None) -> ChannelInfo:
-        """The channel :meth:`read` uses for a role (same rule, same options)."""
-        return choose_ros_channel(self.path, self.channels(), role, self.options, reasons)
-
-    def read(self) -> SensorLog:
-        """Read the chosen baro and GPS channels (and the simulator's truth)."""
-        if self._scan is None:
-            self._scan = self._read_scan(collect=True)
-        return build_sensor_log(self._scan, self.options)
 
     def _read_scan(self, collect: bool) -> Scan:
         """Scan with the engine the options ask for (see the module docstring)."""

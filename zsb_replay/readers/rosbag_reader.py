@@ -39,7 +39,6 @@ from pathlib import Path
 from typing import Any, ClassVar
 
 from ..errors import CorruptLogError, LogError
-from ..schema import ChannelInfo, SensorLog
 from . import _rosmsg as rm
 from ._library import (
     LibraryRefusedError,
@@ -52,13 +51,12 @@ from ._rosbag1 import ROSBAG_MAGIC, scan_bag1
 from ._rosdb3 import SQLITE_MAGIC, scan_db3
 from ._roslog import (
     Scan,
+    ScanReader,
     UnsupportedLayoutError,
-    build_sensor_log,
-    choose_ros_channel,
     merge_channels,
     wanted_channel,
 )
-from .base import LogReader, ReadOptions, register_reader
+from .base import ReadOptions, register_reader
 from .mcap_reader import MCAP_MAGIC, scan_mcap
 
 __all__ = ["Ros1BagReader", "Ros2BagReader", "RosbagReader"]
@@ -88,7 +86,7 @@ def _is_ros2_dir(path: Path) -> bool:
     return False
 
 
-class RosbagReader(LogReader):
+class RosbagReader(ScanReader):
     """ROS 1 and ROS 2 bags.
 
     ``RosbagReader(path, options)`` returns a :class:`Ros1BagReader` for a ``.bag`` file
@@ -109,36 +107,10 @@ class RosbagReader(LogReader):
             return super().__new__(target)
         return super().__new__(cls)
 
-    def __init__(self, path: Path, options: ReadOptions) -> None:
-        super().__init__(Path(path), options)
-        self._scan: Scan | None = None
-        self._listing: list[ChannelInfo] | None = None
-
     @classmethod
     def detect(cls, path: Path, head: bytes) -> bool:
         """A ROS 1 bag file or a ROS 2 bag directory."""
         return Ros1BagReader.detect(path, head) or Ros2BagReader.detect(path, head)
-
-    def channels(self) -> list[ChannelInfo]:
-        """Every topic with its message count and log-time span."""
-        if self._scan is not None:
-            return self._scan.infos()
-        if self._listing is None:
-            self._listing = self._read_scan(collect=False).infos()
-        return list(self._listing)
-
-    def choose(self, role: str, reasons: list[str] | None = None) -> ChannelInfo:
-        """The topic :meth:`read` uses for a role (same rule, same options)."""
-        return choose_ros_channel(self.path, self.channels(), role, self.options, reasons)
-
-    def read(self) -> SensorLog:
-        """Read the chosen baro and GPS topics (and the simulator's truth)."""
-        if self._scan is None:
-            self._scan = self._read_scan(collect=True)
-        return build_sensor_log(self._scan, self.options)
-
-    def _read_scan(self, collect: bool) -> Scan:  # pragma: no cover - overridden
-        raise NotImplementedError
 
 
 def _ros2_path(path: Path) -> bool:
