@@ -9,6 +9,7 @@ fixes without a fix and without a variance, and the simulator's truth. Use it di
 from __future__ import annotations
 
 from collections.abc import Callable
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -98,3 +99,25 @@ def streams_factory() -> Callable[..., FlightStreams]:
 def streams() -> FlightStreams:
     """A default short flight (300 baro samples, 60 fixes, with truth)."""
     return make_streams()
+
+
+def write_container(kind: str, where: Path, streams: FlightStreams, **kw: Any) -> Path:
+    """Write streams as ``mcap-<zstd|lz4|none>``, ``mcap-ros1``, ``bag[-<lz4|bz2>]`` or
+    ``ros2-<sqlite3|mcap>`` into the folder ``where``; returns the log path."""
+    from zsb_replay.writers.ros import write_mcap, write_rosbag1, write_rosbag2
+
+    where.mkdir(parents=True, exist_ok=True)
+    if kind.startswith("mcap"):
+        path = where / "flight.mcap"
+        if kind == "mcap-ros1":
+            write_mcap(path, streams, encoding="ros1", **kw)
+        else:
+            write_mcap(path, streams, compression=kind.split("-")[1], **kw)
+    elif kind.startswith("bag"):
+        path = where / "flight.bag"
+        comp = kind.split("-")[1] if "-" in kind else "none"
+        write_rosbag1(path, streams, compression=comp, **kw)
+    else:
+        path = where / "flight"
+        write_rosbag2(path, streams, storage=kind.split("-")[1], **kw)
+    return path

@@ -21,7 +21,7 @@ from typing import Any
 import numpy as np
 import pytest
 from click.testing import CliRunner
-from conftest import make_streams
+from conftest import make_streams, write_container
 from mcap.data_stream import RecordBuilder
 from mcap.records import Channel, Chunk, DataEnd, Footer, Header, Message, Schema
 from mcap.writer import CompressionType, Writer
@@ -40,7 +40,7 @@ from zsb_replay.readers import (
 from zsb_replay.readers import _rosmsg as rm
 from zsb_replay.readers._roslog import UnsupportedLayoutError, percent
 from zsb_replay.schema import SensorLog, validate_sensor_log
-from zsb_replay.writers.ros import write_mcap, write_rosbag1, write_rosbag2
+from zsb_replay.writers.ros import write_mcap
 from zsb_replay.writers.streams import FlightStreams
 
 TS1 = get_typestore(Stores.ROS1_NOETIC)
@@ -61,22 +61,8 @@ CONTAINERS = [
 
 
 def write(kind: str, where: Path, streams: FlightStreams, **kw: Any) -> Path:
-    """Write streams as one of :data:`CONTAINERS`; returns the log path."""
-    where.mkdir(parents=True, exist_ok=True)
-    if kind.startswith("mcap"):
-        path = where / "flight.mcap"
-        if kind == "mcap-ros1":
-            write_mcap(path, streams, encoding="ros1", **kw)
-        else:
-            write_mcap(path, streams, compression=kind.split("-")[1], **kw)  # type: ignore[arg-type]
-    elif kind.startswith("bag"):
-        path = where / "flight.bag"
-        comp = kind.split("-")[1] if "-" in kind else "none"
-        write_rosbag1(path, streams, compression=comp, **kw)  # type: ignore[arg-type]
-    else:
-        path = where / "flight"
-        write_rosbag2(path, streams, storage=kind.split("-")[1], **kw)  # type: ignore[arg-type]
-    return path
+    """Write streams as the given container (see conftest.write_container)."""
+    return write_container(kind, where, streams, **kw)
 
 
 def read(path: Path, engine: str, **kw: Any) -> SensorLog:

@@ -15,7 +15,7 @@ from typing import Any
 
 import numpy as np
 import pytest
-from conftest import make_streams
+from conftest import make_streams, write_container
 from mcap.writer import CompressionType, Writer
 from rosbags.highlevel import AnyReader
 from rosbags.typesys import Stores, get_types_from_msg, get_typestore
@@ -29,7 +29,6 @@ from zsb_replay.readers._roslog import percent
 from zsb_replay.readers.mcap_reader import McapReader, scan_mcap
 from zsb_replay.readers.rosbag_reader import Ros1BagReader, Ros2BagReader, RosbagReader
 from zsb_replay.schema import validate_sensor_log
-from zsb_replay.writers.ros import write_mcap, write_rosbag1, write_rosbag2
 from zsb_replay.writers.streams import TRUTH_TOPIC, FlightStreams
 
 TS2 = get_typestore(Stores.ROS2_HUMBLE)
@@ -49,21 +48,8 @@ CONTAINERS = [
 
 
 def write(kind: str, tmp_path: Path, streams: FlightStreams, **kw: Any) -> Path:
-    """Write streams as the given container; returns the log path."""
-    if kind.startswith("mcap"):
-        path = tmp_path / "flight.mcap"
-        if kind == "mcap-ros1":
-            write_mcap(path, streams, encoding="ros1", **kw)
-        else:
-            write_mcap(path, streams, compression=kind.split("-")[1], **kw)  # type: ignore[arg-type]
-    elif kind.startswith("bag"):
-        path = tmp_path / "flight.bag"
-        comp = kind.split("-")[1] if "-" in kind else "none"
-        write_rosbag1(path, streams, compression=comp, **kw)  # type: ignore[arg-type]
-    else:
-        path = tmp_path / "flight"
-        write_rosbag2(path, streams, storage=kind.split("-")[1], **kw)  # type: ignore[arg-type]
-    return path
+    """Write streams as the given container (see conftest.write_container)."""
+    return write_container(kind, tmp_path, streams, **kw)
 
 
 def fmt_of(kind: str) -> str:
