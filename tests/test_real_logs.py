@@ -89,6 +89,18 @@ def test_log171_replays_end_to_end(tmp_path: Path) -> None:
     # The datum: the GPS altitude where the relative baro reads about 0 (590.37 m).
     assert 589.0 < result.flight.baro_datum_m < 592.0
 
+    # A report builds from it, in both formats.
+    from zsb_replay.report import build_report
+
+    html = tmp_path / "log171.html"
+    build_report(out, html)
+    text = html.read_text(encoding="utf-8")
+    assert "log171.bin" in text
+    assert text.count("<img") >= 4
+    pdf = tmp_path / "log171.pdf"
+    build_report(out, pdf)
+    assert pdf.read_bytes().startswith(b"%PDF")
+
 
 def test_center_0003_has_no_baro(tmp_path: Path) -> None:
     path = real("ardupilot/center_0003.bin")
@@ -148,6 +160,12 @@ def test_sample_px4_events_new_gps_fields_and_replay(tmp_path: Path) -> None:
     err, info = _parquet_height_errors(out)
     assert "b_px4_m" in info["columns"]
     assert "b_var_px4_m2" in info["columns"]
+    # The report draws PX4's own bias next to the ZSB's.
+    from zsb_replay.report import build_report
+
+    html = tmp_path / "events.html"
+    build_report(out, html)
+    assert "PX4 baro bias" in html.read_text(encoding="utf-8")
     assert _rms(err) < 0.5
     assert float(np.max(np.abs(err))) < 1.5
     # PX4's own bias (put on the GPS datum: 488.05 m - ref_alt 487.96 m) agrees with ours.
