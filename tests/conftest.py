@@ -101,6 +101,20 @@ def streams() -> FlightStreams:
     return make_streams()
 
 
+#: The ROS containers the writers make, as ``write_container`` kinds.
+CONTAINERS = [
+    "mcap-zstd",
+    "mcap-lz4",
+    "mcap-none",
+    "mcap-ros1",
+    "bag",
+    "bag-lz4",
+    "bag-bz2",
+    "ros2-sqlite3",
+    "ros2-mcap",
+]
+
+
 def write_container(kind: str, where: Path, streams: FlightStreams, **kw: Any) -> Path:
     """Write streams as ``mcap-<zstd|lz4|none>``, ``mcap-ros1``, ``bag[-<lz4|bz2>]`` or
     ``ros2-<sqlite3|mcap>`` into the folder ``where``; returns the log path."""

@@ -21,7 +21,8 @@ from typing import Any
 import numpy as np
 import pytest
 from click.testing import CliRunner
-from conftest import make_streams, write_container
+from conftest import CONTAINERS, make_streams
+from conftest import write_container as write
 from mcap.data_stream import RecordBuilder
 from mcap.records import Channel, Chunk, DataEnd, Footer, Header, Message, Schema
 from mcap.writer import CompressionType, Writer
@@ -41,28 +42,10 @@ from zsb_replay.readers import _rosmsg as rm
 from zsb_replay.readers._roslog import UnsupportedLayoutError, percent
 from zsb_replay.schema import SensorLog, validate_sensor_log
 from zsb_replay.writers.ros import write_mcap
-from zsb_replay.writers.streams import FlightStreams
 
 TS1 = get_typestore(Stores.ROS1_NOETIC)
 TS2 = get_typestore(Stores.ROS2_HUMBLE)
 T0 = 1_700_000_000_000_000_000
-
-CONTAINERS = [
-    "mcap-zstd",
-    "mcap-lz4",
-    "mcap-none",
-    "mcap-ros1",
-    "bag",
-    "bag-lz4",
-    "bag-bz2",
-    "ros2-sqlite3",
-    "ros2-mcap",
-]
-
-
-def write(kind: str, where: Path, streams: FlightStreams, **kw: Any) -> Path:
-    """Write streams as the given container (see conftest.write_container)."""
-    return write_container(kind, where, streams, **kw)
 
 
 def read(path: Path, engine: str, **kw: Any) -> SensorLog:

@@ -15,7 +15,8 @@ from typing import Any
 
 import numpy as np
 import pytest
-from conftest import make_streams, write_container
+from conftest import CONTAINERS, make_streams
+from conftest import write_container as write
 from mcap.writer import CompressionType, Writer
 from rosbags.highlevel import AnyReader
 from rosbags.typesys import Stores, get_types_from_msg, get_typestore
@@ -33,23 +34,6 @@ from zsb_replay.writers.streams import TRUTH_TOPIC, FlightStreams
 
 TS2 = get_typestore(Stores.ROS2_HUMBLE)
 TS1 = get_typestore(Stores.ROS1_NOETIC)
-
-CONTAINERS = [
-    "mcap-zstd",
-    "mcap-lz4",
-    "mcap-none",
-    "mcap-ros1",
-    "bag",
-    "bag-lz4",
-    "bag-bz2",
-    "ros2-sqlite3",
-    "ros2-mcap",
-]
-
-
-def write(kind: str, tmp_path: Path, streams: FlightStreams, **kw: Any) -> Path:
-    """Write streams as the given container (see conftest.write_container)."""
-    return write_container(kind, tmp_path, streams, **kw)
 
 
 def fmt_of(kind: str) -> str:

@@ -34,7 +34,7 @@ from pathlib import Path
 import numpy as np
 from numpy.typing import NDArray
 
-from ..errors import CorruptLogError, LogError
+from ..errors import CorruptLogError
 from . import _rosmsg as rm
 from ._roslog import (
     Collector,
@@ -42,6 +42,7 @@ from ._roslog import (
     Scan,
     ScanChannel,
     UnsupportedLayoutError,
+    map_file,
     merge_channels,
     percent,
 )
@@ -377,19 +378,8 @@ def scan_bag1(path: Path, wanted: Wanted, *, collect: bool = True) -> Scan:
         CorruptLogError: Not a v2.0 bag, or a damaged record.
         LogError: The file cannot be read.
     """
-    try:
-        fh = path.open("rb")
-    except OSError as exc:
-        raise LogError(path, f"cannot read the file: {exc.strerror or exc}") from None
-    with fh:
-        try:
-            buf = mmap.mmap(fh.fileno(), 0, access=mmap.ACCESS_READ)
-        except ValueError:
-            raise CorruptLogError(path, "the file is empty; nothing to replay") from None
-        try:
-            return _walk(path, buf, wanted, collect)
-        finally:
-            buf.close()
+    with map_file(path) as buf:
+        return _walk(path, buf, wanted, collect)
 
 
 def _walk(path: Path, buf: mmap.mmap, wanted: Wanted, collect: bool) -> Scan:

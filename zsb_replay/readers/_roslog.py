@@ -21,9 +21,11 @@ for types other than the known ones and for ``--baro-field`` / ``--gps-field``.
 
 from __future__ import annotations
 
+import contextlib
 import logging
 import math
-from collections.abc import Callable, Iterable, Sequence
+import mmap
+from collections.abc import Callable, Iterable, Iterator, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -31,7 +33,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 from numpy.typing import NDArray
 
-from ..errors import ChannelError, CorruptLogError, DataError
+from ..errors import ChannelError, CorruptLogError, DataError, LogError
 from ..schema import AuxSeries, BaroSeries, ChannelInfo, GpsSeries, SensorLog, SourceInfo
 from ..writers.streams import TRUTH_TOPIC
 from . import _rosmsg as rm
@@ -60,6 +62,31 @@ logger = logging.getLogger(__name__)
 
 #: Types the library engine still decodes column-wise (the ones read without options).
 COLUMNWISE_TYPES: frozenset[str] = frozenset({rm.FLUID_PRESSURE, rm.NAV_SAT_FIX, rm.POINT_STAMPED})
+
+
+@contextlib.contextmanager
+def map_file(path: Path) -> Iterator[mmap.mmap]:
+    """The file's bytes, memory-mapped read-only for a container walk.
+
+    Raises:
+        LogError: The file cannot be opened or mapped.
+        CorruptLogError: The file is empty.
+    """
+    try:
+        fh = path.open("rb")
+    except OSError as exc:
+        raise LogError(path, f"cannot read the file: {exc.strerror or exc}") from None
+    with fh:
+        try:
+            buf = mmap.mmap(fh.fileno(), 0, access=mmap.ACCESS_READ)
+        except ValueError:
+            raise CorruptLogError(path, "the file is empty; nothing to replay") from None
+        except OSError as exc:
+            raise LogError(path, f"cannot read the file: {exc.strerror or exc}") from None
+        try:
+            yield buf
+        finally:
+            buf.close()
 
 
 class UnsupportedLayoutError(Exception):

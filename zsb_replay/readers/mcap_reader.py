@@ -48,7 +48,7 @@ from typing import ClassVar
 import numpy as np
 from numpy.typing import NDArray
 
-from ..errors import CorruptLogError, LogError
+from ..errors import CorruptLogError
 from . import _rosmsg as rm
 from ._library import run_engine, scan_mcap_library
 from ._roslog import (
@@ -58,6 +58,7 @@ from ._roslog import (
     ScanChannel,
     ScanReader,
     UnsupportedLayoutError,
+    map_file,
     merge_channels,
     percent,
     wanted_channel,
@@ -440,21 +441,8 @@ def scan_mcap(path: Path, wanted: Wanted, *, collect: bool = True, fmt: str = "m
             before the channel records that define them (internal: the reader answers it
             with the library engine).
     """
-    try:
-        fh = path.open("rb")
-    except OSError as exc:
-        raise LogError(path, f"cannot read the file: {exc.strerror or exc}") from None
-    with fh:
-        try:
-            buf = mmap.mmap(fh.fileno(), 0, access=mmap.ACCESS_READ)
-        except ValueError:
-            raise CorruptLogError(path, "the file is empty; nothing to replay") from None
-        except OSError as exc:
-            raise LogError(path, f"cannot read the file: {exc.strerror or exc}") from None
-        try:
-            return _scan(path, buf, wanted, collect, fmt)
-        finally:
-            buf.close()
+    with map_file(path) as buf:
+        return _scan(path, buf, wanted, collect, fmt)
 
 
 def _scan(path: Path, buf: mmap.mmap, wanted: Wanted, collect: bool, fmt: str) -> Scan:
