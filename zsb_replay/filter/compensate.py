@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Protocol
 
 import numpy as np
 from numpy.typing import NDArray
@@ -84,9 +85,24 @@ def _last_speed_m_per_s(dt_s: F64, dl_m: F64) -> F64:
     return result
 
 
+class MixtureEstimates(Protocol):
+    """Per-fix estimates of a hypothesis mixture (the ZSB's, the IMM's): arrays of length n."""
+
+    @property
+    def a(self) -> F64: ...
+    @property
+    def a_var(self) -> F64: ...
+    @property
+    def b_m(self) -> F64: ...
+    @property
+    def p_b_m2(self) -> F64: ...
+    @property
+    def cov_ab_m(self) -> F64: ...
+
+
 def compensate(
     params: ZsbParams,
-    out: ZsbOutput,
+    out: ZsbOutput | MixtureEstimates,
     fix_t_s: F64,
     fix_row: I64,
     fix_dt_s: F64,

@@ -38,7 +38,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from .compensate import I64, RowEstimates, hold_rows
+from .compensate import I64, RowEstimates, compensate
 from .zsb import F64, FixInputs, ZsbParams, process_noise
 
 __all__ = ["ImmOutput", "imm_filter", "imm_rows", "transition_matrix"]
@@ -234,17 +234,4 @@ def imm_rows(
     Raises:
         ValueError: On arrays of the wrong shape or a decreasing ``fix_row``.
     """
-    prior = None
-    if params.b_init_m is not None:
-        prior = (float(params.a_init), 0.0, float(params.b_init_m), float(params.p_b_init_m2))
-    return hold_rows(
-        params,
-        (out.a, out.a_var, out.b_m, out.p_b_m2, out.cov_ab_m),
-        fix_t_s,
-        fix_row,
-        fix_dt_s,
-        fix_dl_m,
-        row_t_s,
-        row_baro_m,
-        prior=prior,
-    )
+    return compensate(params, out, fix_t_s, fix_row, fix_dt_s, fix_dl_m, row_t_s, row_baro_m)

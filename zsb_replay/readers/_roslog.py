@@ -37,7 +37,7 @@ from ..errors import ChannelError, CorruptLogError, DataError, LogError
 from ..schema import AuxSeries, BaroSeries, ChannelInfo, GpsSeries, SensorLog, SourceInfo
 from ..writers.streams import TRUTH_TOPIC
 from . import _rosmsg as rm
-from .base import LogReader, ReadOptions, choose_channel
+from .base import LogReader, ReadOptions, choose_channel, requested_channel
 
 if TYPE_CHECKING:
     from rosbags.typesys.store import Typestore
@@ -443,8 +443,7 @@ def choose_ros_channel(
         ChannelError: No channel for the role, a named one that does not exist, or one that
             cannot be used (its type, or an encoding zsb-replay does not decode).
     """
-    requested = options.baro_topic if role == "baro" else options.gps_topic
-    field_name = options.baro_field if role == "baro" else options.gps_field
+    requested, field_name = requested_channel(options, role)
     wanted_type = rm.FLUID_PRESSURE if role == "baro" else rm.NAV_SAT_FIX
     if requested is not None:
         for info in infos:

@@ -35,6 +35,7 @@ __all__ = [
     "normalise_msgtype",
     "register_reader",
     "registered_readers",
+    "requested_channel",
 ]
 
 TimeSource = Literal["header", "log"]
@@ -143,6 +144,10 @@ class LogReader(abc.ABC):
     def read(self) -> SensorLog:
         """Read the chosen baro and GPS channels (and truth/aux) column-wise."""
 
+    def requested(self, role: str) -> tuple[str | None, str | None]:
+        """The topic and field the options name for a role (see :func:`requested_channel`)."""
+        return requested_channel(self.options, role)
+
     def choose(self, role: str, reasons: list[str] | None = None) -> ChannelInfo:
         """The channel :meth:`read` uses for a role (``baro`` or ``gps``), with the options.
 
@@ -153,9 +158,7 @@ class LogReader(abc.ABC):
         Raises:
             ChannelError: No channel for the role, or a named one that is unusable.
         """
-        opts = self.options
-        requested = opts.baro_topic if role == "baro" else opts.gps_topic
-        field_name = opts.baro_field if role == "baro" else opts.gps_field
+        requested, field_name = self.requested(role)
         usable = None if field_name is not None else (lambda c: c.role == role)
         return choose_channel(
             self.path, self.channels(), role, requested, usable=usable, reasons=reasons
@@ -175,6 +178,17 @@ def register_reader(cls: type[LogReader]) -> type[LogReader]:
 def registered_readers() -> Sequence[type[LogReader]]:
     """The registered reader classes, in priority order."""
     return tuple(_REGISTRY)
+
+
+def requested_channel(options: ReadOptions, role: str) -> tuple[str | None, str | None]:
+    """The topic and field the options name for a role (``baro`` or ``gps``), or None.
+
+    Returns:
+        ``(baro_topic, baro_field)`` or ``(gps_topic, gps_field)``.
+    """
+    if role == "baro":
+        return options.baro_topic, options.baro_field
+    return options.gps_topic, options.gps_field
 
 
 def normalise_msgtype(msgtype: str) -> str:

@@ -403,9 +403,7 @@ class UlogReader(LogReader):
         Raises:
             ChannelError: No channel for the role, or a named one that is unusable.
         """
-        opts = self.options
-        requested = opts.baro_topic if role == "baro" else opts.gps_topic
-        field_name = opts.baro_field if role == "baro" else opts.gps_field
+        requested, field_name = self.requested(role)
         return self._choose(role, requested, field_name, reasons if reasons is not None else [])
 
     def _choose(
