@@ -48,7 +48,9 @@ from .schema import I64, SourceInfo
 
 __all__ = [
     "COMPARATORS",
+    "Estimates",
     "ReplayResult",
+    "estimate",
     "file_sha256",
     "make_params",
     "parse_compare",
@@ -217,6 +219,92 @@ def parse_compare(text: str | None) -> tuple[str, ...]:
     return names
 
 
+@dataclass
+class Estimates:
+    """What the estimators produced for one aligned flight (or one segment of it).
+
+    Attributes:
+        zsb: The ZSB filter's per-fix outputs.
+        rows: The ZSB's per-row estimates.
+        smoother: The smoother's per-fix output (``smooth=True``), else None.
+        estimators: Per-row estimates of the other estimators, by name.
+        kernel: The form of the ZSB loop that ran: ``"compiled"`` or ``"numpy"``.
+    """
+
+    zsb: ZsbOutput
+    rows: RowEstimates
+    smoother: SmootherOutput | None
+    estimators: dict[str, RowEstimates]
+    kernel: str
+
+
+def estimate(
+    params: ZsbParams,
+    flight: AlignedFlight,
+    *,
+    smooth: bool = False,
+    compare: tuple[str, ...] = (),
+    kernel: str = "auto",
+    kernel_used: str = "numpy",
+    timings_s: dict[str, float] | None = None,
+) -> Estimates:
+    """Run the ZSB filter (and the smoother and comparators asked for) on an aligned flight.
+
+    Args:
+        params: Filter parameters.
+        flight: The aligned baro/GPS table.
+        smooth: Also run the smoother (and KF2's RTS smoother).
+        compare: Comparator names of :data:`COMPARATORS`.
+        kernel: The kernel asked for (``"auto"``, ``"compiled"``, ``"numpy"``).
+        kernel_used: The kernel :func:`zsb_replay.kernel.select_kernel` chose for it.
+        timings_s: Where to add the stage times (s), if given.
+
+    Returns:
+        The estimates.
+    """
+    timings = {} if timings_s is None else timings_s
+    t = time.perf_counter()
+    fixes = FixInputs(
+        z_baro_m=flight.fix_baro_m,
+        z_ref_m=flight.fix_gps_alt_m,
+        r_ref_m2=flight.fix_var_m2,
+        dt_s=flight.fix_dt_s,
+        dl_m=flight.fix_dl_m,
+    )
+    zsb = run_zsb_filter(params, fixes, "auto" if kernel == "auto" else kernel_used)
+    if kernel_used == "compiled" and not compiled_status()[0]:  # it failed; numpy ran
+        logger.debug("ZSB kernel: numpy (the compiled kernel failed: %s)", compiled_status()[1])
+        kernel_used = "numpy"
+    grid = (
+        flight.fix_t_s,
+        flight.fix_row,
+        flight.fix_dt_s,
+        flight.fix_dl_m,
+        flight.t_s,
+        flight.filter_baro_m,
+    )
+    rows = compensate(params, zsb, *grid)
+    timings["filter_s"] = timings.get("filter_s", 0.0) + time.perf_counter() - t
+
+    t = time.perf_counter()
+    smoother: SmootherOutput | None = None
+    estimators: dict[str, RowEstimates] = {}
+    if smooth:
+        smoother = zsb_smooth(params, fixes, zsb, kernel=kernel_used)
+        estimators["smooth"] = smooth_rows(params, smoother, *grid)
+    if "kf2" in compare:
+        kf2 = kf2_filter(params, fixes)
+        estimators["kf2"] = kf2_rows(params, kf2, *grid, causal=True)
+        if smooth:
+            rts = kf2_rts(params, fixes, kf2)
+            estimators["kf2_smooth"] = kf2_rows(params, rts, *grid, causal=False)
+    if "imm" in compare:
+        estimators["imm"] = imm_rows(params, imm_filter(params, fixes), *grid)
+    if smooth or compare:
+        timings["estimators_s"] = timings.get("estimators_s", 0.0) + time.perf_counter() - t
+    return Estimates(zsb, rows, smoother, estimators, kernel_used)
+
+
 def replay(
     path: Path | str,
     config: Config | None = None,
@@ -271,47 +359,19 @@ def replay(
     del log  # the aligned flight holds copies of everything the rest needs
     timings["align_s"] = time.perf_counter() - t
 
-    t = time.perf_counter()
     params = make_params(config, flight.h0_m)
-    fixes = FixInputs(
-        z_baro_m=flight.fix_baro_m,
-        z_ref_m=flight.fix_gps_alt_m,
-        r_ref_m2=flight.fix_var_m2,
-        dt_s=flight.fix_dt_s,
-        dl_m=flight.fix_dl_m,
-    )
     kernel_used = select_kernel(wanted)
-    zsb = run_zsb_filter(params, fixes, "auto" if wanted == "auto" else kernel_used)
-    if kernel_used == "compiled" and not compiled_status()[0]:  # it failed; numpy ran
-        logger.debug("ZSB kernel: numpy (the compiled kernel failed: %s)", compiled_status()[1])
-        kernel_used = "numpy"
-    grid = (
-        flight.fix_t_s,
-        flight.fix_row,
-        flight.fix_dt_s,
-        flight.fix_dl_m,
-        flight.t_s,
-        flight.filter_baro_m,
+    est = estimate(
+        params,
+        flight,
+        smooth=smooth,
+        compare=compare,
+        kernel=wanted,
+        kernel_used=kernel_used,
+        timings_s=timings,
     )
-    rows = compensate(params, zsb, *grid)
-    timings["filter_s"] = time.perf_counter() - t
-
-    t = time.perf_counter()
-    smoother: SmootherOutput | None = None
-    estimators: dict[str, RowEstimates] = {}
-    if smooth:
-        smoother = zsb_smooth(params, fixes, zsb, kernel=kernel_used)
-        estimators["smooth"] = smooth_rows(params, smoother, *grid)
-    if "kf2" in compare:
-        kf2 = kf2_filter(params, fixes)
-        estimators["kf2"] = kf2_rows(params, kf2, *grid, causal=True)
-        if smooth:
-            rts = kf2_rts(params, fixes, kf2)
-            estimators["kf2_smooth"] = kf2_rows(params, rts, *grid, causal=False)
-    if "imm" in compare:
-        estimators["imm"] = imm_rows(params, imm_filter(params, fixes), *grid)
-    if smooth or compare:
-        timings["estimators_s"] = time.perf_counter() - t
+    zsb = est.zsb
+    kernel_used = est.kernel
     for line in zsb.warnings:
         logger.warning("%s: %s", path, line)
     if zsb.gated is not None and zsb.gated.any():
@@ -328,9 +388,9 @@ def replay(
         config=config,
         params=params,
         zsb=zsb,
-        rows=rows,
-        smoother=smoother,
-        estimators=estimators,
+        rows=est.rows,
+        smoother=est.smoother,
+        estimators=est.estimators,
         warnings=warnings,
         timings_s=timings,
         kernel=kernel_used,
