@@ -1,4 +1,4 @@
-"""Tests of the two-filter ZSB smoother (zsb_replay.filter.smoother, algorithm.md §4)."""
+"""Tests of the RTS smoother of the ZSB (zsb_replay.filter.smoother, algorithm.md §7)."""
 
 from __future__ import annotations
 
@@ -17,7 +17,7 @@ from zsb_replay.filter import (
     zsb_filter,
     zsb_smooth,
 )
-from zsb_replay.filter.smoother import backward_fixes, fuse, interpolate_rows
+from zsb_replay.filter.smoother import interpolate_rows
 
 # --------------------------------------------------------------------------- truth model
 
@@ -123,40 +123,7 @@ def _random_fixes(rng: np.random.Generator, n: int) -> FixInputs:
     )
 
 
-# --------------------------------------------------------------------------- fusion
-
-
-def test_fuse_inverse_variance_and_zero_variances() -> None:
-    x, v, w = fuse(
-        np.array([1.0, 1.0, 1.0, 1.0]),
-        np.array([1.0, 0.0, 2.0, 0.0]),
-        np.array([3.0, 3.0, 3.0, 3.0]),
-        np.array([3.0, 2.0, 0.0, 0.0]),
-    )
-    np.testing.assert_allclose(x, [1.0 * 0.75 + 3.0 * 0.25, 1.0, 3.0, 2.0], rtol=1e-15)
-    np.testing.assert_allclose(v, [0.75, 0.0, 0.0, 0.0], rtol=1e-15)
-    np.testing.assert_allclose(w, [0.75, 1.0, 0.0, 0.5], rtol=1e-15)
-    assert np.all(np.isfinite(x))
-
-
-def test_backward_fixes_keep_each_interval_dt_and_dl() -> None:
-    fixes = FixInputs(
-        z_baro_m=np.array([10.0, 11.0, 12.0, 13.0]),
-        z_ref_m=np.array([1.0, 2.0, 3.0, 4.0]),
-        r_ref_m2=np.array([1.0, 2.0, 3.0, 4.0]),
-        dt_s=np.array([0.0, 1.0, 2.0, 3.0]),
-        dl_m=np.array([0.0, 10.0, 20.0, 30.0]),
-    )
-    back = backward_fixes(fixes)
-    np.testing.assert_array_equal(back.z_baro_m, [13.0, 12.0, 11.0, 10.0])
-    np.testing.assert_array_equal(back.r_ref_m2, [4.0, 3.0, 2.0, 1.0])
-    # Backward epoch 1 is fix 2, reached over interval 2..3 (dt_3 = 3).
-    np.testing.assert_array_equal(back.dt_s, [0.0, 3.0, 2.0, 1.0])
-    np.testing.assert_array_equal(back.dl_m, [0.0, 30.0, 20.0, 10.0])
-    assert len(backward_fixes(FixInputs(*(np.empty(0),) * 5))) == 0
-
-
-# --------------------------------------------------------------------------- fix-level
+# --------------------------------------------------------------------------- RTS
 
 
 def test_last_fix_equals_forward_exactly() -> None:
@@ -190,80 +157,6 @@ def _arrays(fixes: FixInputs) -> tuple[np.ndarray, ...]:
     return (fixes.z_baro_m, fixes.z_ref_m, fixes.r_ref_m2, fixes.dt_s, fixes.dl_m)
 
 
-def test_fusion_at_an_inner_fix_by_hand() -> None:
-    rng = np.random.default_rng(13)
-    params = _small_params(b_init_m=0.0)
-    fixes = _random_fixes(rng, 40)
-    fwd = zsb_filter(params, fixes)
-    sm = zsb_smooth(params, fixes, fwd)
-    k = 17
-    q_a = params.q_a_per_m * fixes.dl_m[k + 1] + params.q_a_per_s * fixes.dt_s[k + 1]
-    q_b = params.q_b_per_m * fixes.dl_m[k + 1] + params.q_b_per_s * fixes.dt_s[k + 1]
-    vb_a = sm.backward.a_var[k + 1] + q_a
-    vb_b = sm.backward.p_b_m2[k + 1] + q_b
-    va, vb = fwd.a_var[k], fwd.p_b_m2[k]
-    assert va > 0.0
-    exp_a = (fwd.a[k] / va + sm.backward.a[k + 1] / vb_a) / (1 / va + 1 / vb_a)
-    exp_b = (fwd.b_m[k] / vb + sm.backward.b_m[k + 1] / vb_b) / (1 / vb + 1 / vb_b)
-    assert sm.a[k] == pytest.approx(exp_a, rel=1e-12)
-    assert sm.b_m[k] == pytest.approx(exp_b, rel=1e-12)
-    assert sm.a_var[k] == pytest.approx(1 / (1 / va + 1 / vb_a), rel=1e-12)
-    assert sm.b_var_m2[k] == pytest.approx(1 / (1 / vb + 1 / vb_b), rel=1e-12)
-    # Backward q at k is that of interval k..k+1.
-    assert sm.backward.q_a[k] == pytest.approx(q_a, rel=1e-15)
-    assert sm.backward.q_b[-1] == 0.0
-
-
-def test_backward_pass_is_auto_b_on_reversed_fixes() -> None:
-    rng = np.random.default_rng(14)
-    params = _small_params(b_init_m=100.0, p_b_init_m2=4.0)
-    fixes = _random_fixes(rng, 60)
-    sm = zsb_smooth(params, fixes)
-    direct = zsb_filter(dataclasses.replace(params, b_init_m=None), backward_fixes(fixes))
-    np.testing.assert_array_equal(sm.backward.b_m, direct.b_m[::-1])
-    np.testing.assert_array_equal(sm.backward.alpha, direct.alpha[::-1])
-    # The backward filter started from the last fix's own b, not b_init = 100 m.
-    last = fixes.z_baro_m[-1] - (1 + params.a_init) * fixes.z_ref_m[-1]
-    assert abs(sm.backward.b_m[-1] - last) < 10.0
-    assert abs(sm.backward.b_m[-1] - 100.0) > 50.0
-
-
-def test_time_symmetric_scenario_mirrors() -> None:
-    rng = np.random.default_rng(15)
-    half = _random_fixes(rng, 80)
-    # Fixes 0..158 with fix k and fix 158-k identical, and dt[1:] a palindrome.
-    z_b = np.concatenate([half.z_baro_m, half.z_baro_m[-2::-1]])
-    z_r = np.concatenate([half.z_ref_m, half.z_ref_m[-2::-1]])
-    r_r = np.concatenate([half.r_ref_m2, half.r_ref_m2[-2::-1]])
-    dt = np.concatenate([half.dt_s, half.dt_s[:0:-1]])
-    dl = np.concatenate([half.dl_m, half.dl_m[:0:-1]])
-    fixes = FixInputs(z_b, z_r, r_r, dt, dl)
-    np.testing.assert_array_equal(backward_fixes(fixes).dt_s, fixes.dt_s)
-    params = _small_params()
-    fwd = zsb_filter(params, fixes)
-    sm = zsb_smooth(params, fixes, fwd)
-    for name in ("a", "a_var", "b_m", "p_b_m2", "cov_ab_m", "alpha"):
-        np.testing.assert_allclose(
-            getattr(sm.backward, name), getattr(fwd, name)[::-1], rtol=1e-12, atol=1e-12
-        )
-    # The smoothed estimates are then themselves nearly symmetric in the middle.
-    mid = len(fixes) // 2
-    assert abs(sm.b_m[mid - 3] - sm.b_m[mid + 3]) < 3.0
-
-
-def test_pinned_alpha_gives_forward_a() -> None:
-    rng = np.random.default_rng(16)
-    params = _small_params(q_a_per_m=0.0, q_a_per_s=0.0)  # Q_a = 0: one-hot alpha, a_var = 0
-    fixes = _random_fixes(rng, 50)
-    fwd = zsb_filter(params, fixes)
-    sm = zsb_smooth(params, fixes, fwd)
-    assert np.all(fwd.a_var == 0.0)
-    # Both sides have variance 0: the mean of two equal values.
-    np.testing.assert_array_equal(sm.a, fwd.a)
-    np.testing.assert_array_equal(sm.a_var, 0.0)
-    assert np.all(np.isfinite(sm.b_m))
-
-
 def test_one_and_zero_fixes() -> None:
     params = _small_params()
     one = FixInputs(*(np.array([v]) for v in (105.0, 100.0, 4.0, 0.0, 0.0)))
@@ -274,7 +167,6 @@ def test_one_and_zero_fixes() -> None:
     empty = FixInputs(*(np.empty(0),) * 5)
     sm0 = zsb_smooth(params, empty)
     assert len(sm0) == 0
-    assert len(sm0.backward) == 0
 
 
 def test_zero_dt_intervals() -> None:

@@ -25,6 +25,7 @@ __all__ = [
     "DEFAULT_TOML",
     "AlignmentConfig",
     "Config",
+    "FilterConfig",
     "HypothesesConfig",
     "InitConfig",
     "IsaConfig",
@@ -35,21 +36,37 @@ __all__ = [
 ]
 
 TimeSource = Literal["header", "log"]
+FilterForm = Literal["moving", "paper"]
+
+
+@dataclass(frozen=True)
+class FilterConfig:
+    """Which form of the ZSB filter runs (algorithm.md §2, §6).
+
+    Attributes:
+        form: ``"moving"`` (the generalised ZSB with a moving node set, the default) or
+            ``"paper"`` (the paper's exact recursion on a fixed grid, the reference).
+        node_span: Half-width of the moving node set, in standard deviations of a.
+    """
+
+    form: FilterForm = "moving"
+    node_span: float = 4.0
 
 
 @dataclass(frozen=True)
 class HypothesesConfig:
-    """The grid of candidate scale-factor errors.
+    """The candidate scale-factor errors: the moving form's nodes, the paper form's grid.
 
     Attributes:
-        a_min: Smallest candidate scale-factor error (dimensionless, dT/T).
-        a_max: Largest candidate (dimensionless).
-        count: Number of evenly spaced candidates on [a_min, a_max] (>= 1).
+        a_min: Smallest scale-factor error allowed (dimensionless, dT/T).
+        a_max: Largest (dimensionless).
+        count: Number of nodes (moving form: spread over +-node_span sigma of a, inside
+            [a_min, a_max]) or of evenly spaced candidates on [a_min, a_max] (paper form).
     """
 
     a_min: float = -0.05
     a_max: float = 0.05
-    count: int = 41
+    count: int = 15
 
 
 @dataclass(frozen=True)
@@ -82,13 +99,20 @@ class MeasurementConfig:
             a baro logged relative to the ground.
         nis_gate: Innovation gate: a fix whose normalised innovation squared exceeds this
             is not used (0 = off). For receivers that report stuck or jumping altitudes.
+        reacquire_fixes: Gated fixes in a row that, agreeing with each other, re-initialise
+            the bias (moving form; 0 = never).
+        gps_tau_s: Time constant of the correlated part of the GPS altitude error (s).
+        gps_correlated_share: Share of the GPS variance that is correlated, in [0, 1).
     """
 
     baro_var: float = 0.25
     gps_var: float = 6.25
     use_gps_covariance: bool = True
     h0: float | Literal["auto"] = "auto"
-    nis_gate: float = 0.0
+    nis_gate: float = 25.0
+    reacquire_fixes: int = 5
+    gps_tau_s: float = 60.0
+    gps_correlated_share: float = 0.5
 
 
 @dataclass(frozen=True)
@@ -99,11 +123,14 @@ class InitConfig:
         a: Initial scale-factor error (dimensionless).
         b: Initial bias (m), or ``"auto"``: taken from the first fix.
         p_b: Initial bias variance (m^2).
+        p_a: Initial variance of a (dimensionless^2, moving form), or ``"auto"``: the
+            variance (a_max - a_min)^2 / 12 of a uniform prior on the bounds.
     """
 
     a: float = 0.0
     b: float | Literal["auto"] = "auto"
     p_b: float = 100.0
+    p_a: float | Literal["auto"] = "auto"
 
 
 @dataclass(frozen=True)
@@ -142,6 +169,7 @@ class IsaConfig:
 class Config:
     """The whole effective configuration of one replay."""
 
+    filter: FilterConfig = field(default_factory=FilterConfig)
     hypotheses: HypothesesConfig = field(default_factory=HypothesesConfig)
     process_noise: ProcessNoiseConfig = field(default_factory=ProcessNoiseConfig)
     measurement: MeasurementConfig = field(default_factory=MeasurementConfig)
@@ -236,6 +264,18 @@ class Config:
             fail("measurement.gps_var", "is a variance and must be positive")
         if meas.nis_gate < 0:
             fail("measurement.nis_gate", "must be 0 (off) or a positive NIS threshold")
+        if meas.reacquire_fixes < 0:
+            fail("measurement.reacquire_fixes", "must be 0 (never) or a number of fixes")
+        if meas.gps_tau_s <= 0:
+            fail("measurement.gps_tau_s", "is a time constant and must be positive")
+        if not 0.0 <= meas.gps_correlated_share < 1.0:
+            fail("measurement.gps_correlated_share", "must be in [0, 1)")
+        if self.filter.form not in ("moving", "paper"):
+            fail("filter.form", f"must be 'moving' or 'paper', got {self.filter.form!r}")
+        if not self.filter.node_span > 0:
+            fail("filter.node_span", "must be positive (standard deviations of a)")
+        if self.init.p_a != "auto" and not self.init.p_a >= 0:
+            fail("init.p_a", 'is a variance and cannot be negative (or "auto")')
         if self.init.p_b < 0:
             fail("init.p_b", "is a variance and cannot be negative")
         if not self.init.a > -1.0:
@@ -254,6 +294,7 @@ class Config:
 
 
 _SECTION_TYPES: dict[str, type[Any]] = {
+    "filter": FilterConfig,
     "hypotheses": HypothesesConfig,
     "process_noise": ProcessNoiseConfig,
     "measurement": MeasurementConfig,
@@ -263,7 +304,7 @@ _SECTION_TYPES: dict[str, type[Any]] = {
 }
 
 # Keys that accept the string "auto" beside a number.
-_AUTO_KEYS = {("measurement", "h0"), ("init", "b")}
+_AUTO_KEYS = {("measurement", "h0"), ("init", "b"), ("init", "p_a")}
 
 
 def _build_section(
@@ -361,13 +402,25 @@ DEFAULT_TOML = """\
 # zsb-replay configuration. Every key is optional; these are the defaults.
 # Use with: zsb-replay LOG -o OUT.parquet --config this-file.toml
 
+[filter]
+# "moving": the generalised ZSB (docs/algorithm.md §6), the default. It carries the joint
+# Gaussian of (a, b) between fixes and places its nodes at +-node_span sigma of a around the
+# estimate, so the scale factor is really estimated and its variance is a posterior variance.
+# "paper": the paper's exact recursion (§2) on a fixed grid, kept as the reference: with
+# physical q_a its transition prior pins a to one candidate (zsb-replay then warns).
+form = "moving"
+node_span = 4.0     # nodes span +-4 sigma of a (rescaled so the discrete prior has unit variance)
+
 [hypotheses]
-# Candidate scale-factor errors a = dT/T (dimensionless), evenly spaced on [a_min, a_max].
-# 1 % of scale error is about 3 K of mean-column temperature deviation from ISA; +-5 %
-# covers +-15 K, the usual spread of real days around the standard atmosphere.
+# Scale-factor errors a = dT/T (dimensionless) allowed: [a_min, a_max]. 1 % of scale error is
+# about 3 K of mean-column temperature deviation from ISA; +-5 % covers +-15 K, the usual
+# spread of real days around the standard atmosphere.
 a_min = -0.05
 a_max = 0.05
-count = 41          # 41 candidates: 0.25 % spacing
+# Moving form: the number of nodes (9 suffice on the simulations, 5 do not; 15 leaves room
+# for a sharp likelihood on big climbs). Paper form: evenly spaced candidates on
+# [a_min, a_max] (41 gives its 0.25 % spacing).
+count = 15
 
 [process_noise]
 # Random-walk variance added between two GPS fixes: Q = q_per_m * distance + q_per_s * time.
@@ -378,9 +431,8 @@ q_a_per_s = 2.5e-8  # 1/s   ((0.0095)^2 per hour)
 # 0.13 m/sqrt(s)) and about 1 hPa per 100 km of horizontal gradient.
 q_b_per_m = 6.4e-4  # m^2/m ((8 m)^2 per 100 km)
 q_b_per_s = 0.0178  # m^2/s ((8 m)^2 per hour)
-# With these values sqrt(Q_a) between fixes is far below the grid spacing, so the ZSB
-# transition prior keeps a on its candidate (zsb-replay warns and names both numbers).
-# To let the scale factor move, raise q_a_per_s (for example 1e-6) or refine the grid.
+# (Paper form only: with these values sqrt(Q_a) between fixes is far below its grid spacing,
+# so its transition prior keeps a on its candidate; zsb-replay warns and names both numbers.)
 
 [measurement]
 baro_var = 0.25     # m^2, baro noise R_o: 0.5 m 1-sigma (sensor noise plus dynamic pressure)
@@ -389,15 +441,28 @@ use_gps_covariance = true  # use each fix's own vertical variance where the log 
 # Altitude (m) the baro scale is referenced to. "auto": 0 m for ISA pressure altitude,
 # the GPS altitude at the baro's zero point for a baro logged relative to the ground.
 h0 = "auto"
-# Innovation gate: fixes whose NIS (chi-square(1) when consistent) exceeds this are not used;
-# 0 = off. For receivers that freeze or jump (e.g. 100 = 10 sigma); a filter that is far off
-# (a wrong, pinned scale factor on a big climb) can gate good fixes, so it is opt-in.
-nis_gate = 0.0
+# GPS altitude errors are correlated over tens of seconds to minutes (satellite geometry,
+# multipath): a share of R_ref is a first-order Gauss-Markov error with time constant tau
+# (docs/algorithm.md §8), the rest white. Treating it all as white makes the filter
+# overconfident at 5-10 Hz and lets it follow the GPS wander. The defaults are argued in the
+# README ("Correlated GPS error") from the real flights; 0 = white GPS noise.
+gps_tau_s = 60.0
+gps_correlated_share = 0.5
+# Innovation gate: a fix whose NIS (chi-square(1) when consistent) exceeds this is not used;
+# 25 is 5 sigma (a consistent filter gates 1 fix in 1.7 million). 0 = off.
+nis_gate = 25.0
+# Re-acquisition: this many gated fixes in a row that agree with each other (all within
+# 3 sigma of their mean) mean the filter, not the GPS, is wrong (a baro step, a datum change):
+# the bias is re-initialised from them. 0 = never.
+reacquire_fixes = 5
 
 [init]
 a = 0.0             # initial scale-factor error
 b = "auto"          # initial bias (m), or "auto": from the first fix
 p_b = 100.0         # m^2, initial bias variance: 10 m 1-sigma
+# Initial variance of a (moving form): "auto" is that of a uniform prior on [a_min, a_max],
+# (a_max - a_min)^2 / 12 = 8.3e-4 (2.9 % 1-sigma) with the defaults.
+p_a = "auto"
 
 [alignment]
 time_source = "header"  # "header": message header stamp; "log": receive (log) time

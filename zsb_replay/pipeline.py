@@ -200,6 +200,12 @@ def make_params(config: Config, h0_m: float) -> ZsbParams:
         b_init_m=None if init.b == "auto" else float(init.b),
         p_b_init_m2=init.p_b,
         nis_gate=meas.nis_gate,
+        form=config.filter.form,
+        p_a_init=None if init.p_a == "auto" else float(init.p_a),
+        gps_tau_s=meas.gps_tau_s,
+        gps_share=meas.gps_correlated_share,
+        node_span=config.filter.node_span,
+        reacquire_fixes=meas.reacquire_fixes,
     )
 
 

@@ -121,6 +121,11 @@ def run_zsb_filter(params: ZsbParams, fixes: FixInputs, kernel: str = "auto") ->
         ValueError: Malformed measurements (a caller bug), an unknown kernel name, or
             ``"compiled"`` when it cannot be loaded.
     """
+    if params.form == "moving":
+        # The moving form (algorithm.md §6) runs its numpy reference form.
+        from .moving import moving_filter
+
+        return moving_filter(params, fixes)
     if resolve_kernel(kernel) == "numpy":
         return zsb_filter(params, fixes)
     func, _ = _load_compiled()

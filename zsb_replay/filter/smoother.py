@@ -1,36 +1,30 @@
-"""Forward-backward (two-filter) smoothing of the ZSB estimates (algorithm.md §4), pure numpy.
+"""RTS smoothing of the ZSB's collapsed joint Gaussian (algorithm.md §7), pure numpy.
 
-The same ZSB recursion (:func:`~zsb_replay.filter.zsb.zsb_filter`, or its compiled form:
-both passes go through :func:`~zsb_replay.filter.dispatch.run_zsb_filter`) runs a second
-time over the time-reversed fixes. Interval k..k+1 gets the same process noise in both directions
-(Q from dt_{k+1}, dl_{k+1}), and the backward filter starts at the last fix the way the
-forward one starts at the first: a = a_init, b "auto" from that fix, P = p_b_init.
+The forward pass (either form) leaves, after every fix k, the mean x_k of (a, b, e) and its
+covariance S_k (the moving form carries the full 3 x 3; for the paper form it is built from
+a_var, cov_ab and P with e = 0). The dynamics are random walks in a and b and a
+Gauss-Markov process in e (F = diag(1, 1, phi)), with Q_{k+1} = diag(Q_a, Q_b,
+(1 - phi^2) s_e^2) of the interval ending at fix k+1. Backward from the last fix:
 
-At fix k the forward *filtered* estimate (which has used fixes 0..k) is fused with the
-backward *predicted* estimate (the backward filtered estimate at k+1, which has used fixes
-k+1..n-1, propagated over interval k..k+1), so no fix counts twice:
+    P_{k+1|k} = F S_k F^T + Q_{k+1}
+    G_k       = S_k F^T P_{k+1|k}^+
+    x_k^s     = x_k + G_k (x_{k+1}^s - F x_k)
+    S_k^s     = S_k + G_k (S_{k+1}^s - P_{k+1|k}) G_k^T
 
-    a-side:  forward (a_f, a_var_f)            backward (a_b[k+1], a_var_b[k+1] + Q_a,k+1)
-    b-side:  forward (b_f, P_f)                backward (b_b[k+1], P_b[k+1] + Q_b,k+1)
-    fused:   x_s = w x_f + (1 - w) x_b,  w = v_b / (v_f + v_b),  v_s = v_f v_b / (v_f + v_b)
+(^+: the pseudo-inverse, so a state with zero variance, such as e without a correlated GPS
+part, just passes through). At the last fix the smoothed estimate is the forward one, by
+construction. The a-b line that the data pin down is smoothed jointly, never component by
+component (the two-filter fusion of algorithm.md §4 did that and could make the height worse
+than the forward filter). The smoother does not reach back across a fix where the forward
+filter re-acquired the bias (the filter's prior was discarded there): the fix before it keeps
+its forward estimate.
 
-separately for a and b (inverse-variance weighting). A zero variance takes all the weight;
-both zero give the mean with variance 0. With the two sides treated as independent, the
-cross term of the fused pair is cov_s = w_a w_b cov_f + (1 - w_a)(1 - w_b) cov_b: the
-covariance of that linear combination, so (a_var, cov, b_var) stays positive semi-definite.
-At the last fix there is no backward prediction and the smoothed values are the forward ones.
-
-Between fixes (:func:`smooth_rows`) a and b are interpolated linearly in time; see
-:func:`interpolate_rows` for the variance.
-
-Caveat: the backward pass's prior (a_init pinned, b from the last fix) is not
-uninformative, and both passes share a_init; the fusion treats them as independent, as
-the design card asks.
+Between fixes (:func:`smooth_rows`) the smoothed mean is interpolated linearly in the
+accumulated variance (a random-walk bridge); see :func:`interpolate_rows` for the variance.
 """
 
 from __future__ import annotations
 
-import dataclasses
 import math
 from dataclasses import dataclass
 
@@ -45,13 +39,14 @@ from .compensate import (
     row_heights,
 )
 from .dispatch import run_zsb_filter
+from .moving import gps_split
 from .zsb import F64, FixInputs, ZsbOutput, ZsbParams, process_noise
 
 __all__ = [
     "SmootherOutput",
-    "backward_fixes",
-    "fuse",
+    "forward_states",
     "interpolate_rows",
+    "rts_gains",
     "smooth_rows",
     "zsb_smooth",
 ]
@@ -66,9 +61,9 @@ class SmootherOutput:
         a_var: Its variance (dimensionless^2).
         b_m: Smoothed bias (m).
         b_var_m2: Its variance (m^2).
-        cov_ab_m: Cross term of the fused pair (m), see the module docstring.
-        backward: The backward filter's outputs, re-ordered to forward time (index k is
-            fix k; its ``q_a``/``q_b`` at k are those of interval k..k+1, 0 at the last).
+        cov_ab_m: Smoothed cross covariance of a and b (m).
+        state_cov: (n, 3, 3) smoothed covariance of (a, b, e).
+        gps_err_m: (n,) smoothed mean of the correlated GPS error e (m).
     """
 
     a: F64
@@ -76,78 +71,70 @@ class SmootherOutput:
     b_m: F64
     b_var_m2: F64
     cov_ab_m: F64
-    backward: ZsbOutput
+    state_cov: F64
+    gps_err_m: F64
 
     def __len__(self) -> int:
         return int(self.a.size)
 
 
-def backward_fixes(fixes: FixInputs) -> FixInputs:
-    """The fixes in reversed time order, each interval keeping its own dt and dl.
-
-    Backward epoch j is fix n-1-j; the interval before it (from fix n-j) is forward
-    interval n-1-j..n-j, whose dt and dl are stored at forward index n-j.
+def forward_states(forward: ZsbOutput) -> tuple[F64, F64]:
+    """The forward filter's (n, 3) means and (n, 3, 3) covariances of (a, b, e).
 
     Args:
-        fixes: The fixes in forward time order.
+        forward: Either form's output; the paper form has no e (mean and variance 0).
 
     Returns:
-        The reversed fixes, dt = dl = 0 at the first backward epoch.
+        (means, covariances).
     """
-    zero = np.zeros(min(len(fixes), 1), dtype=np.float64)
-    return FixInputs(
-        z_baro_m=fixes.z_baro_m[::-1].copy(),
-        z_ref_m=fixes.z_ref_m[::-1].copy(),
-        r_ref_m2=fixes.r_ref_m2[::-1].copy(),
-        dt_s=np.concatenate([zero, fixes.dt_s[:0:-1]]),
-        dl_m=np.concatenate([zero, fixes.dl_m[:0:-1]]),
-    )
+    n = len(forward)
+    x = np.zeros((n, 3), dtype=np.float64)
+    x[:, 0], x[:, 1] = forward.a, forward.b_m
+    if forward.state_cov is not None and forward.gps_err_m is not None:
+        x[:, 2] = forward.gps_err_m
+        return x, np.array(forward.state_cov, dtype=np.float64, copy=True)
+    cov = np.zeros((n, 3, 3), dtype=np.float64)
+    cov[:, 0, 0] = forward.a_var
+    cov[:, 0, 1] = cov[:, 1, 0] = forward.cov_ab_m
+    cov[:, 1, 1] = forward.p_b_m2
+    return x, cov
 
 
-def _reverse(out: ZsbOutput) -> ZsbOutput:
-    """A backward run re-ordered to forward time (q_a/q_b shifted to the interval after)."""
-    n = len(out)
-    zero = np.zeros(min(n, 1), dtype=np.float64)
-    return ZsbOutput(
-        a=out.a[::-1].copy(),
-        a_var=out.a_var[::-1].copy(),
-        b_m=out.b_m[::-1].copy(),
-        p_b_m2=out.p_b_m2[::-1].copy(),
-        cov_ab_m=out.cov_ab_m[::-1].copy(),
-        innovation_m=out.innovation_m[::-1].copy(),
-        innovation_var_m2=out.innovation_var_m2[::-1].copy(),
-        nis=out.nis[::-1].copy(),
-        n_eff=out.n_eff[::-1].copy(),
-        q_a=np.concatenate([out.q_a[:0:-1], zero]),
-        q_b=np.concatenate([out.q_b[:0:-1], zero]),
-        alpha=out.alpha[::-1].copy(),
-        warnings=out.warnings,
-    )
+def _transitions(params: ZsbParams, fixes: FixInputs, moving: bool) -> tuple[F64, F64]:
+    """Per fix k, F's e-factor phi and Q of the interval ending at k: (n,), (n, 3, 3)."""
+    n = len(fixes)
+    q_a, q_b = process_noise(params, fixes.dt_s, fixes.dl_m)
+    phi = np.zeros(n, dtype=np.float64)
+    q = np.zeros((n, 3, 3), dtype=np.float64)
+    q[:, 0, 0], q[:, 1, 1] = q_a, q_b
+    if moving and params.gps_share > 0.0 and params.gps_tau_s > 0.0:
+        for k in range(n):
+            s_e2, _, phi_k = gps_split(params, float(fixes.r_ref_m2[k]), float(fixes.dt_s[k]))
+            phi[k] = phi_k
+            q[k, 2, 2] = (1.0 - phi_k * phi_k) * s_e2
+    return phi, q
 
 
-def fuse(x_f: F64, v_f: F64, x_b: F64, v_b: F64) -> tuple[F64, F64, F64]:
-    """Inverse-variance fusion of two independent estimates, elementwise.
+def rts_gains(s_f: F64, phi: F64, q: F64) -> tuple[F64, F64]:
+    """The RTS gains G_k and one-step predictions P_{k+1|k} for k = 0..n-2.
 
     Args:
-        x_f: First estimate.
-        v_f: Its variance (>= 0).
-        x_b: Second estimate.
-        v_b: Its variance (>= 0).
+        s_f: (n, 3, 3) forward covariances S_k.
+        phi: (n,) e-factor of the interval ending at each fix.
+        q: (n, 3, 3) process noise of the interval ending at each fix.
 
     Returns:
-        (x, v, w): the fused estimate, its variance v_f v_b / (v_f + v_b), and the weight
-        w = v_b / (v_f + v_b) of the first estimate (x = w x_f + (1 - w) x_b). A zero
-        variance takes all the weight; both zero give w = 1/2 (the mean) and v = 0.
+        (G, P_pred), each (n-1, 3, 3).
     """
-    total = v_f + v_b
-    both_zero = ~(total > 0.0)
-    safe = np.where(both_zero, 1.0, total)
-    w: F64 = np.where(both_zero, 0.5, v_b / safe)
-    x: F64 = w * x_f + (1.0 - w) * x_b
-    # w v_f and (1 - w) v_b are equal in exact arithmetic; the smaller one keeps the
-    # fused variance at or below both inputs after rounding.
-    v: F64 = np.minimum(w * v_f, (1.0 - w) * v_b)
-    return x, v, w
+    f = np.ones((phi.size, 3), dtype=np.float64)
+    f[:, 2] = phi
+    f_next = f[1:]  # F_{k+1} = diag(1, 1, phi_{k+1}) for the interval k..k+1
+    s_k = s_f[:-1]
+    sft = s_k * f_next[:, None, :]  # S_k F^T
+    p_pred = f_next[:, :, None] * sft + q[1:]  # F S_k F^T + Q_{k+1}
+    p_pred = 0.5 * (p_pred + np.swapaxes(p_pred, 1, 2))
+    gain = sft @ np.linalg.pinv(p_pred, rcond=1e-13, hermitian=True)
+    return gain, p_pred
 
 
 def zsb_smooth(
@@ -157,16 +144,14 @@ def zsb_smooth(
     *,
     kernel: str = "numpy",
 ) -> SmootherOutput:
-    """Two-filter smoothing of the ZSB estimates at every fix.
+    """RTS smoothing of the forward ZSB estimates at every fix (algorithm.md §7).
 
     Args:
-        params: Filter parameters (the backward pass uses them with b_init "auto").
+        params: Filter parameters (the forward pass's).
         fixes: The fixes in time order.
-        forward: The forward run of ``zsb_filter(params, fixes)`` if already computed.
-        kernel: Which form of the ZSB loop runs the passes: ``"numpy"`` (the reference
-            :func:`~zsb_replay.filter.zsb.zsb_filter`, the default), ``"compiled"`` or
-            ``"auto"`` (see :func:`~zsb_replay.filter.dispatch.run_zsb_filter`; the
-            pipeline passes the kernel it chose).
+        forward: The forward run of the filter if already computed.
+        kernel: Which form of the forward loop runs when ``forward`` is None (see
+            :func:`~zsb_replay.filter.dispatch.run_zsb_filter`).
 
     Returns:
         The smoothed estimates; at the last fix exactly the forward ones.
@@ -179,28 +164,36 @@ def zsb_smooth(
         forward = run_zsb_filter(params, fixes, kernel)
     elif len(forward) != n:
         raise ValueError(f"zsb_smooth: forward has {len(forward)} epochs, fixes have {n}")
-    back_params = dataclasses.replace(params, b_init_m=None)
-    backward = _reverse(run_zsb_filter(back_params, backward_fixes(fixes), kernel))
-
-    a = forward.a.copy()
-    a_var = forward.a_var.copy()
-    b = forward.b_m.copy()
-    b_var = forward.p_b_m2.copy()
-    cov = forward.cov_ab_m.copy()
+    x_f, s_f = forward_states(forward)
+    x_s, s_s = x_f.copy(), s_f.copy()
     if n > 1:
-        # Backward prediction at fix k: backward filtered at k+1 plus Q of interval k..k+1.
-        q_a, q_b = backward.q_a[:-1], backward.q_b[:-1]
-        a_s, a_var_s, w_a = fuse(
-            forward.a[:-1], forward.a_var[:-1], backward.a[1:], backward.a_var[1:] + q_a
-        )
-        b_s, b_var_s, w_b = fuse(
-            forward.b_m[:-1], forward.p_b_m2[:-1], backward.b_m[1:], backward.p_b_m2[1:] + q_b
-        )
-        cov_s = (
-            w_a * w_b * forward.cov_ab_m[:-1] + (1.0 - w_a) * (1.0 - w_b) * (backward.cov_ab_m[1:])
-        )
-        a[:-1], a_var[:-1], b[:-1], b_var[:-1], cov[:-1] = a_s, a_var_s, b_s, b_var_s, cov_s
-    return SmootherOutput(a=a, a_var=a_var, b_m=b, b_var_m2=b_var, cov_ab_m=cov, backward=backward)
+        phi, q = _transitions(params, fixes, forward.state_cov is not None)
+        gain, p_pred = rts_gains(s_f, phi, q)
+        f = np.ones((n, 3), dtype=np.float64)
+        f[:, 2] = phi
+        cut = np.zeros(n, dtype=bool)
+        if forward.reacquired is not None:
+            cut[:] = forward.reacquired
+        for k in range(n - 2, -1, -1):
+            if cut[k + 1]:
+                continue  # the forward prior was discarded at k+1: keep the forward estimate
+            g = gain[k]
+            x_s[k] = x_f[k] + g @ (x_s[k + 1] - f[k + 1] * x_f[k])
+            s_k = s_f[k] + g @ (s_s[k + 1] - p_pred[k]) @ g.T
+            s_k = 0.5 * (s_k + s_k.T)
+            diag = np.diagonal(s_k)
+            if np.any(diag < 0.0):  # rounding around a zero variance (a pinned a, dt = 0)
+                s_k[np.diag_indices(3)] = np.maximum(diag, 0.0)
+            s_s[k] = s_k
+    return SmootherOutput(
+        a=x_s[:, 0].copy(),
+        a_var=s_s[:, 0, 0].copy(),
+        b_m=x_s[:, 1].copy(),
+        b_var_m2=s_s[:, 1, 1].copy(),
+        cov_ab_m=s_s[:, 0, 1].copy(),
+        state_cov=s_s,
+        gps_err_m=x_s[:, 2].copy(),
+    )
 
 
 def _first_speed_m_per_s(dt_s: F64, dl_m: F64) -> float:

@@ -36,6 +36,9 @@ from numpy.typing import NDArray
 __all__ = [
     "EPOCH_COLUMNS",
     "F64",
+    "FORMS",
+    "NIS_BAND",
+    "NIS_MIN_FIXES",
     "PINNING_SPACING_FACTOR",
     "FixInputs",
     "ZsbFilter",
@@ -47,6 +50,7 @@ __all__ = [
     "finish_output",
     "grid_pinning_warning",
     "initial_state",
+    "nis_consistency_warning",
     "process_noise",
     "zsb_filter",
     "zsb_step",
@@ -61,6 +65,9 @@ F64 = NDArray[np.float64]
 PINNING_SPACING_FACTOR = 4.0
 
 _LOG_2PI = math.log(2.0 * math.pi)
+
+#: The forms of the filter: the generalised default and the paper's exact recursion.
+FORMS = ("moving", "paper")
 
 
 def _check_variance(name: str, value: float) -> None:
@@ -88,6 +95,16 @@ class ZsbParams:
         nis_gate: Innovation gate: a fix whose collapsed-prior NIS exceeds this is not
             used (the epoch only propagates the prior; its Q_a carries to the next epoch,
             as if the fix were not there). 0 = no gate. Never applied to the first fix.
+        form: ``"moving"`` (the generalised ZSB of algorithm.md §6, :mod:`.moving`) or
+            ``"paper"`` (the paper's exact recursion, §2, this module). The bounds of
+            ``a_grid`` are the moving form's [a_min, a_max] and its size the node count.
+        p_a_init: Initial variance of a (dimensionless^2) for the moving form; None for
+            the variance of a uniform prior on [a_min, a_max] (see :attr:`p_a_prior`).
+        gps_tau_s: Time constant tau of the correlated GPS error (s), algorithm.md §8.
+        gps_share: Share s_e^2 / R_ref of the GPS variance that is correlated, in [0, 1).
+        node_span: Half-width c of the moving node set, in prior standard deviations.
+        reacquire_fixes: Gated fixes in a row that, when they agree with each other,
+            re-initialise the bias (moving form; 0 = never).
 
     Raises:
         ValueError: On a malformed grid or a negative / non-finite parameter.
@@ -104,6 +121,12 @@ class ZsbParams:
     b_init_m: float | None = None
     p_b_init_m2: float = 100.0
     nis_gate: float = 0.0
+    form: str = "paper"
+    p_a_init: float | None = None
+    gps_tau_s: float = 0.0
+    gps_share: float = 0.0
+    node_span: float = 4.0
+    reacquire_fixes: int = 0
 
     def __post_init__(self) -> None:
         grid = np.array(self.a_grid, dtype=np.float64, copy=True)
@@ -128,6 +151,30 @@ class ZsbParams:
             raise ValueError(f"ZsbParams.a_init must be finite with 1 + a > 0, got {self.a_init!r}")
         if self.b_init_m is not None and not math.isfinite(self.b_init_m):
             raise ValueError(f"ZsbParams.b_init_m must be finite or None, got {self.b_init_m!r}")
+        if self.form not in FORMS:
+            raise ValueError(f"ZsbParams.form must be one of {FORMS}, got {self.form!r}")
+        if self.p_a_init is not None:
+            _check_variance("p_a_init", float(self.p_a_init))
+        _check_variance("gps_tau_s", float(self.gps_tau_s))
+        if not (math.isfinite(self.gps_share) and 0.0 <= self.gps_share < 1.0):
+            raise ValueError(f"ZsbParams.gps_share must be in [0, 1), got {self.gps_share!r}")
+        if not (math.isfinite(self.node_span) and self.node_span > 0.0):
+            raise ValueError(f"ZsbParams.node_span must be > 0, got {self.node_span!r}")
+        if self.reacquire_fixes < 0:
+            raise ValueError(
+                f"ZsbParams.reacquire_fixes must be >= 0, got {self.reacquire_fixes!r}"
+            )
+
+    @property
+    def p_a_prior(self) -> float:
+        """Initial variance of a (dimensionless^2).
+
+        ``p_a_init``, or for None the variance (a_max - a_min)^2 / 12 of a uniform prior on
+        the grid's bounds.
+        """
+        if self.p_a_init is not None:
+            return float(self.p_a_init)
+        return float((self.a_grid[-1] - self.a_grid[0]) ** 2 / 12.0)
 
     @property
     def m(self) -> int:
@@ -560,6 +607,12 @@ class ZsbOutput:
         alpha: (n, m) posterior probabilities (NaN rows for gated epochs).
         warnings: One-line warnings for the user (grid pinning, gated fixes).
         gated: (n,) True where the fix failed the innovation gate and was not used.
+        node_a: (n, m) node positions a_i per fix (moving form; None for the paper form,
+            whose candidates are ``params.a_grid`` at every fix).
+        gps_err_m: (n,) mean of the correlated GPS error e after each fix (moving form).
+        state_cov: (n, 3, 3) covariance of (a, b, e) after each fix (moving form).
+        loglik: (n,) log predictive density of each fix, NaN where gated (moving form).
+        reacquired: (n,) True where the fix re-initialised the bias (moving form).
     """
 
     a: F64
@@ -576,6 +629,11 @@ class ZsbOutput:
     alpha: F64
     warnings: tuple[str, ...]
     gated: NDArray[np.bool_] | None = None
+    node_a: F64 | None = None
+    gps_err_m: F64 | None = None
+    state_cov: F64 | None = None
+    loglik: F64 | None = None
+    reacquired: NDArray[np.bool_] | None = None
 
     def __len__(self) -> int:
         return int(self.a.size)
@@ -640,6 +698,9 @@ def finish_output(
             f"{n_gated} of {n} fix(es) failed the innovation gate (NIS > "
             f"{params.nis_gate:g}) and were not used"
         )
+    consistency = nis_consistency_warning(nis, gated)
+    if consistency is not None:
+        warnings.append(consistency)
     return ZsbOutput(
         a=cols[0],
         a_var=cols[1],
@@ -717,6 +778,45 @@ def zsb_filter(params: ZsbParams, fixes: FixInputs) -> ZsbOutput:
         cov_col[k], inn_col[k], s_col[k] = cov_ab, innov, innov_var
         state = ZsbState(a, b, p, True, a_var, cov_ab)
     return finish_output(params, cols, alpha, gated, q_a, q_b)
+
+
+#: The NIS mean outside this band, over at least :data:`NIS_MIN_FIXES` used fixes, means the
+#: noise levels do not fit the log (a consistent filter's NIS mean is 1).
+NIS_BAND = (0.5, 2.0)
+NIS_MIN_FIXES = 50
+
+
+def nis_consistency_warning(nis: F64, gated: NDArray[np.bool_] | None) -> str | None:
+    """Say so when the NIS mean of the used fixes is outside :data:`NIS_BAND`.
+
+    Args:
+        nis: (n,) normalised innovation squared per fix.
+        gated: (n,) True where the fix was not used, or None.
+
+    Returns:
+        A one-line warning saying what the mean means, or None.
+    """
+    used = np.isfinite(nis)
+    if gated is not None:
+        used &= ~gated
+    n_used = int(np.count_nonzero(used))
+    if n_used < NIS_MIN_FIXES:
+        return None
+    mean = float(np.mean(nis[used]))
+    lo, hi = NIS_BAND
+    if mean < lo:
+        return (
+            f"NIS mean {mean:.3g} over {n_used} fixes is below {lo:g}: the noise levels do not "
+            f"fit this log (set too high: the reported uncertainty is too large); lower "
+            f"measurement.gps_var / process_noise, or let zsb-replay learn them (--tune)"
+        )
+    if mean > hi:
+        return (
+            f"NIS mean {mean:.3g} over {n_used} fixes is above {hi:g}: the noise levels do not "
+            f"fit this log (set too low: the filter is overconfident); raise "
+            f"measurement.gps_var / process_noise, or let zsb-replay learn them (--tune)"
+        )
+    return None
 
 
 def grid_pinning_warning(params: ZsbParams, q_a: F64) -> str | None:
