@@ -92,7 +92,7 @@ def test_inspect_text_and_json(mcap_log):
 def test_config_prints_valid_toml_and_checks(tmp_path):
     res = invoke("config")
     assert res.exit_code == 0
-    assert tomllib.loads(res.output)["hypotheses"]["count"] == 41
+    assert tomllib.loads(res.output)["hypotheses"]["count"] == 15
     good = tmp_path / "good.toml"
     good.write_text(res.output)
     assert invoke("config", "--check", good).exit_code == 0

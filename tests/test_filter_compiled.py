@@ -259,9 +259,8 @@ def test_smoother_through_either_kernel(name: str) -> None:
     params, fixes = scenario(name)
     ref = zsb_smooth(params, fixes, kernel="numpy")
     got = zsb_smooth(params, fixes, kernel="compiled")
-    for field in ("a", "a_var", "b_m", "b_var_m2", "cov_ab_m"):
+    for field in ("a", "a_var", "b_m", "b_var_m2", "cov_ab_m", "state_cov", "gps_err_m"):
         np.testing.assert_allclose(getattr(got, field), getattr(ref, field), rtol=TOL, atol=TOL)
-    assert_same(got.backward, ref.backward)
 
 
 # --- the environment switch and the on-disk cache (fresh interpreters) ---------------

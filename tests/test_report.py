@@ -183,8 +183,9 @@ def test_html_content_matches_the_parquet(outputs, kind, tmp_path):
     fix = np.isfinite(gps)
     meta = meta_of(parquet)
     assert table["Baro samples"] == [str(t_s.shape[0])]
-    assert table["GPS fixes used"] == [str(int(np.count_nonzero(fix)))]
-    assert meta["counts"]["fixes_used"] == int(np.count_nonzero(fix))
+    gated = int(meta["counts"].get("fixes_gated", 0))
+    assert table["GPS fixes used"] == [str(int(np.count_nonzero(fix)) - gated)]
+    assert meta["counts"]["fixes_used"] == int(np.count_nonzero(fix)) - gated
     assert table["GPS fixes not used"] == ["80 (no fix 80)"]
     assert table["Duration"][0].startswith(f"{t_s[-1] - t_s[0]:.1f} s")
     assert table["Final b (1\u03c3)"] == [
@@ -368,7 +369,8 @@ def test_gated_fixes_are_marked(outputs, tmp_path):
     valid = np.ones(src.num_rows, dtype=bool)
     valid[fix_rows] = False
     valid &= alpha.is_valid().to_numpy(zero_copy_only=False)
-    gated_alpha = pa.FixedSizeListArray.from_arrays(alpha.values, 41, mask=pa.array(~valid))
+    m = alpha.type.list_size
+    gated_alpha = pa.FixedSizeListArray.from_arrays(alpha.values, m, mask=pa.array(~valid))
     table = src.set_column(src.column_names.index("alpha"), "alpha", gated_alpha)
     meta = json.loads(src.schema.metadata[METADATA_KEY])
     meta["counts"]["fixes_gated"] = 10

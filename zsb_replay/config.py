@@ -102,7 +102,8 @@ class MeasurementConfig:
         reacquire_fixes: Gated fixes in a row that, agreeing with each other, re-initialise
             the bias (moving form; 0 = never).
         gps_tau_s: Time constant of the correlated part of the GPS altitude error (s).
-        gps_correlated_share: Share of the GPS variance that is correlated, in [0, 1).
+        gps_correlated_share: Share of the GPS variance that is correlated, in [0, 1), or
+            ``"auto"``: 0 or 0.8, whichever the flight's likelihood prefers.
     """
 
     baro_var: float = 0.25
@@ -111,8 +112,8 @@ class MeasurementConfig:
     h0: float | Literal["auto"] = "auto"
     nis_gate: float = 25.0
     reacquire_fixes: int = 5
-    gps_tau_s: float = 60.0
-    gps_correlated_share: float = 0.5
+    gps_tau_s: float = 30.0
+    gps_correlated_share: float | Literal["auto"] = "auto"
 
 
 @dataclass(frozen=True)
@@ -268,8 +269,9 @@ class Config:
             fail("measurement.reacquire_fixes", "must be 0 (never) or a number of fixes")
         if meas.gps_tau_s <= 0:
             fail("measurement.gps_tau_s", "is a time constant and must be positive")
-        if not 0.0 <= meas.gps_correlated_share < 1.0:
-            fail("measurement.gps_correlated_share", "must be in [0, 1)")
+        share = meas.gps_correlated_share
+        if share != "auto" and not 0.0 <= share < 1.0:
+            fail("measurement.gps_correlated_share", 'must be in [0, 1) or "auto"')
         if self.filter.form not in ("moving", "paper"):
             fail("filter.form", f"must be 'moving' or 'paper', got {self.filter.form!r}")
         if not self.filter.node_span > 0:
@@ -304,7 +306,12 @@ _SECTION_TYPES: dict[str, type[Any]] = {
 }
 
 # Keys that accept the string "auto" beside a number.
-_AUTO_KEYS = {("measurement", "h0"), ("init", "b"), ("init", "p_a")}
+_AUTO_KEYS = {
+    ("measurement", "h0"),
+    ("measurement", "gps_correlated_share"),
+    ("init", "b"),
+    ("init", "p_a"),
+}
 
 
 def _build_section(
@@ -444,10 +451,14 @@ h0 = "auto"
 # GPS altitude errors are correlated over tens of seconds to minutes (satellite geometry,
 # multipath): a share of R_ref is a first-order Gauss-Markov error with time constant tau
 # (docs/algorithm.md §8), the rest white. Treating it all as white makes the filter
-# overconfident at 5-10 Hz and lets it follow the GPS wander. The defaults are argued in the
-# README ("Correlated GPS error") from the real flights; 0 = white GPS noise.
-gps_tau_s = 60.0
-gps_correlated_share = 0.5
+# overconfident at 5-10 Hz and lets it follow the GPS wander. The likelihood of the real
+# flights in shared/real_logs (copter, PX4, glider, paragliders: 7 logs) is highest with a
+# share of 0.7-0.9 on every one and tau of 10-600 s (median 30 s); README, "Correlated GPS
+# error", has the table. But a simulated (white) GPS filtered as correlated is far worse than
+# the other way round, so "auto" runs the flight with share 0 and 0.8 and keeps the one of
+# higher likelihood (docs/algorithm.md §9). A number in [0, 1) fixes it; 0 = white.
+gps_tau_s = 30.0
+gps_correlated_share = "auto"
 # Innovation gate: a fix whose NIS (chi-square(1) when consistent) exceeds this is not used;
 # 25 is 5 sigma (a consistent filter gates 1 fix in 1.7 million). 0 = off.
 nis_gate = 25.0

@@ -50,6 +50,7 @@ __all__ = [
     "COMPARATORS",
     "Estimates",
     "ReplayResult",
+    "choose_gps_model",
     "estimate",
     "file_sha256",
     "make_params",
@@ -84,6 +85,8 @@ class ReplayResult:
         warnings: Every warning of the run (reader, alignment, filter), one line each.
         timings_s: Wall time of each stage (s).
         kernel: The form of the ZSB loop that ran: ``"compiled"`` or ``"numpy"``.
+        gps_share_loglik: For ``gps_correlated_share = "auto"``: the log-likelihood of each
+            candidate share (the chosen one is ``params.gps_share``); empty otherwise.
     """
 
     flight: AlignedFlight
@@ -97,6 +100,7 @@ class ReplayResult:
     warnings: list[str] = field(default_factory=list)
     timings_s: dict[str, float] = field(default_factory=dict)
     kernel: str = "numpy"
+    gps_share_loglik: dict[float, float] = field(default_factory=dict)
 
     @property
     def row_fix(self) -> I64:
@@ -140,6 +144,14 @@ class ReplayResult:
             "final": self.final_estimates(),
             "estimators": ["zsb", *self.estimators],
             "kernel": self.kernel,
+            "filter": {
+                "form": self.params.form,
+                "nodes": self.params.m,
+                "gps_correlated_share": self.params.gps_share,
+                "gps_tau_s": self.params.gps_tau_s,
+                "gps_share_loglik": {f"{k:g}": v for k, v in self.gps_share_loglik.items()},
+                "loglik": (None if self.zsb.loglik is None else float(np.nansum(self.zsb.loglik))),
+            },
             "warnings": list(self.warnings),
             "completeness": self.source.completeness,
         }
@@ -203,7 +215,7 @@ def make_params(config: Config, h0_m: float) -> ZsbParams:
         form=config.filter.form,
         p_a_init=None if init.p_a == "auto" else float(init.p_a),
         gps_tau_s=meas.gps_tau_s,
-        gps_share=meas.gps_correlated_share,
+        gps_share=0.0 if meas.gps_correlated_share == "auto" else meas.gps_correlated_share,
         node_span=config.filter.node_span,
         reacquire_fixes=meas.reacquire_fixes,
     )
@@ -311,6 +323,33 @@ def estimate(
     return Estimates(zsb, rows, smoother, estimators, kernel_used)
 
 
+def choose_gps_model(
+    config: Config, params: ZsbParams, flight: AlignedFlight
+) -> tuple[float, dict[float, float]] | None:
+    """The correlated GPS share for ``gps_correlated_share = "auto"`` (moving form only).
+
+    Returns:
+        (share, {candidate share: log-likelihood}), or None when the share is fixed by the
+        configuration, the form is the paper's, or the flight has fewer than 2 fixes.
+    """
+    if (
+        config.measurement.gps_correlated_share != "auto"
+        or params.form != "moving"
+        or flight.n_fixes < 2
+    ):
+        return None
+    from .filter.moving import choose_gps_share
+
+    fixes = FixInputs(
+        z_baro_m=flight.fix_baro_m,
+        z_ref_m=flight.fix_gps_alt_m,
+        r_ref_m2=flight.fix_var_m2,
+        dt_s=flight.fix_dt_s,
+        dl_m=flight.fix_dl_m,
+    )
+    return choose_gps_share(params, fixes)
+
+
 def replay(
     path: Path | str,
     config: Config | None = None,
@@ -366,6 +405,15 @@ def replay(
     timings["align_s"] = time.perf_counter() - t
 
     params = make_params(config, flight.h0_m)
+    model_choice = choose_gps_model(config, params, flight)
+    if model_choice is not None:
+        params = dataclasses.replace(params, gps_share=model_choice[0])
+        logger.info(
+            "%s: correlated GPS share %g chosen by likelihood (%s)",
+            path,
+            model_choice[0],
+            ", ".join(f"{k:g}: {v:.1f}" for k, v in model_choice[1].items()),
+        )
     kernel_used = select_kernel(wanted)
     est = estimate(
         params,
@@ -400,6 +448,7 @@ def replay(
         warnings=warnings,
         timings_s=timings,
         kernel=kernel_used,
+        gps_share_loglik={} if model_choice is None else model_choice[1],
     )
 
 

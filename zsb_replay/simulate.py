@@ -94,6 +94,11 @@ class SimulationParams:
             [0.6, 1.6] times this and is what the fix reports.
         gps_reports_variance: Whether fixes carry their vertical variance (False: NaN,
             a receiver that reports none).
+        gps_tau_s: Time constant of the correlated part of the GPS error (s).
+        gps_correlated_share: Share of the GPS error variance that is correlated (first-order
+            Gauss-Markov with ``gps_tau_s``), in [0, 1]; the rest is white. 0 (the default)
+            is white GPS noise, as the paper simulates; real receivers show 0.7-0.9 with
+            tau of 10-600 s (README, "Correlated GPS error").
         outages: ``(start_s, end_s)`` intervals (s since the start) without a fix.
         h0_m: Altitude the baro scale is referenced to (m; 0 = ISA pressure altitude).
         baro_latency_s: Log (receive) time minus header stamp of baro messages (s).
@@ -121,6 +126,8 @@ class SimulationParams:
     baro_noise_m: float = 0.5
     gps_std_m: float = 2.5
     gps_reports_variance: bool = True
+    gps_tau_s: float = 30.0
+    gps_correlated_share: float = 0.0
     outages: tuple[tuple[float, float], ...] = ()
     h0_m: float = 0.0
     baro_latency_s: float = 0.002
@@ -181,6 +188,12 @@ class SimulationParams:
                 raise ConfigError(f"cannot be negative, got {getattr(self, name)}", key=name)
         if not self.a0 > -1.0:
             raise ConfigError(f"must be above -1 (1 + a > 0), got {self.a0}", key="a0")
+        if not self.gps_tau_s > 0.0:
+            raise ConfigError(f"must be positive, got {self.gps_tau_s}", key="gps_tau_s")
+        if not 0.0 <= self.gps_correlated_share <= 1.0:
+            raise ConfigError(
+                f"must be in [0, 1], got {self.gps_correlated_share}", key="gps_correlated_share"
+            )
         top_m = self.ground_alt_m + _LEVEL_MAX * self.cruise_agl_m
         if top_m > _MAX_ALTITUDE_M or self.ground_alt_m < -1000.0:
             raise ConfigError(
@@ -255,6 +268,24 @@ def parse_outage(text: str) -> tuple[float, float]:
             f"outage {text!r} needs 0 <= START < END (seconds since the start)", key="--outage"
         )
     return start_s, end_s
+
+
+def _ar1(u: F64, phi: float, block: int) -> F64:
+    """y_0 = u_0, y_k = phi y_(k-1) + u_k, vectorised one block at a time.
+
+    Within a block y_i = phi^i (y_prev phi + cumsum(u_j phi^-j)); ``block`` keeps phi^-block
+    far from overflow (the caller chooses it so that block * dt / tau <= 50).
+    """
+    n = u.size
+    out = np.empty(n, dtype=np.float64)
+    prev = 0.0
+    for start in range(0, n, block):  # one iteration per block of samples
+        seg = u[start : start + block]
+        j = np.arange(seg.size, dtype=np.float64)
+        y = phi**j * (prev * phi + np.cumsum(seg * phi**-j))
+        out[start : start + seg.size] = y
+        prev = float(y[-1])
+    return out
 
 
 def _sample_count(span_s: float, rate_hz: float) -> int:
@@ -474,7 +505,17 @@ def simulate_flight(params: SimulationParams, seed: int = 0) -> SimulatedFlight:
     phases = rng.uniform(0.0, 2.0 * math.pi, 3)
     wander = np.sin(2.0 * math.pi * gps_t_s[:, None] / periods_s + phases).mean(axis=1)
     sigma_m = params.gps_std_m * (1.1 + 0.5 * wander)
-    gps_alt_m = h_gps_m + rng.standard_normal(n_gps) * sigma_m
+    # The error is a Gauss-Markov part (time constant gps_tau_s, a share of the variance) plus
+    # white noise, as real receivers show (algorithm.md §8; README "Correlated GPS error").
+    share = params.gps_correlated_share
+    dt_gps_s = 1.0 / params.gps_rate_hz
+    phi = math.exp(-dt_gps_s / params.gps_tau_s)
+    u = rng.standard_normal(n_gps)
+    u[1:] *= math.sqrt(1.0 - phi * phi)
+    correlated_m = _ar1(u, phi, max(1, min(512, int(50.0 * params.gps_tau_s / dt_gps_s))))
+    white_m = rng.standard_normal(n_gps)
+    gps_err_m = sigma_m * (math.sqrt(share) * correlated_m + math.sqrt(1.0 - share) * white_m)
+    gps_alt_m = h_gps_m + gps_err_m
     gps_var_m2 = sigma_m * sigma_m if params.gps_reports_variance else np.full(n_gps, np.nan)
     east_gps = np.interp(gps_t_s, baro_t_s, east_m)
     north_gps = np.interp(gps_t_s, baro_t_s, north_m)

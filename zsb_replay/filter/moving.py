@@ -43,6 +43,7 @@ This module imports only numpy and the standard library.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass, field
 
@@ -60,10 +61,12 @@ from .zsb import (
 )
 
 __all__ = [
+    "AUTO_GPS_SHARES",
     "STATE_SIZE",
     "MovingFilter",
     "MovingState",
     "MovingStepOutput",
+    "choose_gps_share",
     "finish_moving_output",
     "gps_split",
     "initial_moving_state",
@@ -450,6 +453,38 @@ def moving_filter(params: ZsbParams, fixes: FixInputs) -> ZsbOutput:
     return finish_moving_output(
         params, means, covs, inn, inn_var, loglik, n_eff, alpha, node_a, gated, reacq, q_a, q_b
     )
+
+
+#: The correlated GPS shares :func:`choose_gps_share` compares: white noise, and the share
+#: the real flights show (README, "Correlated GPS error").
+AUTO_GPS_SHARES = (0.0, 0.8)
+
+
+def choose_gps_share(
+    params: ZsbParams, fixes: FixInputs, shares: tuple[float, ...] = AUTO_GPS_SHARES
+) -> tuple[float, dict[float, float]]:
+    """The correlated GPS share with the highest likelihood on this flight (algorithm.md §9).
+
+    Runs the moving form once per candidate share and compares the log-likelihood, the
+    sum of the used fixes' log predictive densities (a gated fix counts in no candidate).
+    A model that fits badly is harmful in both directions (white noise filtered as
+    correlated makes the filter follow the noise into a; correlated noise filtered as white
+    makes it overconfident), so the choice is made per flight.
+
+    Args:
+        params: Filter parameters (``gps_share`` is replaced by each candidate).
+        fixes: The measurements of every fix.
+        shares: Candidate shares in [0, 1).
+
+    Returns:
+        (the chosen share, {share: log-likelihood}).
+    """
+    scores: dict[float, float] = {}
+    for share in shares:
+        out = moving_filter(dataclasses.replace(params, gps_share=share, nis_gate=0.0), fixes)
+        scores[share] = float(np.nansum(out.loglik)) if out.loglik is not None else -math.inf
+    best = max(scores, key=lambda s: scores[s])
+    return best, scores
 
 
 def finish_moving_output(
