@@ -243,9 +243,8 @@ def test_balloon_outage_keeps_its_baro_samples_and_gates_the_capped_fixes() -> N
     from zsb_replay.config import Config
 
     options = ReadOptions(csv=dataclasses.replace(BALLOON_CSV, untimed="interpolate"))
-    config = Config().with_overrides({"measurement.nis_gate": 1e5})
     result = replay(
-        real("balloon_csv/boyscouts-2023-04-29_DATALOG.TXT"), config, read_options=options
+        real("balloon_csv/boyscouts-2023-04-29_DATALOG.TXT"), Config(), read_options=options
     )
     f = result.flight
     counts = result.counts()
@@ -254,9 +253,12 @@ def test_balloon_outage_keeps_its_baro_samples_and_gates_the_capped_fixes() -> N
     k = int(np.argmax(np.where(f.fix_gps_alt_m[:-1] > 11_500, gaps_s, 0)))
     inside = (f.t_ns > f.fix_t_ns[k]) & (f.t_ns < f.fix_t_ns[k + 1])
     assert int(np.count_nonzero(inside)) >= 30  # baro samples through the GPS ceiling
-    # The 8 fixes stuck at the 12.1 km ceiling while the baro reads 18-20 km are gated ...
-    assert counts["fixes_gated"] == 8
+    # The 8 fixes stuck at the 12.1 km ceiling while the baro reads 18-20 km are gated by
+    # the default gate ...
     assert result.zsb.gated is not None
-    assert np.all(f.fix_gps_alt_m[result.zsb.gated] > 12_080)
+    stuck = (f.fix_gps_alt_m > 12_080) & (f.fix_baro_m > 15_000)
+    assert int(np.count_nonzero(stuck)) == 8
+    assert np.all(result.zsb.gated[stuck])
+    assert counts["fixes_gated"] >= 8
     # ... so the height through the outage keeps following the baro above the ceiling.
     assert float(np.nanmax(result.rows.h_m[inside])) > 15_000

@@ -508,13 +508,16 @@ def simulate_flight(params: SimulationParams, seed: int = 0) -> SimulatedFlight:
     # The error is a Gauss-Markov part (time constant gps_tau_s, a share of the variance) plus
     # white noise, as real receivers show (algorithm.md §8; README "Correlated GPS error").
     share = params.gps_correlated_share
-    dt_gps_s = 1.0 / params.gps_rate_hz
-    phi = math.exp(-dt_gps_s / params.gps_tau_s)
-    u = rng.standard_normal(n_gps)
-    u[1:] *= math.sqrt(1.0 - phi * phi)
-    correlated_m = _ar1(u, phi, max(1, min(512, int(50.0 * params.gps_tau_s / dt_gps_s))))
     white_m = rng.standard_normal(n_gps)
-    gps_err_m = sigma_m * (math.sqrt(share) * correlated_m + math.sqrt(1.0 - share) * white_m)
+    gps_err_m = sigma_m * white_m
+    if share > 0.0:
+        dt_gps_s = 1.0 / params.gps_rate_hz
+        phi = math.exp(-dt_gps_s / params.gps_tau_s)
+        u = rng.standard_normal(n_gps)
+        u[1:] *= math.sqrt(1.0 - phi * phi)
+        block = max(1, min(512, int(50.0 * params.gps_tau_s / dt_gps_s)))
+        correlated_m = _ar1(u, phi, block)
+        gps_err_m = sigma_m * (math.sqrt(share) * correlated_m + math.sqrt(1.0 - share) * white_m)
     gps_alt_m = h_gps_m + gps_err_m
     gps_var_m2 = sigma_m * sigma_m if params.gps_reports_variance else np.full(n_gps, np.nan)
     east_gps = np.interp(gps_t_s, baro_t_s, east_m)
