@@ -450,7 +450,8 @@ def test_large_flight_is_decimated_for_drawing_only(outputs, tmp_path):
     assert data.summary.baro_samples == n
     assert data.time_unit == (60.0, "min")
     fix = np.isfinite(np.asarray(big.column("gps_alt_m").to_numpy(zero_copy_only=False)))
-    assert data.alpha.shape == (int(fix.sum()), 41) and int(fix.sum()) > MAX_POINTS
+    m = big.schema.field("alpha").type.list_size
+    assert data.alpha.shape == (int(fix.sum()), m) and int(fix.sum()) > MAX_POINTS
     keys = []
     for fig in iter_figures(data):
         keys.append(fig.key)

@@ -309,10 +309,11 @@ OUTPUT_COLUMNS: tuple[ColumnSpec, ...] = (
     ColumnSpec("gps_var_m2", "float64", True, "m^2", "the variance used as R_ref for that fix"),
     ColumnSpec("a_zsb", "float64", True, "-", "scale-factor estimate"),
     ColumnSpec(
-        "a_var_zsb", "float64", True, "-", "its variance (hypothesis spread + Q_a since fix)"
+        "a_var_zsb", "float64", True, "-", "its variance (posterior Saa + Q_a since the fix)"
     ),
     ColumnSpec("b_zsb_m", "float64", True, "m", "bias estimate"),
-    ColumnSpec("b_var_zsb_m2", "float64", True, "m^2", "its variance (P + Q_b since the fix)"),
+    ColumnSpec("b_var_zsb_m2", "float64", True, "m^2", "its variance (Sbb + Q_b since the fix)"),
+    ColumnSpec("cov_ab_zsb_m", "float64", True, "m", "covariance Sab of a and b"),
     ColumnSpec("h_zsb_m", "float64", True, "m", "reference height h0 + (baro - h0 - b)/(1 + a)"),
     ColumnSpec("h_std_zsb_m", "float64", True, "m", "its 1-sigma (first-order propagation)"),
     ColumnSpec("innovation_m", "float64", True, "m", "innovation of the collapsed prior"),
@@ -320,14 +321,17 @@ OUTPUT_COLUMNS: tuple[ColumnSpec, ...] = (
     ColumnSpec("nis", "float64", True, "-", "normalised innovation squared r^2 / S"),
     ColumnSpec("n_eff", "float64", True, "-", "effective hypotheses 1 / sum(alpha^2)"),
     ColumnSpec(
-        "alpha", "fixed_size_list<float32>[m]", True, "-", "hypothesis probabilities after fix"
+        "alpha", "fixed_size_list<float32>[m]", True, "-", "node (hypothesis) weights after fix"
+    ),
+    ColumnSpec(
+        "alpha_a", "fixed_size_list<float32>[m]", True, "-", "each node's a (same rows as alpha)"
     ),
 )
 
 # Optional columns of the estimators beside the ZSB (``--smooth``, ``--compare kf2,imm``) and
 # of an autopilot's own estimate carried by the log; after the contract columns and the truth.
 ESTIMATOR_COLUMNS: tuple[ColumnSpec, ...] = (
-    ColumnSpec("a_smooth", "float64", True, "-", "forward-backward smoothed a (--smooth)"),
+    ColumnSpec("a_smooth", "float64", True, "-", "RTS-smoothed a (--smooth)"),
     ColumnSpec("a_var_smooth", "float64", True, "-", "its variance"),
     ColumnSpec("b_smooth_m", "float64", True, "m", "smoothed b"),
     ColumnSpec("b_var_smooth_m2", "float64", True, "m^2", "its variance"),

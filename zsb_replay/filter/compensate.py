@@ -51,6 +51,8 @@ class RowEstimates:
         h_m: Reference height h0 + (z - h0 - b) / (1 + a) (m).
         h_std_m: First-order standard deviation of h (m).
         fix_index: Index of the fix whose estimate the row uses; -1 before the first.
+        cov_ab_m: Covariance of a and b used for the row (m), or None where the
+            estimator has none.
     """
 
     a: F64
@@ -60,6 +62,7 @@ class RowEstimates:
     h_m: F64
     h_std_m: F64
     fix_index: I64
+    cov_ab_m: F64 | None = None
 
     def __len__(self) -> int:
         return int(self.a.size)
@@ -282,4 +285,5 @@ def hold_rows(
         h_m=h,
         h_std_m=h_std,
         fix_index=np.where(has_fix, k, -1).astype(np.int64),
+        cov_ab_m=np.where(np.isfinite(b), cov, np.nan),
     )

@@ -268,7 +268,9 @@ def interpolate_rows(
     if n == 0:
         nan = np.full(n_rows, math.nan)
         h, h_std = row_heights(params, z, nan, nan, nan, nan, nan)
-        return RowEstimates(nan, nan.copy(), nan.copy(), nan.copy(), h, h_std, fix_index)
+        return RowEstimates(
+            nan, nan.copy(), nan.copy(), nan.copy(), h, h_std, fix_index, nan.copy()
+        )
 
     before = k < 0
     after = k >= n - 1
@@ -312,7 +314,14 @@ def interpolate_rows(
 
     h, h_std = row_heights(params, z, a, a_var, b, b_var, cov)
     return RowEstimates(
-        a=a, a_var=a_var, b_m=b, b_var_m2=b_var, h_m=h, h_std_m=h_std, fix_index=fix_index
+        a=a,
+        a_var=a_var,
+        b_m=b,
+        b_var_m2=b_var,
+        h_m=h,
+        h_std_m=h_std,
+        fix_index=fix_index,
+        cov_ab_m=cov,
     )
 
 

@@ -47,10 +47,13 @@ def _per_row(values: F64, row_fix: np.ndarray[Any, Any]) -> F64:
     return out
 
 
-def _alpha_column(result: ReplayResult, row_fix: np.ndarray[Any, Any]) -> pa.Array:
-    """The ``alpha`` column of the rows that ``row_fix`` stands for.
+def _alpha_column(
+    result: ReplayResult, row_fix: np.ndarray[Any, Any], *, nodes: bool = False
+) -> pa.Array:
+    """The ``alpha`` (or, with ``nodes``, ``alpha_a``) column of the rows ``row_fix`` stands for.
 
     A float32 list of m per row; null for a row without a fix, or whose fix was gated.
+    ``alpha_a`` holds each node's a (the paper form's fixed grid at every fix).
     """
     import pyarrow as pa
 
@@ -63,6 +66,8 @@ def _alpha_column(result: ReplayResult, row_fix: np.ndarray[Any, Any]) -> pa.Arr
     per_fix[:n_fix] = zsb.alpha
     usable = np.zeros(n_fix + 1, dtype=bool)
     usable[:n_fix] = ~np.isnan(per_fix[:n_fix, 0]) if m else True  # gated fixes: no alpha
+    if nodes:
+        per_fix[:n_fix] = result.params.a_grid if zsb.node_a is None else zsb.node_a
     per_fix[~usable] = 0.0
     values = per_fix[row_fix].reshape(-1)
     valid = usable[row_fix]
@@ -116,6 +121,9 @@ def build_table(
         "a_var_zsb": _f64(rows.a_var[sl], nullable=True),
         "b_zsb_m": _f64(rows.b_m[sl], nullable=True),
         "b_var_zsb_m2": _f64(rows.b_var_m2[sl], nullable=True),
+        "cov_ab_zsb_m": _f64(
+            np.full(n, np.nan) if rows.cov_ab_m is None else rows.cov_ab_m[sl], nullable=True
+        ),
         "h_zsb_m": _f64(rows.h_m[sl], nullable=True),
         "h_std_zsb_m": _f64(rows.h_std_m[sl], nullable=True),
         "innovation_m": _f64(_per_row(zsb.innovation_m, row_fix), nullable=True),
@@ -123,6 +131,7 @@ def build_table(
         "nis": _f64(_per_row(zsb.nis, row_fix), nullable=True),
         "n_eff": _f64(_per_row(zsb.n_eff, row_fix), nullable=True),
         "alpha": _alpha_column(result, row_fix),
+        "alpha_a": _alpha_column(result, row_fix, nodes=True),
     }
     assert list(columns) == [c.name for c in OUTPUT_COLUMNS]
     known = [c.name for c in (*AUX_COLUMNS, *ESTIMATOR_COLUMNS)]
