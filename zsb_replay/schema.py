@@ -52,7 +52,7 @@ F64 = NDArray[np.float64]
 I64 = NDArray[np.int64]
 B1 = NDArray[np.bool_]
 
-LogFormat = Literal["mcap", "ros1", "ros2", "csv", "ulog", "dataflash"]
+LogFormat = Literal["mcap", "ros1", "ros2", "csv", "ulog", "dataflash", "igc"]
 
 
 class SchemaError(ValueError):
@@ -203,6 +203,8 @@ class SourceInfo:
         counts: Reader-level counts (``decode_errors``, ``no_timestamp`` ...).
         warnings: Recoverable problems met while reading.
         sha256: Hex digest of the file's bytes (filled in by the pipeline).
+        header: Facts from the file's own header where the format has one (IGC: logger,
+            glider, pilot, altitude datums ``HFALG``/``HFALP``), by name.
     """
 
     path: str
@@ -217,6 +219,7 @@ class SourceInfo:
     counts: dict[str, int] = field(default_factory=dict)
     warnings: list[str] = field(default_factory=list)
     sha256: str | None = None
+    header: dict[str, str] = field(default_factory=dict)
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-ready view for the Parquet metadata."""
@@ -231,6 +234,7 @@ class SourceInfo:
             "time_is_utc": self.time_is_utc,
             "completeness": self.completeness,
             "channels": [c.to_dict() for c in self.channels],
+            "header": dict(self.header),
         }
 
 

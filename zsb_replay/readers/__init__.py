@@ -27,10 +27,25 @@ __all__ = ["CsvOptions", "LogReader", "ReadOptions", "detect_reader", "open_log"
 
 def _register_builtin() -> None:
     # Imported for their registration side effect; order is detection priority.
-    from . import csv_reader, dataflash_reader, mcap_reader, rosbag_reader, ulog_reader  # noqa: F401
+    from . import (  # noqa: F401
+        csv_reader,
+        dataflash_reader,
+        igc_reader,
+        mcap_reader,
+        rosbag_reader,
+        ulog_reader,
+    )
 
 
-_BUILTIN_ORDER = ("csv_reader", "dataflash_reader", "mcap_reader", "rosbag_reader", "ulog_reader")
+# IGC before CSV: an IGC file is text that the CSV sniffer might take.
+_BUILTIN_ORDER = (
+    "igc_reader",
+    "csv_reader",
+    "dataflash_reader",
+    "mcap_reader",
+    "rosbag_reader",
+    "ulog_reader",
+)
 
 
 def _priority(cls: type[LogReader]) -> int:

@@ -144,6 +144,13 @@ class LogReader(abc.ABC):
     def read(self) -> SensorLog:
         """Read the chosen baro and GPS channels (and truth/aux) column-wise."""
 
+    def header(self) -> dict[str, str]:
+        """Facts from the file's own header (logger, vehicle, datums), by name.
+
+        ``{}`` where the format has none. ``zsb-replay inspect`` prints them.
+        """
+        return {}
+
     def requested(self, role: str) -> tuple[str | None, str | None]:
         """The topic and field the options name for a role (see :func:`requested_channel`)."""
         return requested_channel(self.options, role)
