@@ -15,17 +15,24 @@ This is the one place where data are cleaned, for every format alike:
   row's estimate uses only fixes up to its own time) and carries the baro altitude
   linearly interpolated to the fix's own time; several fixes may share a row (fast GPS):
   the filter uses them all, the row shows the last.
+* segments: a stretch longer than ``alignment.max_gap_s`` with no baro sample at all is a
+  logger gap (two flights in one file, a logger restart). It splits the log into
+  segments (``row_segment``, ``fix_segment``); the pipeline restarts the filter in each
+  from its first fix, and the first fix of a segment has dt = dl = 0. A logger gap is not
+  a GPS outage (baro logged, no fix); both are counted apart.
 
 The result, :class:`AlignedFlight`, is what the filter, the writers and the report use.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
+from numpy.typing import NDArray
 
 from .config import Config
 from .errors import DataError
@@ -33,7 +40,7 @@ from .geo import step_distances_m
 from .isa import isa_altitude_m
 from .schema import F64, I64, AuxSeries, SensorLog, validate_sensor_log
 
-__all__ = ["PRESSURE_UNITS", "AlignedFlight", "align"]
+__all__ = ["PRESSURE_UNITS", "AlignedFlight", "align", "row_segments"]
 
 logger = logging.getLogger(__name__)
 
@@ -73,8 +80,13 @@ class AlignedFlight:
         baro_datum_m: Offset added to a relative baro altitude to put it on the GPS datum
             (m); 0 for a pressure-altitude baro.
         baro_relative: Whether the log's baro altitude is relative to a ground datum.
-        counts: What was read, used, rejected (by reason) and reordered.
+        counts: What was read, used, rejected (by reason) and reordered; ``segments``
+            (number of segments) and ``logger_gaps`` (``[start_s, end_s]`` pairs: the
+            last row before each gap and the first after it, s since the first row).
         warnings: Recoverable problems, one line each.
+        row_segment: Segment of each row (int32, 0, 1, ...; a new one after each logger
+            gap longer than ``alignment.max_gap_s``). None means one segment.
+        fix_segment: Segment of each fix (int32, non-decreasing). None means one segment.
     """
 
     t_ns: I64
@@ -95,6 +107,64 @@ class AlignedFlight:
     baro_relative: bool = False
     counts: dict[str, Any] = field(default_factory=dict)
     warnings: list[str] = field(default_factory=list)
+    row_segment: NDArray[np.int32] | None = None
+    fix_segment: NDArray[np.int32] | None = None
+
+    @property
+    def segments(self) -> NDArray[np.int32]:
+        """Segment of each row (zeros when the flight is one segment)."""
+        if self.row_segment is None:
+            return np.zeros(self.n_rows, dtype=np.int32)
+        return self.row_segment
+
+    @property
+    def n_segments(self) -> int:
+        """Number of segments (1 without logger gaps)."""
+        return 1 if self.row_segment is None or not self.n_rows else int(self.row_segment[-1]) + 1
+
+    def segment_bounds(self) -> list[tuple[slice, slice]]:
+        """Per segment, its rows and its fixes as slices of this flight's arrays."""
+        if self.n_segments == 1:
+            return [(slice(0, self.n_rows), slice(0, self.n_fixes))]
+        seg = self.segments
+        fseg = self.fix_segment if self.fix_segment is not None else seg[self.fix_row]
+        out = []
+        for k in range(self.n_segments):
+            r0, r1 = np.searchsorted(seg, [k, k + 1])
+            f0, f1 = np.searchsorted(fseg, [k, k + 1])
+            out.append((slice(int(r0), int(r1)), slice(int(f0), int(f1))))
+        return out
+
+    def segment(self, rows: slice, fixes: slice) -> AlignedFlight:
+        """The part of the flight in these rows and fixes (one segment), on its own.
+
+        Its times (``t_s``, ``fix_t_s``) count from its own first row; ``fix_row`` indexes
+        its own rows.
+        """
+        r0 = int(rows.start)
+        seg = self.segments[rows]
+        return dataclasses.replace(
+            self,
+            t_ns=self.t_ns[rows],
+            baro_alt_m=self.baro_alt_m[rows],
+            baro_pressure_pa=(
+                None if self.baro_pressure_pa is None else self.baro_pressure_pa[rows]
+            ),
+            row_gps_alt_m=self.row_gps_alt_m[rows],
+            row_gps_var_m2=self.row_gps_var_m2[rows],
+            aux={name: values[rows] for name, values in self.aux.items()},
+            fix_t_ns=self.fix_t_ns[fixes],
+            fix_row=self.fix_row[fixes] - r0,
+            fix_baro_m=self.fix_baro_m[fixes],
+            fix_gps_alt_m=self.fix_gps_alt_m[fixes],
+            fix_var_m2=self.fix_var_m2[fixes],
+            fix_dt_s=self.fix_dt_s[fixes],
+            fix_dl_m=self.fix_dl_m[fixes],
+            counts=dict(self.counts),
+            warnings=list(self.warnings),
+            row_segment=np.zeros(seg.shape[0], dtype=np.int32),
+            fix_segment=np.zeros(self.fix_t_ns[fixes].shape[0], dtype=np.int32),
+        )
 
     @property
     def n_rows(self) -> int:
@@ -339,6 +409,7 @@ def align(log: SensorLog, config: Config, *, pressure_unit: str | None = None) -
     if t_ns.shape[0] > 1:
         periods = np.diff(rel_s)
         max_gap_s = max(MIN_BARO_GAP_S, BARO_GAP_PERIODS * float(np.median(periods)))
+        max_gap_s = min(max_gap_s, config.alignment.max_gap_s)  # never across a logger gap
         row = np.clip(fix_row_all, 1, t_ns.shape[0] - 1)
         exact = t_ns[np.clip(fix_row_all, 0, t_ns.shape[0] - 1)] == f_t
         span_s = rel_s[row] - rel_s[row - 1]
@@ -365,6 +436,23 @@ def align(log: SensorLog, config: Config, *, pressure_unit: str | None = None) -
         parts = ", ".join(f"{v} {r.replace('_', ' ')}" for r, v in rejected.items())
         warnings.append(f"GPS: {n_rej} of {g_read} message(s) not used ({parts})")
 
+    # Segments: split at logger gaps (no baro sample for longer than max_gap_s).
+    row_seg = row_segments(t_ns, config.alignment.max_gap_s)
+    fix_seg = row_seg[fix_row]
+    n_seg = int(row_seg[-1]) + 1
+    counts["segments"] = n_seg
+    gap_after = np.flatnonzero(np.diff(row_seg) > 0)
+    counts["logger_gaps"] = [[float(rel_s[i]), float(rel_s[i + 1])] for i in gap_after]
+    if n_seg > 1:
+        longest = max(e - b for b, e in counts["logger_gaps"])
+        empty = n_seg - int(np.unique(fix_seg).shape[0])
+        warnings.append(
+            f"{n_seg - 1} logger gap(s) (no baro sample for more than "
+            f"alignment.max_gap_s = {config.alignment.max_gap_s:g} s; longest {longest:.0f} s) "
+            f"split the log into {n_seg} segments; the filter restarts in each"
+            + (f" ({empty} segment(s) have no fix and no estimates)" if empty else "")
+        )
+
     # R_ref per fix.
     meas = config.measurement
     have_var = np.isfinite(f_var_log) & (f_var_log > 0)
@@ -388,6 +476,9 @@ def align(log: SensorLog, config: Config, *, pressure_unit: str | None = None) -
     f_dt[1:] = np.diff(f_rel_s)
     positioned = np.isfinite(f_lat) & np.isfinite(f_lon)
     f_dl = step_distances_m(f_lat, f_lon)
+    starts = np.flatnonzero(np.diff(fix_seg) > 0) + 1  # first fix of each later segment
+    f_dt[starts] = 0.0
+    f_dl[starts] = 0.0
     if not np.all(positioned):
         missing = int(k - np.count_nonzero(positioned))
         counts["fixes_without_position"] = missing
@@ -451,7 +542,25 @@ def align(log: SensorLog, config: Config, *, pressure_unit: str | None = None) -
         baro_relative=relative,
         counts=counts,
         warnings=warnings,
+        row_segment=row_seg,
+        fix_segment=fix_seg.astype(np.int32),
     )
+
+
+def row_segments(t_ns: I64, max_gap_s: float) -> NDArray[np.int32]:
+    """Segment of each row: a new segment after every gap between rows over ``max_gap_s``.
+
+    Args:
+        t_ns: Row times (ns), ascending.
+        max_gap_s: Longest gap (s) inside one segment.
+
+    Returns:
+        int32 segment numbers 0, 1, ... (non-decreasing).
+    """
+    seg = np.zeros(t_ns.shape[0], dtype=np.int32)
+    if t_ns.shape[0] > 1:
+        seg[1:] = np.cumsum(np.diff(t_ns) > round(max_gap_s * 1e9), dtype=np.int32)
+    return seg
 
 
 def _relative_baro_datum(gps_alt_m: F64, baro_rel_m: F64) -> float:

@@ -348,10 +348,12 @@ def inspect(log: Path, as_json: bool, **kw: Any) -> None:
         except ChannelError as exc:
             chosen[role] = None
             problems.append(exc.detail)
+    header = reader.header()
     if as_json:
         doc = {
             "path": str(log),
             "format": reader.format,
+            "header": header,
             "channels": [c.to_dict() for c in channels],
             "baro": chosen["baro"],
             "gps": chosen["gps"],
@@ -361,8 +363,10 @@ def inspect(log: Path, as_json: bool, **kw: Any) -> None:
         click.echo(json.dumps(doc, indent=2))
         return
     click.echo(f"{log}: {reader.format}, {len(channels)} channel(s)")
-    header = ("topic", "type", "encoding", "count", "rate", "start (UTC)", "end (UTC)", "role")
-    table = [header]
+    for key, value in header.items():
+        click.echo(f"  {key}: {value}")
+    columns = ("topic", "type", "encoding", "count", "rate", "start (UTC)", "end (UTC)", "role")
+    table = [columns]
     for c in channels:
         rate = f"{c.rate_hz:.2f} Hz" if c.rate_hz else "-"
         table.append(
@@ -377,7 +381,7 @@ def inspect(log: Path, as_json: bool, **kw: Any) -> None:
                 c.role or "-",
             )
         )
-    widths = [max(len(row[i]) for row in table) for i in range(len(header))]
+    widths = [max(len(row[i]) for row in table) for i in range(len(columns))]
     for row in table:
         click.echo("  " + "  ".join(cell.ljust(w) for cell, w in zip(row, widths, strict=True)))
     for line in reasons:

@@ -113,10 +113,14 @@ class AlignmentConfig:
     Attributes:
         time_source: ``"header"`` (message header stamp) or ``"log"`` (receive time).
         gps_delay_s: Latency of the GPS altitude (s); fix times are shifted back by it.
+        max_gap_s: A stretch longer than this (s) with no baro sample at all is a logger
+            gap: it splits the log into segments (separate flights, a logger restart),
+            and the filter restarts in each segment from its first fix.
     """
 
     time_source: TimeSource = "header"
     gps_delay_s: float = 0.0
+    max_gap_s: float = 600.0
 
 
 @dataclass(frozen=True)
@@ -242,6 +246,8 @@ class Config:
             fail("init.a", f"must be above -1 (1 + a > 0), got {self.init.a}")
         if self.alignment.time_source not in ("header", "log"):
             fail("alignment.time_source", "must be 'header' or 'log'")
+        if not self.alignment.max_gap_s > 0:
+            fail("alignment.max_gap_s", f"must be positive, got {self.alignment.max_gap_s}")
         isa = self.isa
         for name in ("p0_pa", "t0_k", "lapse_k_per_m", "r_j_per_kg_k", "g_m_per_s2"):
             if not getattr(isa, name) > 0:
@@ -402,6 +408,11 @@ p_b = 100.0         # m^2, initial bias variance: 10 m 1-sigma
 [alignment]
 time_source = "header"  # "header": message header stamp; "log": receive (log) time
 gps_delay_s = 0.0       # s, GPS altitude latency: fix times are shifted back by it
+# s: a stretch this long with no baro sample at all is a logger gap (two flights in one
+# file, a logger restart): the log is split into segments there and the filter restarts
+# in each from its first fix. A GPS outage (baro logged, no fix) never splits. 10 minutes:
+# longer than any pause within a flight, and b drifts by about 3 m (q_b_per_s) meanwhile.
+max_gap_s = 600.0
 
 [isa]
 # ISA troposphere: H = (t0 / L) * (1 - (P / p0) ** (R * L / g))

@@ -51,6 +51,7 @@ __all__ = [
     "Estimates",
     "ReplayResult",
     "estimate",
+    "estimate_segments",
     "file_sha256",
     "make_params",
     "parse_compare",
@@ -305,6 +306,56 @@ def estimate(
     return Estimates(zsb, rows, smoother, estimators, kernel_used)
 
 
+def estimate_segments(params: ZsbParams, flight: AlignedFlight, **kw: Any) -> Estimates:
+    """:func:`estimate` once per segment of the flight (split at logger gaps), joined.
+
+    Each segment is estimated on its own slice (the filter restarts at its first fix);
+    the per-fix and per-row outputs are concatenated (:func:`zsb_replay.segments.concat_parts`);
+    a segment without a fix gets blank rows (NaN). Arguments as :func:`estimate`.
+    """
+    from .segments import blank_like, concat_parts
+
+    bounds = flight.segment_bounds()
+    if len(bounds) == 1:
+        return estimate(params, flight, **kw)
+    parts: list[Estimates | None] = []
+    for rows, fixes in bounds:
+        has_fix = fixes.stop > fixes.start
+        parts.append(estimate(params, flight.segment(rows, fixes), **kw) if has_fix else None)
+    done = [p for p in parts if p is not None]
+    template = done[0]
+    n_template = len(template.rows.a)
+    row_parts: list[RowEstimates] = []
+    row_lengths = [rows.stop - rows.start for rows, _ in bounds]
+    fix_offsets = [fixes.start for _, fixes in bounds]
+    for part, n in zip(parts, row_lengths, strict=True):
+        row_parts.append(
+            part.rows if part is not None else blank_like(template.rows, n_template, n)
+        )
+    with_fix = [i for i, p in enumerate(parts) if p is not None]
+    fix_lengths = [bounds[i][1].stop - bounds[i][1].start for i in with_fix]
+    fix_starts = [fix_offsets[i] for i in with_fix]
+    estimators: dict[str, RowEstimates] = {}
+    for name in template.estimators:
+        est_parts = [
+            p.estimators[name] if p is not None else blank_like(template.rows, n_template, n)
+            for p, n in zip(parts, row_lengths, strict=True)
+        ]
+        estimators[name] = concat_parts(est_parts, row_lengths, fix_offsets)
+    smoother = None
+    if template.smoother is not None:
+        smoother = concat_parts(
+            [p.smoother for p in done if p.smoother is not None], fix_lengths, fix_starts
+        )
+    return Estimates(
+        zsb=concat_parts([p.zsb for p in done], fix_lengths, fix_starts),
+        rows=concat_parts(row_parts, row_lengths, fix_offsets),
+        smoother=smoother,
+        estimators=estimators,
+        kernel=template.kernel,
+    )
+
+
 def replay(
     path: Path | str,
     config: Config | None = None,
@@ -361,7 +412,7 @@ def replay(
 
     params = make_params(config, flight.h0_m)
     kernel_used = select_kernel(wanted)
-    est = estimate(
+    est = estimate_segments(
         params,
         flight,
         smooth=smooth,

@@ -326,6 +326,9 @@ OUTPUT_COLUMNS: tuple[ColumnSpec, ...] = (
     ColumnSpec(
         "alpha", "fixed_size_list<float32>[m]", True, "-", "hypothesis probabilities after fix"
     ),
+    ColumnSpec(
+        "segment", "int32", False, "-", "segment of the log (a new one after each logger gap)"
+    ),
 )
 
 # Optional columns of the estimators beside the ZSB (``--smooth``, ``--compare kf2,imm``) and

@@ -19,7 +19,15 @@ from .schema import F64
 if TYPE_CHECKING:
     import pyarrow as pa
 
-__all__ = ["CHI2_1_95", "HEIGHT_COLUMNS", "Outage", "Summary", "find_outages", "summarize"]
+__all__ = [
+    "CHI2_1_95",
+    "HEIGHT_COLUMNS",
+    "Outage",
+    "Summary",
+    "find_outages",
+    "find_segment_outages",
+    "summarize",
+]
 
 #: 95 % quantile of the chi-square distribution with one degree of freedom.
 CHI2_1_95 = 3.841458820694124
@@ -71,7 +79,10 @@ class Summary:
         baro_samples: Rows.
         fixes_used: Fixes the filter used.
         fixes_rejected: Fixes not used, by reason.
-        outages: GPS outages.
+        outages: GPS outages (baro logged, no fix), inside the segments.
+        segments: Segments of the log (split at logger gaps).
+        logger_gaps: Stretches with nothing logged between segments (last row before,
+            first row after).
         final_a: Scale factor after the last fix.
         final_a_std: Its 1-sigma.
         final_b_m: Bias after the last fix (m).
@@ -97,6 +108,8 @@ class Summary:
     final_a_std: float
     final_b_m: float
     final_b_std_m: float
+    segments: int = 1
+    logger_gaps: list[Outage] = field(default_factory=list)
     rms_vs_gps_m: dict[str, float] = field(default_factory=dict)
     rms_vs_truth_m: dict[str, float] = field(default_factory=dict)
     nis_mean: float = math.nan
@@ -115,6 +128,9 @@ class Summary:
         d["outages"] = [[o.start_s, o.end_s] for o in self.outages]
         d["outage_count"] = len(self.outages)
         d["longest_outage_s"] = self.longest_outage_s
+        d["logger_gaps"] = [[o.start_s, o.end_s] for o in self.logger_gaps]
+        d["logger_gap_count"] = len(self.logger_gaps)
+        d["longest_logger_gap_s"] = max((o.duration_s for o in self.logger_gaps), default=0.0)
         return d
 
 
@@ -137,6 +153,50 @@ def find_outages(fix_t_s: F64, end_s: float) -> list[Outage]:
     if end_s - float(fix_t_s[-1]) > limit:
         out.append(Outage(float(fix_t_s[-1]), end_s))
     return out
+
+
+def find_segment_outages(
+    t_s: F64, at_fix: np.ndarray[Any, Any], segment: np.ndarray[Any, Any]
+) -> tuple[list[Outage], list[Outage]]:
+    """GPS outages inside each segment, and the logger gaps between segments.
+
+    Args:
+        t_s: Row times (s), ascending.
+        at_fix: Rows that carry a fix.
+        segment: Segment of each row (non-decreasing).
+
+    Returns:
+        ``(outages, logger_gaps)``. Within each segment the outages are those of
+        :func:`find_outages` (the stretch before a segment's first fix is not one; a
+        segment without any fix is one whole); the fix interval that sets "too long" is
+        the median over all the segments. With one segment this is :func:`find_outages`.
+    """
+    fix_t = t_s[at_fix]
+    gaps = np.diff(fix_t)
+    seg_fix = segment[at_fix]
+    inside = gaps[seg_fix[1:] == seg_fix[:-1]] if gaps.shape[0] else gaps
+    typical = float(np.median(inside)) if inside.shape[0] else 0.0
+    limit = max(MIN_OUTAGE_S, OUTAGE_INTERVALS * typical)
+    outages: list[Outage] = []
+    logger_gaps: list[Outage] = []
+    starts = np.flatnonzero(np.diff(segment) > 0) + 1
+    bounds = [0, *starts.tolist(), int(t_s.shape[0])]
+    for k in range(len(bounds) - 1):
+        r0, r1 = bounds[k], bounds[k + 1]
+        if k:
+            logger_gaps.append(Outage(float(t_s[r0 - 1]), float(t_s[r0])))
+        seg_t = t_s[r0:r1]
+        f_t = seg_t[at_fix[r0:r1]]
+        start, end = float(seg_t[0]), float(seg_t[-1])
+        if f_t.shape[0] == 0:
+            if end > start:
+                outages.append(Outage(start, end))
+            continue
+        d = np.diff(f_t)
+        outages.extend(Outage(float(f_t[i]), float(f_t[i + 1])) for i in np.flatnonzero(d > limit))
+        if end - float(f_t[-1]) > limit:
+            outages.append(Outage(float(f_t[-1]), end))
+    return outages, logger_gaps
 
 
 def _col(table: pa.Table, name: str) -> F64:
@@ -189,6 +249,12 @@ def summarize(table: pa.Table, meta: dict[str, Any]) -> Summary:
     final = meta.get("final", {})
     fix_t = t_s[at_fix]
     end_s = float(t_s[-1]) if t_s.shape[0] else 0.0
+    logger_gaps: list[Outage] = []
+    if "segment" in names and t_s.shape[0]:
+        segment = np.asarray(table.column("segment").to_numpy(zero_copy_only=False))
+        outages, logger_gaps = find_segment_outages(t_s, at_fix, segment)
+    else:
+        outages = find_outages(fix_t, end_s)
     return Summary(
         path=str(source.get("path", "")),
         format=str(source.get("format", "")),
@@ -198,7 +264,9 @@ def summarize(table: pa.Table, meta: dict[str, Any]) -> Summary:
         baro_samples=int(table.num_rows),
         fixes_used=int(counts.get("fixes_used", int(np.count_nonzero(at_fix)))),
         fixes_rejected={str(k): int(v) for k, v in counts.get("fixes_rejected", {}).items()},
-        outages=find_outages(fix_t, end_s),
+        outages=outages,
+        segments=len(logger_gaps) + 1,
+        logger_gaps=logger_gaps,
         final_a=float(final.get("a", math.nan)),
         final_a_std=float(final.get("a_std", math.nan)),
         final_b_m=float(final.get("b_m", math.nan)),

@@ -30,8 +30,8 @@ from pathlib import Path, PurePosixPath
 __all__ = ["LOG_SUFFIXES", "Discovery", "FoundLog", "discover", "matches"]
 
 #: File suffixes (lower case) that mark a log: MCAP, ROS 1 bag, CSV/TSV, PX4 ULog,
-#: ArduPilot DataFlash.
-LOG_SUFFIXES: tuple[str, ...] = (".mcap", ".bag", ".csv", ".tsv", ".ulg", ".bin")
+#: ArduPilot DataFlash, IGC flight recorder.
+LOG_SUFFIXES: tuple[str, ...] = (".mcap", ".bag", ".csv", ".tsv", ".ulg", ".bin", ".igc")
 
 #: The file that makes a directory a ROS 2 bag.
 ROS2_METADATA = "metadata.yaml"

@@ -140,6 +140,7 @@ _INDEX_COLUMNS: list[tuple[str, str, str]] = [
     ("fixes used", "fixes_used", "d"),
     ("fixes not used", "fixes_rejected", "d"),
     ("outages", "outage_count", "d"),
+    ("segments", "segments", "d"),
     ("final a", "final_a", ".5f"),
     ("final b (m)", "final_b_m", ".2f"),
     ("RMS raw baro - GPS (m)", "rms_gps_baro_alt_m", ".3f"),

@@ -123,6 +123,9 @@ def build_table(
         "nis": _f64(_per_row(zsb.nis, row_fix), nullable=True),
         "n_eff": _f64(_per_row(zsb.n_eff, row_fix), nullable=True),
         "alpha": _alpha_column(result, row_fix),
+        "segment": from_numpy(
+            np.ascontiguousarray(flight.segments[sl], dtype=np.int32), pa.int32()
+        ),
     }
     assert list(columns) == [c.name for c in OUTPUT_COLUMNS]
     known = [c.name for c in (*AUX_COLUMNS, *ESTIMATOR_COLUMNS)]
@@ -237,7 +240,10 @@ def read_output(path: Path) -> tuple[pa.Table, dict[str, Any]]:
         meta = json.loads(raw)
     except ValueError:
         raise LogError(path, "the 'zsb_replay' metadata is not valid JSON") from None
-    missing = [c.name for c in OUTPUT_COLUMNS if c.name not in table.column_names]
+    # ``segment`` came later than the other columns: outputs without it are one segment.
+    missing = [
+        c.name for c in OUTPUT_COLUMNS if c.name not in table.column_names and c.name != "segment"
+    ]
     if missing:
         raise LogError(
             path, f"not a complete zsb-replay output: missing column(s) {', '.join(missing)}"

@@ -157,10 +157,9 @@ def _points(ax: Axes, data: ReportData, t_s: F64, y: F64, label: str, **style: A
 
 
 def _outages(ax: Axes, data: ReportData, *, label: bool = False) -> None:
-    """Shade the GPS outages (merged where closer than a pixel)."""
+    """Shade the GPS outages (merged where closer than a pixel); hatch the logger gaps."""
     spans = [(o.start_s, o.end_s) for o in data.summary.outages]
-    if not spans:
-        return
+    scale = data.time_unit[0]
     pixel_s = (data.end_s - float(data.t_s[0])) / 1500.0
     merged: list[list[float]] = []
     for start, end in spans:
@@ -168,7 +167,6 @@ def _outages(ax: Axes, data: ReportData, *, label: bool = False) -> None:
             merged[-1][1] = max(merged[-1][1], end)
         else:
             merged.append([start, end])
-    scale = data.time_unit[0]
     for i, (start, end) in enumerate(merged):
         ax.axvspan(
             start / scale,
@@ -178,6 +176,17 @@ def _outages(ax: Axes, data: ReportData, *, label: bool = False) -> None:
             lw=0,
             zorder=0,
             label="GPS outage" if label and i == 0 else None,
+        )
+    for i, gap in enumerate(data.summary.logger_gaps):
+        ax.axvspan(
+            gap.start_s / scale,
+            gap.end_s / scale,
+            facecolor="none",
+            edgecolor="0.45",
+            hatch="//",
+            lw=0,
+            zorder=0,
+            label="logger gap (new segment)" if label and i == 0 else None,
         )
 
 

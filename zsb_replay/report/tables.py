@@ -130,6 +130,16 @@ def summary_tables(data: ReportData) -> SummaryTables:
         )
     else:
         rows.append(("GPS outages", "none"))
+    if s.logger_gaps:
+        longest = max(s.logger_gaps, key=lambda o: o.duration_s)
+        rows.append(
+            (
+                "Segments (logger gaps)",
+                f"{s.segments}: {len(s.logger_gaps)} gap(s) with nothing logged, longest "
+                f"{longest.duration_s:.1f} s (from {longest.start_s:.1f} s to "
+                f"{longest.end_s:.1f} s); the filter restarts in each segment",
+            )
+        )
     rows += [
         ("Final a (1\u03c3)", f"{s.final_a:.5f} ± {_fmt_std(s.final_a_std)}"),
         ("Final b (1\u03c3)", f"{fmt_m(s.final_b_m)} ± {fmt_m(s.final_b_std_m)} m"),
