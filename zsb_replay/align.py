@@ -464,6 +464,12 @@ def align(log: SensorLog, config: Config, *, pressure_unit: str | None = None) -
             f"variance; the default measurement.gps_var = {meas.gps_var} m^2 was used"
         )
     use_log_var = have_var if meas.use_gps_covariance else np.zeros(k, dtype=bool)
+    if meas.use_gps_covariance and not np.any(have_var):
+        warnings.append(
+            "GPS: no fix carries its own vertical accuracy (a CSV names it in a column such "
+            "as gps_std_m, vacc_m or epv_m); every fix uses the default measurement.gps_var "
+            f"= {meas.gps_var:g} m^2 ({np.sqrt(meas.gps_var):.2f} m 1-sigma)"
+        )
     f_var = np.where(use_log_var, f_var_log, meas.gps_var)
     counts["fixes_default_variance"] = int(k - np.count_nonzero(use_log_var))
 

@@ -420,13 +420,21 @@ def config_cmd(check_path: Path | None) -> None:
 @click.option(
     "--format",
     "fmt",
-    type=click.Choice(["mcap", "mcap-ros1", "ros1", "ros2", "ros2-mcap", "csv"]),
+    type=click.Choice(["mcap", "mcap-ros1", "ros1", "ros2", "ros2-mcap", "csv", "igc"]),
     default=None,
-    help="Container (default: from the suffix: .mcap, .bag, .csv, none = ROS 2 bag dir).",
+    help="Container (default: from the suffix: .mcap, .bag, .csv, .igc, none = ROS 2 bag dir).",
 )
-@click.option("--duration-s", type=float, default=600.0, show_default=True, help="Flight length.")
-@click.option("--baro-rate-hz", type=float, default=20.0, show_default=True)
-@click.option("--gps-rate-hz", type=float, default=5.0, show_default=True)
+@click.option(
+    "--profile",
+    type=click.Choice(["multirotor", "glider", "balloon"]),
+    default="multirotor",
+    show_default=True,
+    help="Flight shape: multirotor legs (600 s), glider thermals and glides (4 h), "
+    "balloon ascent to 35 km, burst and descent (10,000 s).",
+)
+@click.option("--duration-s", type=float, default=None, help="Flight length (s; by profile).")
+@click.option("--baro-rate-hz", type=float, default=None, help="By profile: 20, 1, 1 Hz.")
+@click.option("--gps-rate-hz", type=float, default=None, help="By profile: 5, 1, 1 Hz.")
 @click.option("--seed", type=int, default=0, show_default=True, help="Random seed.")
 @click.option(
     "--outage",
@@ -445,9 +453,10 @@ def config_cmd(check_path: Path | None) -> None:
 def simulate(
     output: Path,
     fmt: str | None,
-    duration_s: float,
-    baro_rate_hz: float,
-    gps_rate_hz: float,
+    profile: str,
+    duration_s: float | None,
+    baro_rate_hz: float | None,
+    gps_rate_hz: float | None,
     seed: int,
     outages: tuple[str, ...],
     a0: float | None,
@@ -463,23 +472,31 @@ def simulate(
     """
     import dataclasses
 
-    from .simulate import SimulationParams, parse_outage, simulate_flight
+    from .simulate import SimulationParams, parse_outage, profile_defaults, simulate_flight
     from .writers import format_for_path, write_flight
 
     kw["time_source"] = None
     config = _config(kw)
     pn = config.process_noise
-    changes: dict[str, Any] = {
-        "duration_s": duration_s,
-        "baro_rate_hz": baro_rate_hz,
-        "gps_rate_hz": gps_rate_hz,
-        "outages": tuple(parse_outage(o) for o in outages),
-        "q_a_per_m": pn.q_a_per_m,
-        "q_a_per_s": pn.q_a_per_s,
-        "q_b_per_m": pn.q_b_per_m,
-        "q_b_per_s": pn.q_b_per_s,
-        "gps_reports_variance": not no_gps_variance,
-    }
+    changes: dict[str, Any] = dict(profile_defaults(profile))
+    for name, given in (
+        ("duration_s", duration_s),
+        ("baro_rate_hz", baro_rate_hz),
+        ("gps_rate_hz", gps_rate_hz),
+    ):
+        if given is not None:
+            changes[name] = given
+    changes.update(
+        {
+            "profile": profile,
+            "outages": tuple(parse_outage(o) for o in outages),
+            "q_a_per_m": pn.q_a_per_m,
+            "q_a_per_s": pn.q_a_per_s,
+            "q_b_per_m": pn.q_b_per_m,
+            "q_b_per_s": pn.q_b_per_s,
+            "gps_reports_variance": not no_gps_variance,
+        }
+    )
     for name, value in (("a0", a0), ("b0_m", b0_m), ("gps_std_m", gps_std_m)):
         if value is not None:
             changes[name] = value
@@ -491,7 +508,7 @@ def simulate(
         s = flight.streams
         click.echo(
             f"zsb-replay: wrote {output} ({fmt}): {len(s.baro_t_ns)} baro, "
-            f"{len(s.gps_t_ns)} GPS messages, {duration_s:g} s, seed {seed}",
+            f"{len(s.gps_t_ns)} GPS messages, {params.duration_s:g} s ({profile}), seed {seed}",
             err=True,
         )
 

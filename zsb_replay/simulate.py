@@ -3,17 +3,25 @@
 :func:`simulate_flight` makes a complete :class:`~zsb_replay.writers.streams.FlightStreams`
 (baro pressure, GPS fixes, and the truth) that any log writer can turn into a file:
 
-* **Trajectory.** The aircraft stands on the ground, takes off, climbs to the cruise
-  height, flies legs joined by turns with a few climbs and descents between 40 % and
-  150 % of the cruise height, descends and lands. Height, horizontal speed and heading are
+* **Trajectory**, by ``profile`` (:data:`PROFILES`). ``multirotor``: the aircraft stands
+  on the ground, takes off, climbs to the cruise height, flies legs joined by turns with a
+  few climbs and descents between 40 % and 150 % of the cruise height, descends and
+  lands. ``glider``: an aerotow to 600 m, then hours of thermalling climbs (circling, 1-3
+  m/s, to 80-100 % of ``cruise_agl_m``, the cloud base) and straight glides (sinking about
+  1 m/s down to 35-60 % of it), a final glide and the landing. ``balloon``: an ascent at
+  a steady rate to the burst height ``cruise_agl_m`` (35 km above the ground by default),
+  then the descent under a parachute, fast in the thin air and about 5 m/s near the ground
+  (v = 5 m/s exp(h / 14 km), the square root of the density ratio), drifting with the
+  wind. The multirotor and glider heights are Height, horizontal speed and heading are
   interpolated between waypoints with a C2 "smootherstep", so nothing jumps; the track is
   integrated from the speed and heading in a local east-north-up frame and converted to
   WGS-84 latitude and longitude.
 * **Barometer.** The scale-factor error ``a`` and bias ``b`` are random walks per baro
   sample with variance increments ``q_per_m * dl + q_per_s * dt`` (eqs. 4-7); the baro
   altitude is ``z = h0 + (1 + a) (H - h0) + b + v`` and the logged quantity is the
-  pressure that the ISA formula maps to ``z``
-  (:func:`zsb_replay.isa.isa_pressure_pa`, the inverse of eq. 1), in Pa.
+  pressure that the standard atmosphere maps to ``z``
+  (:func:`zsb_replay.isa.isa_pressure_pa`: eq. 1 below 11 km, the layered atmosphere of
+  algorithm.md §12 above), in Pa.
 * **GPS.** Fixes at their own times (half a baro period after the baro grid), altitude
   ``H + w`` with a per-fix 1-sigma that wanders smoothly in [0.6, 1.6] times
   ``gps_std_m``; the fix reports that sigma squared as its vertical variance (or NaN).
@@ -29,6 +37,7 @@ from __future__ import annotations
 
 import logging
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, fields
 
 import numpy as np
@@ -40,9 +49,11 @@ from .isa import isa_pressure_pa
 from .writers.streams import FlightStreams
 
 __all__ = [
+    "PROFILES",
     "SimulatedFlight",
     "SimulationParams",
     "parse_outage",
+    "profile_defaults",
     "simulate_flight",
 ]
 
@@ -65,7 +76,62 @@ _LEVEL_CHANGE_M_S = 2.5  # nominal rate of the cruise climbs and descents
 _LEVEL_CHANGE_ACC_M_S2 = 0.5  # peak vertical acceleration of the cruise level changes
 _TURN_DEG_S = 15.0  # nominal turn rate
 _LEVEL_MIN, _LEVEL_MAX = 0.4, 1.5  # cruise levels, as a share of cruise_agl_m
-_MAX_ALTITUDE_M = 11_000.0  # ISA troposphere top: the simulator stays below it
+_MAX_ALTITUDE_M = 80_000.0  # the layered standard atmosphere holds to 86 km
+
+#: Flight profiles of :func:`simulate_flight`.
+PROFILES = ("multirotor", "glider", "balloon")
+
+# Glider: aerotow, thermals and glides.
+_TOW_AGL_M = 600.0
+_TOW_M_S = 3.0
+_THERMAL_TURN_S = 25.0  # one circle
+_GLIDE_SINK_M_S = 1.0
+_FINAL_SINK_M_S = 1.2
+# Balloon: descent speed 5 m/s exp(h / 14 km) (parachute in air of density exp(-h / 7 km)).
+_CHUTE_M_S = 5.0
+_CHUTE_SCALE_M = 14_000.0
+
+
+def profile_defaults(profile: str) -> dict[str, float]:
+    """The flight-shape parameters a profile starts from (the CLI's defaults).
+
+    Returns:
+        ``duration_s``, ``baro_rate_hz``, ``gps_rate_hz``, ``ground_alt_m``,
+        ``cruise_agl_m`` and ``speed_m_s``.
+
+    Raises:
+        ConfigError: Unknown profile.
+    """
+    if profile == "glider":  # a 4-hour cross-country flight, IGC-like 1 s fixes
+        return {
+            "duration_s": 14_400.0,
+            "baro_rate_hz": 1.0,
+            "gps_rate_hz": 1.0,
+            "ground_alt_m": 300.0,
+            "cruise_agl_m": 1_800.0,
+            "speed_m_s": 28.0,
+        }
+    if profile == "balloon":  # 35 km burst: about 2 h up at 5 m/s, 45 min down
+        return {
+            "duration_s": 10_000.0,
+            "baro_rate_hz": 1.0,
+            "gps_rate_hz": 1.0,
+            "ground_alt_m": 200.0,
+            "cruise_agl_m": 34_800.0,
+            "speed_m_s": 15.0,
+        }
+    if profile == "multirotor":
+        return {
+            "duration_s": 600.0,
+            "baro_rate_hz": 20.0,
+            "gps_rate_hz": 5.0,
+            "ground_alt_m": 450.0,
+            "cruise_agl_m": 120.0,
+            "speed_m_s": 12.0,
+        }
+    raise ConfigError(f"unknown profile {profile!r}; use {', '.join(PROFILES)}", key="profile")
+
+
 _GPS_PHASE = 0.5  # GPS fixes fall this share of a baro period after the baro grid
 
 
@@ -98,6 +164,9 @@ class SimulationParams:
         h0_m: Altitude the baro scale is referenced to (m; 0 = ISA pressure altitude).
         baro_latency_s: Log (receive) time minus header stamp of baro messages (s).
         gps_latency_s: Log (receive) time minus header stamp of GPS messages (s).
+        profile: Flight shape, one of :data:`PROFILES` (``cruise_agl_m`` is the cruise
+            height, the glider's cloud base or the balloon's burst height above the
+            ground; :func:`profile_defaults` gives each profile's usual values).
 
     Raises:
         ConfigError: A value is impossible; the error's key names the field.
@@ -125,12 +194,13 @@ class SimulationParams:
     h0_m: float = 0.0
     baro_latency_s: float = 0.002
     gps_latency_s: float = 0.08
+    profile: str = "multirotor"
 
     def __post_init__(self) -> None:
         """Validate every field (see the class docstring)."""
         for f in fields(self):
             value = getattr(self, f.name)
-            if f.name in ("outages", "gps_reports_variance", "start_time_ns"):
+            if f.name in ("outages", "gps_reports_variance", "start_time_ns", "profile"):
                 continue
             if isinstance(value, bool) or not isinstance(value, int | float):
                 raise ConfigError(f"must be a number, got {value!r}", key=f.name)
@@ -181,13 +251,26 @@ class SimulationParams:
                 raise ConfigError(f"cannot be negative, got {getattr(self, name)}", key=name)
         if not self.a0 > -1.0:
             raise ConfigError(f"must be above -1 (1 + a > 0), got {self.a0}", key="a0")
-        top_m = self.ground_alt_m + _LEVEL_MAX * self.cruise_agl_m
+        if self.profile not in PROFILES:
+            raise ConfigError(
+                f"unknown profile {self.profile!r}; use {', '.join(PROFILES)}", key="profile"
+            )
+        share = _LEVEL_MAX if self.profile == "multirotor" else 1.0
+        top_m = self.ground_alt_m + share * self.cruise_agl_m
         if top_m > _MAX_ALTITUDE_M or self.ground_alt_m < -1000.0:
             raise ConfigError(
                 f"the flight would reach {self.ground_alt_m} to {top_m} m; keep it between "
-                f"-1000 m and the ISA troposphere top ({_MAX_ALTITUDE_M:.0f} m), counting "
-                f"cruise levels up to {_LEVEL_MAX} x cruise_agl_m",
+                f"-1000 m and {_MAX_ALTITUDE_M:.0f} m (the layered standard atmosphere), "
+                + (
+                    f"counting cruise levels up to {_LEVEL_MAX} x cruise_agl_m" if share > 1 else ""
+                ),
                 key="ground_alt_m" if self.ground_alt_m < -1000.0 else "cruise_agl_m",
+            )
+        if self.profile == "balloon" and _balloon_ascent_s(self) <= 0:
+            raise ConfigError(
+                f"{self.duration_s} s is too short for a balloon to {self.cruise_agl_m} m and "
+                f"its descent ({_balloon_descent_s(self.cruise_agl_m):.0f} s); lengthen it",
+                key="duration_s",
             )
         if not isinstance(self.outages, tuple):
             raise ConfigError("must be a tuple of (start_s, end_s) pairs", key="outages")
@@ -296,7 +379,11 @@ def _dedupe_knots(knots_s: list[float], values: list[float]) -> tuple[F64, F64]:
 
 @dataclass(frozen=True)
 class _Profile:
-    """Waypoint knots of the flight: height above take-off, speed share and heading."""
+    """Waypoint knots of the flight: height above take-off, speed share and heading.
+
+    ``agl_fn``, where set, gives the height above take-off (m) at any times (s) instead
+    of the smootherstep through the height knots (the balloon's steady ascent).
+    """
 
     agl_knots_s: F64
     agl_m: F64
@@ -304,9 +391,147 @@ class _Profile:
     speed_share: F64
     heading_knots_s: F64
     heading_rad: F64
+    agl_fn: Callable[[F64], F64] | None = None
+
+    def agl(self, t_s: F64) -> F64:
+        """Height above take-off (m) at times ``t_s`` (s)."""
+        if self.agl_fn is not None:
+            return self.agl_fn(t_s)
+        return _smootherstep_interp(t_s, self.agl_knots_s, self.agl_m)
 
 
 def _make_profile(params: SimulationParams, rng: np.random.Generator) -> _Profile:
+    """The waypoints of the flight, by ``params.profile``."""
+    if params.profile == "glider":
+        return _glider_profile(params, rng)
+    if params.profile == "balloon":
+        return _balloon_profile(params, rng)
+    return _multirotor_profile(params, rng)
+
+
+def _balloon_descent_s(burst_agl_m: float) -> float:
+    """Time (s) under the parachute from ``burst_agl_m`` to the ground."""
+    return _CHUTE_SCALE_M / _CHUTE_M_S * (1.0 - math.exp(-burst_agl_m / _CHUTE_SCALE_M))
+
+
+def _balloon_ascent_s(params: SimulationParams) -> float:
+    """Time (s) of the balloon's ascent: what the flight leaves after ground and descent."""
+    ground_s = min(_GROUND_S * 12, 0.02 * params.duration_s)
+    return params.duration_s - 2.0 * ground_s - _balloon_descent_s(params.cruise_agl_m)
+
+
+def _balloon_profile(params: SimulationParams, rng: np.random.Generator) -> _Profile:
+    """Steady ascent to the burst height, parachute descent, drifting with the wind."""
+    total_s = params.duration_s
+    top = params.cruise_agl_m
+    ground_s = min(_GROUND_S * 12, 0.02 * total_s)
+    ascent_s = _balloon_ascent_s(params)
+    burst_s = ground_s + ascent_s
+    rate = top / ascent_s
+    ease_s = min(30.0, 0.1 * ascent_s)  # the launch: 0 to the ascent rate in ease_s
+
+    def agl(t_s: F64) -> F64:
+        t = np.asarray(t_s, dtype=np.float64)
+        up = np.clip(t - ground_s, 0.0, ascent_s)
+        # Ascent: rate * (up - ease/2) after the easing, quadratic during it.
+        h_up = np.where(up < ease_s, rate * up * up / (2.0 * ease_s), rate * (up - 0.5 * ease_s))
+        h_up = h_up * top / (rate * (ascent_s - 0.5 * ease_s))  # exactly top at the burst
+        # Descent: dh/dt = -v0 exp(h / L) => h = -L ln(exp(-H/L) + v0 (t - t_b) / L).
+        down = np.clip(t - burst_s, 0.0, None)
+        arg = math.exp(-top / _CHUTE_SCALE_M) + _CHUTE_M_S * down / _CHUTE_SCALE_M
+        h_down = np.maximum(-_CHUTE_SCALE_M * np.log(np.minimum(arg, 1.0)), 0.0)
+        out: F64 = np.where(t <= burst_s, h_up, h_down)
+        return out
+
+    speed_knots_s, speed_share = _dedupe_knots(
+        [0.0, ground_s, ground_s + 120.0, total_s - ground_s, total_s],
+        [0.0, 0.0, 1.0, 1.0, 0.0],
+    )
+    # The wind turns with height and time: a new direction every 20-40 minutes.
+    n = max(2, int(total_s / 1800.0) + 2)
+    h_knots = np.linspace(0.0, total_s, n)
+    h_values = np.radians(rng.uniform(0.0, 360.0) + np.cumsum(rng.uniform(-60.0, 60.0, n)))
+    return _Profile(
+        agl_knots_s=np.array([0.0, total_s]),
+        agl_m=np.array([0.0, 0.0]),
+        speed_knots_s=speed_knots_s,
+        speed_share=speed_share,
+        heading_knots_s=h_knots,
+        heading_rad=h_values,
+        agl_fn=agl,
+    )
+
+
+def _glider_profile(params: SimulationParams, rng: np.random.Generator) -> _Profile:
+    """Aerotow, then thermals (circling climbs) and glides, a final glide and the landing."""
+    total_s = params.duration_s
+    base = params.cruise_agl_m  # cloud base above the airfield
+    ground_s = min(_GROUND_S * 12, 0.02 * total_s)
+    land_s = total_s - ground_s
+    tow_m = min(_TOW_AGL_M, base)
+    t, h = ground_s, 0.0
+    knots, heights = [0.0, ground_s], [0.0, 0.0]
+    s_knots, s_share = [0.0, ground_s], [0.0, 0.0]
+    head_t, head = [0.0], [float(rng.uniform(0.0, 2.0 * math.pi))]
+    if tow_m > 0 and t + tow_m / _TOW_M_S + tow_m / _FINAL_SINK_M_S < land_s:
+        t += tow_m / _TOW_M_S
+        h = tow_m
+        knots.append(t)
+        heights.append(h)
+        s_knots.append(t)
+        s_share.append(0.9)
+        head_t.append(t)
+        head.append(head[-1])
+    while True:
+        # A thermal: circling at 1-3 m/s up to 80-100 % of the cloud base ...
+        top = max(float(rng.uniform(0.8, 1.0)) * base, h)
+        climb_s = (top - h) / float(rng.uniform(1.0, 3.0))
+        if t + climb_s + top / _FINAL_SINK_M_S > land_s:
+            climb_s = max(land_s - t - top / _FINAL_SINK_M_S, 0.0)
+        if climb_s < 60.0:
+            break
+        t += climb_s
+        h = top
+        turns = max(1, round(climb_s / _THERMAL_TURN_S)) * float(rng.choice([-1.0, 1.0]))
+        knots.append(t)
+        heights.append(h)
+        s_knots.append(t)
+        s_share.append(0.85)
+        head_t.append(t)
+        head.append(head[-1] + 2.0 * math.pi * turns)
+        # ... then a straight glide, sinking about 1 m/s, down to 35-60 % of it.
+        low = float(rng.uniform(0.35, 0.6)) * base
+        glide_s = max(h - low, 0.0) / (_GLIDE_SINK_M_S * float(rng.uniform(0.8, 1.2)))
+        if t + glide_s + low / _FINAL_SINK_M_S > land_s:
+            break
+        t += glide_s
+        h = low
+        knots.append(t)
+        heights.append(h)
+        s_knots.append(t)
+        s_share.append(1.0)
+        head_t.append(t)
+        head.append(head[-1] + math.radians(float(rng.uniform(-40.0, 40.0))))
+    knots += [land_s, total_s]
+    heights += [0.0, 0.0]
+    s_knots += [land_s, total_s]
+    s_share += [0.0, 0.0]
+    head_t.append(total_s)
+    head.append(head[-1])
+    agl_knots_s, agl_m = _dedupe_knots(knots, heights)
+    speed_knots_s, speed_share = _dedupe_knots(s_knots, s_share)
+    heading_knots_s, heading_rad = _dedupe_knots(head_t, head)
+    return _Profile(
+        agl_knots_s=agl_knots_s,
+        agl_m=agl_m,
+        speed_knots_s=speed_knots_s,
+        speed_share=speed_share,
+        heading_knots_s=heading_knots_s,
+        heading_rad=heading_rad,
+    )
+
+
+def _multirotor_profile(params: SimulationParams, rng: np.random.Generator) -> _Profile:
     """Draw the waypoints of take-off, cruise levels, turns, descent and landing."""
     total_s = params.duration_s
     agl = params.cruise_agl_m
@@ -440,12 +665,8 @@ def simulate_flight(params: SimulationParams, seed: int = 0) -> SimulatedFlight:
 
     # Trajectory: true height (MSL) and the horizontal track.
     profile = _make_profile(params, rng)
-    h_true_m = params.ground_alt_m + _smootherstep_interp(
-        baro_t_s, profile.agl_knots_s, profile.agl_m
-    )
-    h_gps_m = params.ground_alt_m + _smootherstep_interp(
-        gps_t_s, profile.agl_knots_s, profile.agl_m
-    )
+    h_true_m = params.ground_alt_m + profile.agl(baro_t_s)
+    h_gps_m = params.ground_alt_m + profile.agl(gps_t_s)
     speed = params.speed_m_s * _smootherstep_interp(
         baro_t_s, profile.speed_knots_s, profile.speed_share
     )

@@ -16,13 +16,19 @@ baro_pressure ``baro_pressure_pa``, ``pressure_pa``, ``pressure`` (Pa);
               ``baro_pressure_hpa``, ``pressure_hpa`` (hPa); ``pressure_kpa`` (kPa)
 gps_alt       ``gps_alt_m``, ``gps_altitude_m``, ``gps_alt``, ``alt_msl_m``, ``gps_alt_ft`` (ft)
 gps_var       ``gps_var_m2`` (vertical variance, m^2; ``gps_var_ft2`` in ft^2)
-gps_std       ``gps_std_m``, ``gps_vacc_m``, ``vacc_m``, ``epv_m`` (1-sigma, squared to a
-              variance; ``_ft`` variants in ft)
+gps_std       a vertical 1-sigma, squared to a variance: ``gps_std``, ``gps_alt_std``,
+              ``alt_std``, ``gps_vacc``, ``vacc``, ``v_acc``, ``gps_v_acc``, ``epv``,
+              ``gps_epv``, ``vertical_accuracy``, ``gps_vertical_accuracy``, ``vert_acc``,
+              each bare (m), with ``_m`` or with ``_ft`` (ft)
 lat, lon      ``lat_deg``, ``lat``, ``latitude``, ``gps_lat``; ``lon_deg``, ``lon``, ``lng``,
               ``longitude``, ``gps_lon``
 gps_fix       ``gps_fix``, ``fix`` (1/0, true/false; 0 = no fix)
 truth         ``h_true_m``, ``a_true``, ``b_true_m`` (to :attr:`SensorLog.aux`)
 ============  ===============================================================================
+
+A unit written in brackets or after a space counts as the suffix: ``VAcc [m]``,
+``vacc (ft)`` and ``vacc m`` read as ``vacc_m`` and ``vacc_ft``. Without any accuracy
+column every fix gets ``measurement.gps_var`` (the alignment warns and names the value).
 
 :class:`~zsb_replay.readers.base.CsvOptions` overrides every part: a role's column by
 header name or 1-based number (headerless files), units per role, the header (detected:
@@ -105,6 +111,22 @@ CSV_ROLES: tuple[str, ...] = (
 )
 
 # Header names per role, in order of preference, with the unit the name implies.
+#: Header names of a vertical 1-sigma (before the unit suffix ``_m``/``_ft``, or none: m).
+_STD_STEMS = (
+    "gps_std",
+    "gps_alt_std",
+    "alt_std",
+    "gps_vacc",
+    "vacc",
+    "v_acc",
+    "gps_v_acc",
+    "epv",
+    "gps_epv",
+    "vertical_accuracy",
+    "gps_vertical_accuracy",
+    "vert_acc",
+)
+
 _ALIASES: dict[str, tuple[tuple[str, str | None], ...]] = {
     "time": (
         ("timestamp_ns", "ns"),
@@ -151,15 +173,10 @@ _ALIASES: dict[str, tuple[tuple[str, str | None], ...]] = {
         ("alt_msl_ft", "ft"),
     ),
     "gps_var": (("gps_var_m2", "m2"), ("gps_var_ft2", "ft2")),
-    "gps_std": (
-        ("gps_std_m", "m"),
-        ("gps_vacc_m", "m"),
-        ("vacc_m", "m"),
-        ("epv_m", "m"),
-        ("gps_std_ft", "ft"),
-        ("gps_vacc_ft", "ft"),
-        ("vacc_ft", "ft"),
-        ("epv_ft", "ft"),
+    "gps_std": tuple(
+        (f"{stem}{suffix}", unit)
+        for stem in _STD_STEMS
+        for suffix, unit in (("_m", "m"), ("", "m"), ("_ft", "ft"))
     ),
     "lat": (("lat_deg", None), ("lat", None), ("latitude", None), ("gps_lat", None)),
     "lon": (
@@ -537,6 +554,8 @@ class CsvReader(LogReader):
         lower: dict[str, int] = {}
         for i, name in enumerate(sniff.names):
             lower.setdefault(name.strip().lower(), i)
+        for i, name in enumerate(sniff.names):
+            lower.setdefault(_normal_name(name), i)
         needed_width = max(
             (int(str(v).strip()) for v in opts.columns.values() if str(v).strip().isdigit()),
             default=0,
@@ -743,9 +762,21 @@ class CsvReader(LogReader):
 # ---------------------------------------------------------------------------- helpers
 
 
+_BRACKET_UNIT = re.compile(r"\s*[\[(]\s*([A-Za-z0-9^]+)\s*[\])]\s*$")
+
+
+def _normal_name(name: str) -> str:
+    """A header name in lower case, a bracketed or spaced unit made a suffix, ``_`` for spaces.
+
+    ``"VAcc [m]"`` -> ``"vacc_m"``, ``"Pressure (hPa)"`` -> ``"pressure_hpa"``.
+    """
+    n = _BRACKET_UNIT.sub(lambda m: "_" + m.group(1), name.strip()).lower()
+    return re.sub(r"\s+", "_", n)
+
+
 def _unit_from_name(role: str, name: str) -> str | None:
     """The unit a header name's suffix implies for a role, if any."""
-    n = name.strip().lower()
+    n = _normal_name(name)
     if role == "time":
         for suffix, unit in (("_ns", "ns"), ("_us", "us"), ("_ms", "ms"), ("_s", "s")):
             if n.endswith(suffix):

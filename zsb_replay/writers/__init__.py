@@ -1,7 +1,8 @@
 """Log writers: a :class:`~zsb_replay.writers.streams.FlightStreams` into any container.
 
 ``write_flight(path, streams, fmt)`` dispatches to the real third-party writers (mcap,
-rosbags) in :mod:`zsb_replay.writers.ros` and to :mod:`zsb_replay.writers.csv`.
+rosbags) in :mod:`zsb_replay.writers.ros`, to :mod:`zsb_replay.writers.csv` and to the
+IGC writer (aerofiles) in :mod:`zsb_replay.writers.igc`.
 """
 
 from __future__ import annotations
@@ -21,17 +22,18 @@ FORMATS: dict[str, str] = {
     "ros2": "ROS 2 bag directory, sqlite3 storage (.db3)",
     "ros2-mcap": "ROS 2 bag directory, mcap storage",
     "csv": "CSV, one row per time stamp",
+    "igc": "IGC flight-recorder file (1 s B records, whole metres; no truth)",
 }
 
 
 def format_for_path(path: Path) -> str:
-    """The format a path's suffix implies: .mcap, .bag, .csv; no suffix = ROS 2 bag dir.
+    """The format a path's suffix implies: .mcap, .bag, .csv, .igc; none = ROS 2 bag dir.
 
     Raises:
         ConfigError: A suffix that is none of these.
     """
     suffix = path.suffix.lower()
-    by_suffix = {".mcap": "mcap", ".bag": "ros1", ".csv": "csv", "": "ros2"}
+    by_suffix = {".mcap": "mcap", ".bag": "ros1", ".csv": "csv", ".igc": "igc", "": "ros2"}
     if suffix not in by_suffix:
         raise ConfigError(
             f"cannot tell the format from the suffix {suffix!r}; pass --format "
@@ -58,6 +60,11 @@ def write_flight(path: Path, streams: FlightStreams, fmt: str, *, force: bool = 
         from .csv import write_csv
 
         write_csv(path, streams, force=force)
+        return
+    if fmt == "igc":
+        from .igc import write_igc
+
+        write_igc(path, streams, force=force)
         return
     from . import ros
 
