@@ -716,3 +716,36 @@ def test_untimed_rows_interpolated_between_timed_neighbours(tmp_path):
     assert np.allclose(steps_s, 10.0)
     assert log.source.counts["interpolated_timestamp"] == 2
     assert log.source.counts["no_timestamp"] == 1
+
+
+@pytest.mark.parametrize(
+    ("name", "sigma_m"),
+    [
+        ("gps_alt_std", 3.0),
+        ("GPS_Alt_Std_m", 3.0),
+        ("alt_std_m", 3.0),
+        ("vacc", 3.0),
+        ("VAcc [m]", 3.0),
+        ("v_acc_ft", 3.0 * 0.3048),
+        ("epv", 3.0),
+        ("Vertical_Accuracy (m)", 3.0),
+        ("vertical_accuracy_ft", 3.0 * 0.3048),
+    ],
+)
+def test_accuracy_columns_by_name(tmp_path, name, sigma_m):
+    log = _read(_write(tmp_path, f"time_s,baro_alt_m,gps_alt_m,{name}\n1,10,20,3\n2,11,21,3\n"))
+    assert log.gps.var_m2.tolist() == pytest.approx([sigma_m**2] * 2, rel=1e-12)
+
+
+def test_without_an_accuracy_column_the_default_variance_is_named(tmp_path):
+    from zsb_replay.pipeline import replay
+
+    rows = "".join(f"{t},{100 + t},{130 + t},9\n" for t in range(20))
+    path = _write(tmp_path, "time_s,baro_alt_m,gps_alt_m,gps_alt_error\n" + rows)
+    result = replay(path)
+    line = [w for w in result.warnings if "no fix carries its own vertical accuracy" in w]
+    assert line and "measurement.gps_var = 6.25 m^2 (2.50 m 1-sigma)" in line[0]
+    assert np.all(result.flight.fix_var_m2 == 6.25)
+    rows_std = "".join(f"{t},{100 + t},{130 + t},1.5\n" for t in range(20))
+    with_std = _write(tmp_path, "time_s,baro_alt_m,gps_alt_m,gps_alt_std\n" + rows_std, "s.csv")
+    assert not any("vertical accuracy" in w for w in replay(with_std).warnings)

@@ -260,3 +260,95 @@ def test_balloon_outage_keeps_its_baro_samples_and_gates_the_capped_fixes() -> N
     assert np.all(f.fix_gps_alt_m[result.zsb.gated] > 12_080)
     # ... so the height through the outage keeps following the baro above the ceiling.
     assert float(np.nanmax(result.rows.h_m[inside])) > 15_000
+
+
+# --------------------------------------------------------------------------- IGC
+
+IGC_REPLAYS = [
+    "2018-04-14-fla-6ng-01.igc",
+    "skydrop-2019-04-15.igc",
+    "skytraxx21-2023-04-15.igc",
+    "xctrack-2020-09-04.igc",
+]
+IGC_NO_BARO = ["xctrack-2022-04-07.igc", "xctrack-2023-04-28.igc"]
+
+
+def _b_records(path: Path) -> list[bytes]:
+    return [ln for ln in path.read_bytes().splitlines() if ln.startswith(b"B")]
+
+
+def test_every_igc_file_is_known() -> None:
+    folder = real("igc")
+    assert sorted(p.name for p in folder.glob("*.igc")) == sorted(IGC_REPLAYS + IGC_NO_BARO)
+
+
+def test_glider_flight_replays_with_every_fix(tmp_path: Path) -> None:
+    path = real("igc/2018-04-14-fla-6ng-01.igc")
+    out = tmp_path / "glider.parquet"
+    result = run(path, out)
+    records = _b_records(path)
+    f = result.flight
+    assert f.n_rows == len(records) == 2804  # rows equal B records
+    valid = sum(ln[24:25] == b"A" for ln in records)
+    assert valid == 2802
+    assert f.n_fixes >= 0.95 * valid  # measured: all 2802
+    # First timestamp: HFDTE 14 April 2018 plus the first B time 10:12:31.
+    assert datetime.fromtimestamp(f.t_ns[0] / 1e9, tz=UTC) == datetime(
+        2018, 4, 14, 10, 12, 31, tzinfo=UTC
+    )
+    err, info = _parquet_height_errors(out)
+    assert info["rows"] == 2804
+    # Measured 2.07 m RMS over the 188-minute flight (raw pressure altitude minus GNSS:
+    # a mean of -81 m, spread 5.1 m); FXA (3 m on most fixes) sets R_ref = 5.06 m^2.
+    assert _rms(err) <= 6.0
+    assert float(np.median(f.fix_var_m2)) == pytest.approx((0.75 * 3) ** 2)
+    assert result.source.header["glider_type"] == "Duo Discus (PAS)"
+
+
+@pytest.mark.parametrize("name", IGC_REPLAYS[1:])
+def test_paraglider_flights_replay(name: str) -> None:
+    path = real(f"igc/{name}")
+    result = replay(path)
+    f = result.flight
+    assert f.n_rows == len(_b_records(path))
+    assert f.n_fixes == f.n_rows  # every fix valid in these files
+    err = result.rows.h_m[f.fix_row] - f.fix_gps_alt_m
+    # Measured 7.5 m (skydrop), 0.41 m (skytraxx), 6.3 m (xctrack 2020).
+    assert _rms(err) < 12.0
+
+
+@pytest.mark.parametrize("name", IGC_NO_BARO)
+def test_phone_logs_without_a_barometer_say_no_baro(name: str) -> None:
+    with pytest.raises(ChannelError, match=r"no baro: the pressure altitude is 0 on every"):
+        replay(real(f"igc/{name}"))
+
+
+def test_balloon_two_flights_are_two_segments() -> None:
+    """The README's foreign-CSV command: two flights 21 h apart, one filter run each."""
+    import dataclasses
+
+    from zsb_replay.config import Config
+
+    options = ReadOptions(csv=dataclasses.replace(BALLOON_CSV, untimed="interpolate"))
+    config = Config().with_overrides({"measurement.nis_gate": 1e5})
+    result = replay(
+        real("balloon_csv/boyscouts-2023-04-29_DATALOG.TXT"), config, read_options=options
+    )
+    f = result.flight
+    assert f.n_segments == 2
+    (gap,) = f.counts["logger_gaps"]
+    assert gap[1] - gap[0] == pytest.approx(77_018.0, abs=1.0)
+    days = {
+        datetime.fromtimestamp(t / 1e9, tz=UTC).date().isoformat()
+        for t in f.fix_t_ns[f.fix_segment == 1]
+    }
+    assert days == {"2023-04-29"}
+    assert result.zsb.gated is not None
+    used = ~result.zsb.gated
+    err = result.rows.h_m[f.fix_row] - f.fix_gps_alt_m
+    # Measured 13.5 m RMS at the 453 used fixes over two 12 km climbs (as one 28-hour
+    # replay: 13.5 m too; the fixes stop at the 12.1 km ceiling). Counting the 8 gated
+    # fixes stuck at 12.1 km while the baro is far above gives 990 m (857 m with the
+    # troposphere formula, which put the balloon lower up there).
+    assert _rms(err[used]) < 30.0
+    assert float(np.max(f.baro_alt_m)) > 33_000.0  # 677 Pa: 33.7 km (troposphere: 27.2)

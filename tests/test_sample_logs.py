@@ -73,7 +73,10 @@ def test_samples_are_reproducible(tmp_path, name, fmt):
     subprocess.run(cmd, check=True, timeout=120)
     a, b = read_log(SAMPLES / name), read_log(out)
     assert np.array_equal(a.baro.t_ns, b.baro.t_ns)
-    assert np.array_equal(a.baro.pressure_pa, b.baro.pressure_pa)
+    # The pressure goes through x ** (1 / 0.190263): numpy builds differ in its last bit
+    # (1.5e-11 Pa on 178 of the 3000 samples between numpy 2.4.6 here and the build that
+    # wrote the samples), so to 1e-15 relative rather than bit for bit.
+    assert np.allclose(a.baro.pressure_pa, b.baro.pressure_pa, rtol=1e-15, atol=0.0)
     assert np.array_equal(a.gps.alt_m, b.gps.alt_m, equal_nan=True)
     assert np.array_equal(a.gps.var_m2, b.gps.var_m2, equal_nan=True)
     assert np.array_equal(a.aux["h_true_m"].values, b.aux["h_true_m"].values)

@@ -253,7 +253,9 @@ def test_ten_hour_flight_at_50_and_10_hz_is_generated():
         ({"q_b_per_s": -1e-3}, "q_b_per_s"),
         ({"a0": -1.0}, "a0"),
         ({"lat0_deg": 95.0}, "lat0_deg"),
-        ({"cruise_agl_m": 20000.0}, "cruise_agl_m"),
+        ({"cruise_agl_m": 60000.0}, "cruise_agl_m"),  # 1.5 x 60 km: above 80 km
+        ({"profile": "rocket"}, "profile"),
+        ({"profile": "balloon", "duration_s": 600.0, "cruise_agl_m": 30000.0}, "duration_s"),
         ({"outages": ((50.0, 40.0),)}, "outages"),
         ({"outages": ((-1.0, 40.0),)}, "outages"),
         ({"outages": ((500.0, 700.0),)}, "outages"),

@@ -111,6 +111,16 @@ _HEADER_LABELS = {
 }
 
 
+#: Header TLCs kept as raw text when aerofiles cannot decode the line.
+_RAW_LABELS = {
+    "FTY": "logger_type",
+    "GPS": "gps_receiver",
+    "PRS": "pressure_sensor",
+    "ALG": "HFALG",
+    "ALP": "HFALP",
+}
+
+
 def fxa_to_vertical_var_m2(fxa_m: F64) -> F64:
     """Vertical GNSS variance (m^2) from IGC ``FXA`` fix accuracies (m, 2-sigma horizontal).
 
@@ -148,8 +158,12 @@ def _decode_header(line: str, header: dict[str, str], errors: list[str]) -> date
 
     try:
         decoded = LowLevelReader.decode_H_record(line)
-    except (ValueError, IndexError) as exc:
-        errors.append(f"{line.strip()[:40]!r}: {exc}")
+    except Exception as exc:  # aerofiles' decoders raise anything (NotImplementedError)
+        errors.append(f"{line.strip()[:40]!r}: {type(exc).__name__} {exc}")
+        label = _RAW_LABELS.get(line[2:5])
+        if label is not None:  # keep what the line says, undecoded
+            colon = line.find(":", 5)
+            header.setdefault(label, line[colon + 1 if colon >= 0 else 5 :].strip())
         return None
     found: date | None = None
     for key, value in decoded.items():
