@@ -231,3 +231,15 @@ def test_missing_date_is_a_corrupt_log(tmp_path: Path) -> None:
     path.write_bytes(raw.replace(b"HFDTE030721\r\n", b""))
     with pytest.raises(CorruptLogError, match="no HFDTE date record"):
         open_log(path).read()
+
+
+def test_batch_finds_igc_files_by_suffix(tmp_path: Path) -> None:
+    from zsb_replay.batch.discover import discover
+
+    archive = tmp_path / "flights"
+    (archive / "2024").mkdir(parents=True)
+    write_igc(archive / "2024" / "a.IGC", _flight(30))
+    write_igc(archive / "b.igc", _flight(30))
+    (archive / "notes.txt").write_text("not a log")
+    found = discover(archive)
+    assert [log.rel for log in found.logs] == ["2024/a.IGC", "b.igc"]

@@ -193,3 +193,16 @@ def test_old_outputs_without_segment_still_read(tmp_path: Path, two_flights) -> 
     pq.write_table(table.drop(["segment"]), old)
     t, meta = read_output(old)
     assert summarize(t, meta).segments == 1
+
+
+def test_cli_says_how_many_segments(two_flights, tmp_path) -> None:
+    from click.testing import CliRunner
+
+    from zsb_replay.cli import main
+
+    both, alone = two_flights
+    res = CliRunner().invoke(main, ["run", str(both), "-o", str(tmp_path / "b.parquet")])
+    assert res.exit_code == 0, res.output
+    assert "2 segments (logger gaps)" in res.output
+    res = CliRunner().invoke(main, ["run", str(alone), "-o", str(tmp_path / "a.parquet")])
+    assert "segments" not in res.output

@@ -298,8 +298,10 @@ def run(
         counts = result.counts()
         rejected = sum(counts.get("fixes_rejected", {}).values())
         fin = result.final_estimates()
+        n_seg = result.flight.n_segments
+        segments = f"{n_seg} segments (logger gaps), " if n_seg > 1 else ""
         click.echo(
-            f"zsb-replay: wrote {output}: {result.flight.n_rows} rows, "
+            f"zsb-replay: wrote {output}: {result.flight.n_rows} rows, {segments}"
             f"{result.flight.n_fixes} fixes used ({rejected} not used), "
             f"a = {fin['a']:.4f} +- {fin['a_std']:.4f}, "
             f"b = {fin['b_m']:.2f} +- {fin['b_std_m']:.2f} m, "
