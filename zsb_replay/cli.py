@@ -298,8 +298,10 @@ def run(
         counts = result.counts()
         rejected = sum(counts.get("fixes_rejected", {}).values())
         fin = result.final_estimates()
+        n_seg = result.flight.n_segments
+        segments = f"{n_seg} segments (logger gaps), " if n_seg > 1 else ""
         click.echo(
-            f"zsb-replay: wrote {output}: {result.flight.n_rows} rows, "
+            f"zsb-replay: wrote {output}: {result.flight.n_rows} rows, {segments}"
             f"{result.flight.n_fixes} fixes used ({rejected} not used), "
             f"a = {fin['a']:.4f} +- {fin['a_std']:.4f}, "
             f"b = {fin['b_m']:.2f} +- {fin['b_std_m']:.2f} m, "
@@ -348,10 +350,12 @@ def inspect(log: Path, as_json: bool, **kw: Any) -> None:
         except ChannelError as exc:
             chosen[role] = None
             problems.append(exc.detail)
+    header = reader.header()
     if as_json:
         doc = {
             "path": str(log),
             "format": reader.format,
+            "header": header,
             "channels": [c.to_dict() for c in channels],
             "baro": chosen["baro"],
             "gps": chosen["gps"],
@@ -361,8 +365,10 @@ def inspect(log: Path, as_json: bool, **kw: Any) -> None:
         click.echo(json.dumps(doc, indent=2))
         return
     click.echo(f"{log}: {reader.format}, {len(channels)} channel(s)")
-    header = ("topic", "type", "encoding", "count", "rate", "start (UTC)", "end (UTC)", "role")
-    table = [header]
+    for key, value in header.items():
+        click.echo(f"  {key}: {value}")
+    columns = ("topic", "type", "encoding", "count", "rate", "start (UTC)", "end (UTC)", "role")
+    table = [columns]
     for c in channels:
         rate = f"{c.rate_hz:.2f} Hz" if c.rate_hz else "-"
         table.append(
@@ -377,7 +383,7 @@ def inspect(log: Path, as_json: bool, **kw: Any) -> None:
                 c.role or "-",
             )
         )
-    widths = [max(len(row[i]) for row in table) for i in range(len(header))]
+    widths = [max(len(row[i]) for row in table) for i in range(len(columns))]
     for row in table:
         click.echo("  " + "  ".join(cell.ljust(w) for cell, w in zip(row, widths, strict=True)))
     for line in reasons:
@@ -416,13 +422,21 @@ def config_cmd(check_path: Path | None) -> None:
 @click.option(
     "--format",
     "fmt",
-    type=click.Choice(["mcap", "mcap-ros1", "ros1", "ros2", "ros2-mcap", "csv"]),
+    type=click.Choice(["mcap", "mcap-ros1", "ros1", "ros2", "ros2-mcap", "csv", "igc"]),
     default=None,
-    help="Container (default: from the suffix: .mcap, .bag, .csv, none = ROS 2 bag dir).",
+    help="Container (default: from the suffix: .mcap, .bag, .csv, .igc, none = ROS 2 bag dir).",
 )
-@click.option("--duration-s", type=float, default=600.0, show_default=True, help="Flight length.")
-@click.option("--baro-rate-hz", type=float, default=20.0, show_default=True)
-@click.option("--gps-rate-hz", type=float, default=5.0, show_default=True)
+@click.option(
+    "--profile",
+    type=click.Choice(["multirotor", "glider", "balloon"]),
+    default="multirotor",
+    show_default=True,
+    help="Flight shape: multirotor legs (600 s), glider thermals and glides (4 h), "
+    "balloon ascent to 35 km, burst and descent (10,000 s).",
+)
+@click.option("--duration-s", type=float, default=None, help="Flight length (s; by profile).")
+@click.option("--baro-rate-hz", type=float, default=None, help="By profile: 20, 1, 1 Hz.")
+@click.option("--gps-rate-hz", type=float, default=None, help="By profile: 5, 1, 1 Hz.")
 @click.option("--seed", type=int, default=0, show_default=True, help="Random seed.")
 @click.option(
     "--outage",
@@ -441,9 +455,10 @@ def config_cmd(check_path: Path | None) -> None:
 def simulate(
     output: Path,
     fmt: str | None,
-    duration_s: float,
-    baro_rate_hz: float,
-    gps_rate_hz: float,
+    profile: str,
+    duration_s: float | None,
+    baro_rate_hz: float | None,
+    gps_rate_hz: float | None,
     seed: int,
     outages: tuple[str, ...],
     a0: float | None,
@@ -459,23 +474,31 @@ def simulate(
     """
     import dataclasses
 
-    from .simulate import SimulationParams, parse_outage, simulate_flight
+    from .simulate import SimulationParams, parse_outage, profile_defaults, simulate_flight
     from .writers import format_for_path, write_flight
 
     kw["time_source"] = None
     config = _config(kw)
     pn = config.process_noise
-    changes: dict[str, Any] = {
-        "duration_s": duration_s,
-        "baro_rate_hz": baro_rate_hz,
-        "gps_rate_hz": gps_rate_hz,
-        "outages": tuple(parse_outage(o) for o in outages),
-        "q_a_per_m": pn.q_a_per_m,
-        "q_a_per_s": pn.q_a_per_s,
-        "q_b_per_m": pn.q_b_per_m,
-        "q_b_per_s": pn.q_b_per_s,
-        "gps_reports_variance": not no_gps_variance,
-    }
+    changes: dict[str, Any] = dict(profile_defaults(profile))
+    for name, given in (
+        ("duration_s", duration_s),
+        ("baro_rate_hz", baro_rate_hz),
+        ("gps_rate_hz", gps_rate_hz),
+    ):
+        if given is not None:
+            changes[name] = given
+    changes.update(
+        {
+            "profile": profile,
+            "outages": tuple(parse_outage(o) for o in outages),
+            "q_a_per_m": pn.q_a_per_m,
+            "q_a_per_s": pn.q_a_per_s,
+            "q_b_per_m": pn.q_b_per_m,
+            "q_b_per_s": pn.q_b_per_s,
+            "gps_reports_variance": not no_gps_variance,
+        }
+    )
     for name, value in (("a0", a0), ("b0_m", b0_m), ("gps_std_m", gps_std_m)):
         if value is not None:
             changes[name] = value
@@ -487,7 +510,7 @@ def simulate(
         s = flight.streams
         click.echo(
             f"zsb-replay: wrote {output} ({fmt}): {len(s.baro_t_ns)} baro, "
-            f"{len(s.gps_t_ns)} GPS messages, {duration_s:g} s, seed {seed}",
+            f"{len(s.gps_t_ns)} GPS messages, {params.duration_s:g} s ({profile}), seed {seed}",
             err=True,
         )
 
