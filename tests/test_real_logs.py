@@ -332,9 +332,8 @@ def test_balloon_two_flights_are_two_segments() -> None:
     from zsb_replay.config import Config
 
     options = ReadOptions(csv=dataclasses.replace(BALLOON_CSV, untimed="interpolate"))
-    config = Config().with_overrides({"measurement.nis_gate": 1e5})
     result = replay(
-        real("balloon_csv/boyscouts-2023-04-29_DATALOG.TXT"), config, read_options=options
+        real("balloon_csv/boyscouts-2023-04-29_DATALOG.TXT"), Config(), read_options=options
     )
     f = result.flight
     assert f.n_segments == 2
@@ -348,9 +347,7 @@ def test_balloon_two_flights_are_two_segments() -> None:
     assert result.zsb.gated is not None
     used = ~result.zsb.gated
     err = result.rows.h_m[f.fix_row] - f.fix_gps_alt_m
-    # Measured 13.5 m RMS at the 453 used fixes over two 12 km climbs (as one 28-hour
-    # replay: 13.5 m too; the fixes stop at the 12.1 km ceiling). Counting the 8 gated
-    # fixes stuck at 12.1 km while the baro is far above gives 990 m (857 m with the
-    # troposphere formula, which put the balloon lower up there).
-    assert _rms(err[used]) < 30.0
+    # Measured 1.33 m RMS at the used fixes over two 12 km climbs with the default (moving)
+    # filter and gate; the 8 fixes stuck at 12.1 km while the baro is far above are gated.
+    assert _rms(err[used]) < 2.0
     assert float(np.max(f.baro_alt_m)) > 33_000.0  # 677 Pa: 33.7 km (troposphere: 27.2)

@@ -283,7 +283,7 @@ def _update(
     w = w / w_sum
     lp_max = float(np.max(log_prior))
     log_norm = lp_max + math.log(float(np.sum(np.exp(log_prior - lp_max))))
-    log_dens = log_w - 0.5 * (_LOG_2PI + np.log(s_i))
+    log_dens = log_prior - 0.5 * (quad + _LOG_2PI + np.log(s_i))
     d_max = float(np.max(log_dens))
     loglik = d_max + math.log(float(np.sum(np.exp(log_dens - d_max)))) - log_norm
     # Collapse.
