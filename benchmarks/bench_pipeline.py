@@ -298,7 +298,6 @@ def kernel_figures(rep: Report, log: Path, repeat: int) -> None:
     """Compiled and numpy kernels on the flight's fixes, at m = 41 and m = 201."""
     from zsb_replay.filter import FixInputs, ZsbParams, compiled_status, zsb_filter
     from zsb_replay.filter._compiled_zsb import zsb_filter_compiled
-    from zsb_replay.native import native_or_none
     from zsb_replay.pipeline import replay
 
     ok, why = compiled_status()
@@ -317,7 +316,6 @@ def kernel_figures(rep: Report, log: Path, repeat: int) -> None:
     )  # fmt: skip
     targets = {41: 1.5e6, 201: 3e5}
     zsb_filter_compiled(base, fixes)  # load from the on-disk cache
-    native = native_or_none()
     for m in (41, 201):
         for regime, q_a_per_s in (("default Q_a (pinned)", None), ("Q_a_per_s = 1e-5", 1e-5)):
             grid = ZsbParams.make_grid(float(base.a_grid[0]), float(base.a_grid[-1]), m)
@@ -343,15 +341,6 @@ def kernel_figures(rep: Report, log: Path, repeat: int) -> None:
                 slow / fast >= 20.0,
             )
             forms = [("numba dispatcher", zsb_filter_compiled(params, fixes))]
-            if native is not None:
-                t_native = best_of(repeat, functools.partial(native, params, fixes))
-                rep.line(
-                    "  native (the same code, loaded by llvmlite)",
-                    f"{n / t_native / 1e6:.2f} M fixes/s",
-                    f">= {targets[m] / 1e6:g} M fixes/s",
-                    n / t_native >= targets[m],
-                )
-                forms.append(("native", native(params, fixes)))
             for form, got in forms:
                 worst = 0.0
                 for name in fields:

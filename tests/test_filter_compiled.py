@@ -214,15 +214,18 @@ def test_dispatcher_runs_the_chosen_kernel() -> None:
     for name in ("auto", "compiled"):
         got = run_zsb_filter(params, fixes, name)
         assert np.array_equal(got.b_m, fast.b_m) and np.array_equal(got.alpha, fast.alpha)
-    with pytest.raises(ValueError, match="unknown ZSB kernel 'fortran'"):
+    with pytest.raises(ValueError, match="unknown kernel 'fortran'"):
         run_zsb_filter(params, fixes, "fortran")
+    with pytest.raises(ValueError, match="no compiled form of 'kf2'"):
+        resolve_kernel("auto", "kf2")
 
 
 def test_dispatcher_falls_back_when_the_compiled_kernel_cannot_load(
     monkeypatch: pytest.MonkeyPatch,
 ) -> None:
     params, fixes = scenario("realistic_auto_b")
-    monkeypatch.setattr(dispatch, "_loaded", [(None, "ImportError: No module named 'numba'")])
+    monkeypatch.setattr(dispatch, "_loaded", {})
+    dispatch.use_compiled("zsb", None, "ImportError: No module named 'numba'")
     assert compiled_status() == (False, "ImportError: No module named 'numba'")
     assert resolve_kernel("auto") == "numpy"
     ref = zsb_filter(params, fixes)
@@ -239,7 +242,8 @@ def test_dispatcher_gives_up_a_kernel_that_fails_while_running(
     def broken(p: ZsbParams, f: FixInputs) -> ZsbOutput:
         raise RuntimeError("cache file truncated")
 
-    monkeypatch.setattr(dispatch, "_loaded", [(broken, "")])
+    monkeypatch.setattr(dispatch, "_loaded", {})
+    dispatch.use_compiled("zsb", broken)
     with pytest.raises(RuntimeError, match="truncated"):
         run_zsb_filter(params, fixes, "compiled")  # asked for explicitly: no fallback
     out = run_zsb_filter(params, fixes, "auto")
@@ -247,7 +251,7 @@ def test_dispatcher_gives_up_a_kernel_that_fails_while_running(
     ok, reason = compiled_status()
     assert not ok and "RuntimeError while running: cache file truncated" in reason
     # Input errors are the caller's: raised, not swallowed, in both forms.
-    monkeypatch.setattr(dispatch, "_loaded", [(compiled.zsb_filter_compiled, "")])
+    dispatch.use_compiled("zsb", compiled.zsb_filter_compiled)
     bad = dataclasses.replace(fixes, r_ref_m2=-fixes.r_ref_m2 - 1.0)
     with pytest.raises(ValueError, match="r_ref_m2 must be finite"):
         run_zsb_filter(params, bad, "auto")
@@ -262,6 +266,22 @@ def test_smoother_through_either_kernel(name: str) -> None:
     for field in ("a", "a_var", "b_m", "b_var_m2", "cov_ab_m"):
         np.testing.assert_allclose(getattr(got, field), getattr(ref, field), rtol=TOL, atol=TOL)
     assert_same(got.backward, ref.backward)
+
+
+def test_imm_through_the_dispatcher(monkeypatch: pytest.MonkeyPatch) -> None:
+    from zsb_replay.filter import imm_filter, run_imm_filter
+
+    params, fixes = scenario("large_q_a")
+    ref = imm_filter(params, fixes)
+    assert np.array_equal(run_imm_filter(params, fixes, "numpy").mu, ref.mu)
+    assert resolve_kernel("auto", "imm") == "compiled"
+    fast = run_imm_filter(params, fixes, "compiled")
+    np.testing.assert_allclose(fast.b_m, ref.b_m, rtol=TOL)
+    monkeypatch.setattr(dispatch, "_loaded", {})
+    dispatch.use_compiled("imm", None, "ImportError: numba")
+    assert np.array_equal(run_imm_filter(params, fixes, "auto").mu, ref.mu)  # fell back
+    with pytest.raises(ValueError, match="compiled IMM kernel is not available"):
+        run_imm_filter(params, fixes, "compiled")
 
 
 # --- the environment switch and the on-disk cache (fresh interpreters) ---------------
@@ -309,7 +329,8 @@ def test_env_numpy_never_imports_numba(small_log: Path) -> None:
     assert doc["kernel"] == "numpy"
     assert doc["numba"] is False
     fast = _python(REPLAY.format(pre="", log=str(small_log)), {"ZSB_REPLAY_KERNEL": ""})
-    assert fast["kernel"] == "compiled"  # numba itself only if the native file is not cached
+    assert fast["kernel"] == "compiled"
+    assert fast["numba"] is True
     assert math.isclose(float(fast["b"]), float(doc["b"]), rel_tol=1e-12, abs_tol=1e-12)
 
 
@@ -398,142 +419,132 @@ def test_prepare_cache_dir_leaves_a_writable_setup_alone(monkeypatch: pytest.Mon
     assert not kernel._writable_dir(Path("/dev/null/x"))
 
 
-# --- the native path: the same kernel as a cached object file, loaded without numba --
+# --- compile once: the first compilation behind a file lock -------------------------
 
 
-@pytest.fixture
-def native_cache(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> Path:
-    from zsb_replay import native
-
-    folder = tmp_path / "native-cache"
-    monkeypatch.setattr(native, "_folders", lambda: [folder])
-    monkeypatch.delenv("ZSB_REPLAY_NATIVE", raising=False)
-    return folder
-
-
-@pytest.fixture(scope="module")
-def native_kernel(tmp_path_factory: pytest.TempPathFactory) -> Any:
-    from zsb_replay import native
-
-    folder = tmp_path_factory.mktemp("native")
-    with pytest.MonkeyPatch.context() as mp:
-        mp.setattr(native, "_folders", lambda: [folder])
-        kernel = native.build_native_kernel()
-    assert kernel is not None
-    return kernel
-
-
-@pytest.mark.parametrize("name", SCENARIOS)
-def test_native_matches_numpy_on_every_scenario(name: str, native_kernel: Any) -> None:
-    params, fixes = scenario(name)
-    assert_same(native_kernel(params, fixes), zsb_filter(params, fixes))
-
-
-def test_native_gate_sweep_and_errors(native_kernel: Any) -> None:
-    fixes, outliers = _gate_scenario()
-    params = _params(nis_gate=100.0)
-    got = native_kernel(params, fixes)
-    assert got.gated is not None and np.flatnonzero(got.gated).tolist() == outliers
-    assert_same(got, zsb_filter(params, fixes))
-    for seed, m, q_a_per_s, given_b, gate in sweep_cases()[::3]:
-        fx = simulate(100 + seed, 120)
-        prm = make_params(
-            a_grid=ZsbParams.make_grid(-0.05, 0.05, m),
-            q_a_per_s=q_a_per_s,
-            b_init_m=4.0 if given_b else None,
-            nis_gate=gate,
-        )
-        assert_same(native_kernel(prm, fx), zsb_filter(prm, fx))
-    empty = FixInputs(*(np.zeros(0) for _ in range(5)))
-    assert len(native_kernel(params, empty)) == 0
-    zero = make_params(r_o_m2=0.0, p_b_init_m2=0.0, q_b_per_m=0.0, q_b_per_s=0.0)
-    flat = dataclasses.replace(fixes, r_ref_m2=np.zeros(len(fixes)))
-    with pytest.raises(ValueError, match="innovation variance is not positive"):
-        native_kernel(zero, flat)
-
-
-def test_native_cache_is_reused_checked_and_can_be_turned_off(
-    native_cache: Path, monkeypatch: pytest.MonkeyPatch
-) -> None:
-    from zsb_replay import native
-
-    assert native.load_native_kernel() is None  # nothing cached yet
-    built = native.build_native_kernel()
-    assert built is not None and built.path.parent == native_cache
-    again = native.load_native_kernel()
-    assert again is not None and again.path == built.path
-    params, fixes = scenario("m201")
-    assert np.array_equal(again(params, fixes).alpha, built(params, fixes).alpha)
-    # A damaged object file is refused (checksum), not run.
-    data = bytearray(built.path.read_bytes())
-    data[len(data) // 2] ^= 0xFF
-    built.path.write_bytes(bytes(data))
-    assert native.load_native_kernel() is None
-    # The switch.
-    assert native.build_native_kernel() is not None
-    monkeypatch.setenv("ZSB_REPLAY_NATIVE", "0")
-    assert native.load_native_kernel() is None
-    assert native.build_native_kernel() is None
-
-
-def test_undefined_symbols_of_the_object(native_kernel: Any) -> None:
-    from zsb_replay import native
-
-    names = native._undefined_symbols(native_kernel.path.read_bytes())
-    assert names is not None and {"log", "exp"} <= names
-    assert native._undefined_symbols(b"MZ not an ELF file") is None
-
-
-NATIVE_RUN = (
-    "import json, sys\n"
-    "from pathlib import Path\n"
-    "import zsb_replay.native as N\n"
-    "N._folders = lambda: [Path({folder!r})]\n"
-    "from zsb_replay.pipeline import replay\n"
-    "r = replay({log!r})\n"
-    "print(json.dumps({{'kernel': r.kernel, 'numba': 'numba' in sys.modules,\n"
-    "                  'b': float(r.zsb.b_m[-1])}}))\n"
+COLD_RUN = (
+    "import json, logging, sys\n"
+    "import numba  # imported before the barrier: only the compilation races\n"
+    "import zsb_replay.kernel as K\n"
+    "handler = logging.StreamHandler(sys.stderr)\n"
+    "logging.getLogger('zsb_replay').addHandler(handler)\n"
+    "logging.getLogger('zsb_replay').setLevel(logging.DEBUG)\n"
+    "print('ready', flush=True)\n"
+    "sys.stdin.readline()  # the barrier: every process is up before any compiles\n"
+    "K.select_kernel('compiled')\n"
+    "from zsb_replay.filter import _compiled_zsb as C\n"
+    "st = C._zsb_loop.stats\n"
+    "print(json.dumps({'hits': sum(st.cache_hits.values()),\n"
+    "                  'misses': sum(st.cache_misses.values())}), flush=True)\n"
 )
 
 
-def test_second_process_runs_the_native_kernel_without_numba(
-    small_log: Path, tmp_path: Path
-) -> None:
-    code = NATIVE_RUN.format(folder=str(tmp_path / "cache"), log=str(small_log))
-    env = {"ZSB_REPLAY_KERNEL": "auto", "ZSB_REPLAY_NATIVE": "1"}
-    first = _python(code, env)
-    assert first["kernel"] == "compiled" and first["numba"] is True  # built it
-    second = _python(code, env)
-    assert second["kernel"] == "compiled" and second["numba"] is False  # loaded it
-    numpy_form = _python(code, {"ZSB_REPLAY_KERNEL": "numpy"})
-    assert math.isclose(second["b"], numpy_form["b"], rel_tol=1e-12, abs_tol=1e-12)
-
-
-def test_numba_loaded_after_the_native_kernel_still_works(native_kernel: Any) -> None:
-    """The native loader binds numba's runtime helpers to traps when numba is not loaded;
-    numba, imported later in the same process, must rebind them to the real ones."""
-    code = (
-        "import json, sys\n"
-        "from pathlib import Path\n"
-        "import numpy as np\n"
-        "import zsb_replay.native as N\n"
-        f"N._folders = lambda: [Path({str(native_kernel.path.parent)!r})]\n"
-        "k = N.load_native_kernel()\n"
-        "first = 'numba' in sys.modules\n"
-        "import numba\n"
-        "@numba.njit\n"
-        "def churn(n):\n"
-        "    s = 0.0\n"
-        "    for i in range(n):\n"
-        "        a = np.ones(10)\n"
-        "        s += a[1:].sum()\n"
-        "    return s\n"
-        "print(json.dumps({'loaded': k is not None, 'numba_first': first,\n"
-        "                  'churn': churn(1000)}))\n"
+def test_concurrent_cold_processes_compile_once(tmp_path: Path) -> None:
+    """4 cold processes (an empty NUMBA_CACHE_DIR) start their first kernel call together:
+    exactly one compiles, the other three wait for the lock and load numba's cache."""
+    cache = tmp_path / "numba-cache"
+    env = {**os.environ, "NUMBA_CACHE_DIR": str(cache), "ZSB_REPLAY_KERNEL": "auto"}
+    errs = [(tmp_path / f"stderr{i}.txt").open("w") for i in range(4)]
+    procs = [
+        subprocess.Popen(
+            [sys.executable, "-c", COLD_RUN],
+            stdin=subprocess.PIPE,
+            stdout=subprocess.PIPE,
+            stderr=err,  # a file: a full pipe could block a process holding the lock
+            text=True,
+            env=env,
+        )
+        for err in errs
+    ]
+    try:
+        for proc in procs:
+            assert proc.stdout is not None and proc.stdout.readline().strip() == "ready"
+        for proc in procs:
+            assert proc.stdin is not None
+            proc.stdin.write("go\n")
+            proc.stdin.flush()
+        results = [proc.communicate(timeout=600) for proc in procs]
+    finally:
+        for proc, err in zip(procs, errs, strict=True):
+            if proc.poll() is None:
+                proc.kill()
+            err.close()
+    logs = [(tmp_path / f"stderr{i}.txt").read_text() for i in range(4)]
+    for proc, log in zip(procs, logs, strict=True):
+        assert proc.returncode == 0, log
+    docs = [json.loads(out.strip().splitlines()[-1]) for out, _ in results]
+    compiled_by = [d for d in docs if d["misses"] > 0]
+    assert len(compiled_by) == 1, docs  # numba compiled in exactly one process...
+    assert all(d["hits"] >= 1 for d in docs if d["misses"] == 0), docs  # ...the rest loaded
+    assert sum("zsb kernel: compiling" in e for e in logs) == 1
+    assert sum("compiled by another process" in e for e in logs) == 3
+    assert len(list(cache.glob("zsb-replay-zsb-*.compiled"))) == 1
+    # A warm process finds the marker and takes no lock (nothing to wait for).
+    again = subprocess.run(
+        [sys.executable, "-c", COLD_RUN.replace("sys.stdin.readline()", "pass")],
+        capture_output=True,
+        text=True,
+        env=env,
+        timeout=300,
+        check=True,
     )
-    doc = _python(code, {})
-    assert doc["loaded"] is True and doc["numba_first"] is False
-    assert doc["churn"] == 9000.0
+    warm = json.loads(again.stdout.strip().splitlines()[-1])
+    assert warm["misses"] == 0 and warm["hits"] >= 1
+    assert "compiling" not in again.stderr
+
+
+def test_cold_batch_compiles_once(tmp_path: Path) -> None:
+    """The first, cold ``zsb-replay batch`` with 2 workers compiles the kernel once, not
+    once per worker (numba's own cache log counts the saves)."""
+    from conftest import make_streams
+
+    from zsb_replay.writers import write_flight
+
+    archive = tmp_path / "flights"
+    archive.mkdir()
+    for seed in range(3):
+        write_flight(archive / f"f{seed}.csv", make_streams(300, 60, seed=seed), "csv")
+    env = {
+        **os.environ,
+        "NUMBA_CACHE_DIR": str(tmp_path / "numba-cache"),
+        "NUMBA_DEBUG_CACHE": "1",
+        "ZSB_REPLAY_KERNEL": "auto",
+    }
+    res = subprocess.run(
+        [sys.executable, "-m", "zsb_replay", "-q", "batch", str(archive), "-o",
+         str(tmp_path / "out"), "--jobs", "2"],
+        capture_output=True,
+        text=True,
+        env=env,
+        timeout=600,
+        check=False,
+    )  # fmt: skip
+    assert res.returncode == 0, res.stderr
+    assert len(list((tmp_path / "out").glob("f*.csv.parquet"))) == 3
+    saves = [x for x in res.stdout.splitlines() if "data saved" in x and "_zsb_loop" in x]
+    loads = [x for x in res.stdout.splitlines() if "data loaded" in x and "_zsb_loop" in x]
+    assert len(saves) == 1, res.stdout
+    assert len(loads) >= 1, res.stdout  # the other worker loaded what the first compiled
+
+
+def test_compile_once_without_a_cache_folder_just_calls(
+    monkeypatch: pytest.MonkeyPatch, tmp_path: Path
+) -> None:
+    from zsb_replay import kernel
+
+    calls: list[int] = []
+    monkeypatch.setattr(kernel, "cache_folder", lambda: None)
+    kernel.compile_once("zsb", lambda: calls.append(1))
+    assert calls == [1]
+    monkeypatch.setattr(kernel, "cache_folder", lambda: tmp_path / "c")
+    kernel.compile_once("zsb", lambda: calls.append(2))  # compiles, leaves the marker
+    kernel.compile_once("zsb", lambda: calls.append(3))  # loads
+    assert calls == [1, 2, 3]
+    assert (tmp_path / "c" / kernel.LOCK_NAME).is_file()
+    assert len(list((tmp_path / "c").glob("zsb-replay-zsb-*.compiled"))) == 1
+    with pytest.raises(RuntimeError, match="boom"):  # a failed compile leaves no marker
+        kernel.compile_once("imm", lambda: (_ for _ in ()).throw(RuntimeError("boom")))
+    assert not list((tmp_path / "c").glob("zsb-replay-imm-*.compiled"))
 
 
 def test_private_temp_folder_refuses_a_shared_one(

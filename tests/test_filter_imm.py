@@ -1,15 +1,20 @@
-"""Tests of the IMM over the hypothesis grid (zsb_replay.filter.imm)."""
+"""Tests of the IMM over the hypothesis grid (algorithm.md §5).
+
+The numpy form (``zsb_replay.filter.imm``) and the compiled one (``_compiled_imm``) are
+both held to a plain-loop implementation at every fix, to 1e-12.
+"""
 
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 
 import numpy as np
 import pytest
 
-from zsb_replay.filter import FixInputs, ZsbParams, imm_filter, imm_rows, zsb_filter
+from zsb_replay.filter import FixInputs, ImmOutput, ZsbParams, imm_filter, imm_rows, zsb_filter
 from zsb_replay.filter.compensate import hold_rows
-from zsb_replay.filter.imm import transition_matrix
+from zsb_replay.filter.imm import cell_masses, prior_a_var, transition_matrix
 
 
 def _params(**kw: object) -> ZsbParams:
@@ -39,11 +44,38 @@ def _random_fixes(rng: np.random.Generator, n: int, *, jitter: bool = True) -> F
     )
 
 
+def _cell_mass(lo: float, hi: float) -> float:
+    """Mass of the standard normal on [lo, hi], in the tail that keeps relative accuracy."""
+
+    def q(z: float) -> float:  # upper tail probability
+        return 0.5 * math.erfc(z / math.sqrt(2.0))
+
+    if lo >= 0.0:
+        return q(lo) - q(hi)
+    if hi <= 0.0:
+        return q(-hi) - q(-lo)
+    return 1.0 - q(-lo) - q(hi)
+
+
+def _plain_cells(grid: list[float], mean: float, var: float) -> list[float]:
+    """Mass of N(mean, var) on each candidate's cell (edges halfway, outer cells to inf)."""
+    m = len(grid)
+    edges = [-math.inf] + [(grid[i] + grid[i + 1]) / 2 for i in range(m - 1)] + [math.inf]
+    if var == 0.0:
+        near = min(range(m), key=lambda i: abs(grid[i] - mean))
+        return [1.0 if i == near else 0.0 for i in range(m)]
+    sd = math.sqrt(var)
+    return [_cell_mass((edges[i] - mean) / sd, (edges[i + 1] - mean) / sd) for i in range(m)]
+
+
 def _plain_imm(params: ZsbParams, fixes: FixInputs) -> dict[str, list]:
-    """The IMM written per hypothesis with lists and math."""
+    """The IMM of algorithm.md §5 written per hypothesis with lists and math."""
     grid = [float(g) for g in params.a_grid]
     m = len(grid)
     h0 = params.h0_m
+    p_a = getattr(params, "p_a_init", None)
+    if p_a is None:
+        p_a = (grid[-1] - grid[0]) ** 2 / 12.0
     out: dict[str, list] = {k: [] for k in ("a", "a_var", "b_m", "p_b_m2", "cov_ab_m", "mu")}
     b = [0.0] * m
     p = [0.0] * m
@@ -57,33 +89,24 @@ def _plain_imm(params: ZsbParams, fixes: FixInputs) -> dict[str, list]:
         if k == 0:
             a0 = params.a_init
             b0 = zb - (1 + a0) * zr if params.b_init_m is None else params.b_init_m
-            if q_a > 0:
-                w = [math.exp(-0.5 * (g - a0) ** 2 / q_a) for g in grid]
-                c = [x / sum(w) for x in w]
-            else:
-                j0 = min(range(m), key=lambda j: abs(grid[j] - a0))
-                c = [1.0 if j == j0 else 0.0 for j in range(m)]
+            c = _plain_cells(grid, a0, p_a + q_a)
             b_mix = [b0] * m
             p_mix = [params.p_b_init_m2] * m
         else:
-            if q_a > 0:
-                t = []
-                for i in range(m):
-                    row = [math.exp(-0.5 * (grid[j] - grid[i]) ** 2 / q_a) for j in range(m)]
-                    t.append([x / sum(row) for x in row])
-            else:
-                t = [[1.0 if i == j else 0.0 for j in range(m)] for i in range(m)]
-            c = [sum(t[i][j] * mu[i] for i in range(m)) for j in range(m)]
+            # t[i][j]: from cell j to cell i.
+            columns = [_plain_cells(grid, grid[j], q_a) for j in range(m)]
+            t = [[columns[j][i] for j in range(m)] for i in range(m)]
+            c = [sum(t[i][j] * mu[j] for j in range(m)) for i in range(m)]
             b_mix, p_mix = [], []
-            for j in range(m):
-                if c[j] == 0.0:
-                    b_mix.append(b[j])
-                    p_mix.append(p[j])
+            for i in range(m):
+                if c[i] == 0.0:
+                    b_mix.append(b[i])
+                    p_mix.append(p[i])
                     continue
-                wj = [t[i][j] * mu[i] / c[j] for i in range(m)]
-                bj = sum(wj[i] * b[i] for i in range(m))
-                b_mix.append(bj)
-                p_mix.append(sum(wj[i] * (p[i] + (b[i] - bj) ** 2) for i in range(m)))
+                wi = [t[i][j] * mu[j] / c[i] for j in range(m)]
+                bi = sum(wi[j] * b[j] for j in range(m))
+                b_mix.append(bi)
+                p_mix.append(sum(wi[j] * (p[j] + (b[j] - bi) ** 2) for j in range(m)))
         log_mu = []
         for j in range(m):
             pp = p_mix[j] + q_b
@@ -108,27 +131,138 @@ def _plain_imm(params: ZsbParams, fixes: FixInputs) -> dict[str, list]:
     return out
 
 
-@pytest.mark.parametrize(
-    ("b_init", "first_dt"),
-    [(None, 0.0), (50.0, 0.0), (None, 3.0)],
-)
-def test_matches_a_plain_loop(b_init: float | None, first_dt: float) -> None:
-    rng = np.random.default_rng(31)
-    params = _params(b_init_m=b_init, a_init=0.012)
-    fixes = _random_fixes(rng, 120)
-    dt = fixes.dt_s.copy()
-    dt[0] = first_dt  # Q_a > 0 at the first fix: the ZSB's transition prior from a_init
-    fixes = FixInputs(fixes.z_baro_m, fixes.z_ref_m, fixes.r_ref_m2, dt, fixes.dl_m)
-    out = imm_filter(params, fixes)
-    want = _plain_imm(params, fixes)
+def _compiled_imm() -> Callable[[ZsbParams, FixInputs], ImmOutput]:
+    pytest.importorskip("numba")
+    from zsb_replay.filter._compiled_imm import imm_filter_compiled
+
+    return imm_filter_compiled
+
+
+def _form(name: str) -> Callable[[ZsbParams, FixInputs], ImmOutput]:
+    return imm_filter if name == "numpy" else _compiled_imm()
+
+
+FORMS = ["numpy", "compiled"]
+
+
+def assert_matches_plain(out: ImmOutput, want: dict[str, list]) -> None:
+    """Every output at every fix to 1e-12 (relative to the output's scale)."""
     for name in ("a", "a_var", "b_m", "p_b_m2", "cov_ab_m"):
         ref = np.array(want[name])
         scale = float(np.max(np.abs(ref)))
         np.testing.assert_allclose(getattr(out, name), ref, rtol=1e-12, atol=1e-12 * scale)
     np.testing.assert_allclose(out.mu, np.array(want["mu"]), rtol=1e-12, atol=1e-13)
-    assert out.mu.shape == (120, 15)
+
+
+@pytest.mark.parametrize("form", FORMS)
+@pytest.mark.parametrize(
+    ("b_init", "first_dt", "q_a_per_s", "m"),
+    [
+        (None, 0.0, 2e-5, 15),
+        (50.0, 0.0, 2e-5, 15),
+        (None, 3.0, 2e-5, 15),
+        (None, 0.0, 2.5e-8, 41),  # the default Q_a: sqrt(Q_a) ~ 1e-4 against 2.5e-3 spacing
+        (None, 0.0, 0.0, 9),  # no transitions at all (only the spread prior)
+        (None, 0.0, 1e-3, 7),  # sqrt(Q_a) far above the spacing: T spreads over every cell
+    ],
+)
+def test_matches_a_plain_loop(
+    form: str, b_init: float | None, first_dt: float, q_a_per_s: float, m: int
+) -> None:
+    rng = np.random.default_rng(31)
+    params = _params(
+        b_init_m=b_init,
+        a_init=0.012,
+        q_a_per_s=q_a_per_s,
+        q_a_per_m=q_a_per_s / 100.0,
+        a_grid=ZsbParams.make_grid(-0.05, 0.05, m),
+    )
+    fixes = _random_fixes(rng, 120)
+    dt = fixes.dt_s.copy()
+    dt[0] = first_dt  # Q_a > 0 at the first fix: it widens the prior on a
+    fixes = FixInputs(fixes.z_baro_m, fixes.z_ref_m, fixes.r_ref_m2, dt, fixes.dl_m)
+    out = _form(form)(params, fixes)
+    assert_matches_plain(out, _plain_imm(params, fixes))
+    assert out.mu.shape == (120, m)
     # The filter did move between hypotheses (not a trivial one-hot run).
     assert np.max(out.a_var) > 1e-6
+
+
+def test_transition_is_the_normal_integrated_over_each_cell() -> None:
+    """T[i, j] = P(cell i | from a_j): the normal's mass between the halfway edges, the
+    outer cells to +-inf; not the density sampled at the grid points and normalised."""
+    spacing = 0.01
+    grid = np.array([-spacing, 0.0, spacing])
+    sd = spacing / 2.0  # the edges at +-1 sd and +-3 sd from the middle candidate
+    t = transition_matrix(grid, sd * sd)
+    phi = lambda z: 0.5 * math.erfc(-z / math.sqrt(2.0))  # noqa: E731
+    assert t[1, 1] == pytest.approx(phi(1.0) - phi(-1.0), rel=1e-14)  # 0.6827
+    assert t[2, 1] == pytest.approx(1.0 - phi(1.0), rel=1e-14)  # outer cell to +inf
+    assert t[0, 0] == pytest.approx(phi(1.0), rel=1e-14)  # from the bottom cell
+    assert t[1, 0] == pytest.approx(phi(3.0) - phi(1.0), rel=1e-14)
+    assert t[2, 0] == pytest.approx(1.0 - phi(3.0), rel=1e-12)
+    np.testing.assert_allclose(t.sum(axis=0), 1.0, rtol=0, atol=1e-15)  # columns: from j
+    # A realistic Q_a (sqrt ~ 1e-4 against a 2.5e-3 spacing) still lets a move: the
+    # neighbour's mass is tiny but not 0, where the sampled density gives exp(-312).
+    grid = ZsbParams.make_grid(-0.05, 0.05, 41)
+    t = transition_matrix(grid, 1e-8)
+    assert t[21, 20] == pytest.approx(0.5 * math.erfc(0.00125 / math.sqrt(2e-8)), rel=1e-10)
+    assert t[21, 20] > 1e-40
+    assert 0.0 < t[22, 20] < 1e-300  # erfc(26.5)
+    assert t[23, 20] == 0.0  # erfc(44.2) underflows: exactly 0, as the compiled band skips
+
+
+def test_zero_q_a_gives_identity_transitions() -> None:
+    grid = ZsbParams.make_grid(-0.05, 0.05, 11)
+    np.testing.assert_array_equal(transition_matrix(grid, 0.0), np.eye(11))
+    t = transition_matrix(grid, 1e-4)
+    assert t[5, 5] > t[6, 5] > t[7, 5] > 0.0
+    assert t[6, 5] == pytest.approx(t[4, 5], rel=1e-12)
+
+
+def test_initial_mode_probabilities_spread_over_the_prior() -> None:
+    """At the first fix the modes start from the prior on a integrated over the cells (the
+    variance of a uniform prior on the grid's span), not one-hot at init.a."""
+    grid = ZsbParams.make_grid(-0.05, 0.05, 11)
+    masses = cell_masses(grid, 0.0, 0.1**2 / 12.0)
+    assert masses.sum() == pytest.approx(1.0, rel=1e-15)
+    assert masses[0] == pytest.approx(0.5 * math.erfc(0.045 / math.sqrt(2 * 0.1**2 / 12)))
+    assert masses.min() > 0.05  # spread over every cell
+    np.testing.assert_array_equal(cell_masses(grid, 0.013, 0.0), np.eye(11)[6])  # 0 var
+    params = _params(a_grid=grid)
+    assert prior_a_var(params) == pytest.approx(0.1**2 / 12.0, rel=1e-15)
+    # A first fix that cannot tell the modes apart (the GPS at h0, so z_ref - h0 = 0, and
+    # R_ref = 0: every r_i = 0 and S_i equal) leaves mu at the prior's masses.
+    fixes = FixInputs(*(np.array([v]) for v in (600.0, 20.0, 0.0, 0.0, 0.0)))
+    for form in FORMS:
+        np.testing.assert_allclose(_form(form)(params, fixes).mu[0], masses, rtol=1e-13)
+
+
+@pytest.mark.parametrize("form", FORMS)
+def test_a_is_learnt_with_the_default_q_a(form: str) -> None:
+    """With the default (physical) Q_a the old grid-sampled, one-hot IMM stayed on
+    a_init; spread over the cells it finds the true scale factor from the climbs."""
+    rng = np.random.default_rng(37)
+    n = 600
+    h = 600.0 + 800.0 * np.sin(np.arange(n) / 60.0)
+    dt = np.full(n, 1.0)
+    dt[0] = 0.0
+    fixes = FixInputs(
+        z_baro_m=1.02 * h + 12.0 + rng.normal(0.0, 0.5, n),
+        z_ref_m=h + rng.normal(0.0, 2.0, n),
+        r_ref_m2=np.full(n, 4.0),
+        dt_s=dt,
+        dl_m=dt * 10.0,
+    )
+    params = _params(
+        a_grid=ZsbParams.make_grid(-0.05, 0.05, 41),
+        q_a_per_s=2.5e-8,
+        q_a_per_m=1e-9,
+        h0_m=0.0,
+    )
+    out = _form(form)(params, fixes)
+    assert abs(out.a[-1] - 0.02) < 0.003
+    assert out.b_m[-1] == pytest.approx(12.0, abs=3.0)
 
 
 def test_mu_sums_to_one_and_is_a_probability() -> None:
@@ -144,11 +278,12 @@ def test_mu_sums_to_one_and_is_a_probability() -> None:
     np.testing.assert_allclose(out.a, out.mu @ params.a_grid, rtol=1e-12)
 
 
-def test_single_hypothesis_is_the_scalar_kf_and_the_zsb() -> None:
+@pytest.mark.parametrize("form", FORMS)
+def test_single_hypothesis_is_the_scalar_kf_and_the_zsb(form: str) -> None:
     rng = np.random.default_rng(33)
     params = _params(a_grid=np.array([0.02]), a_init=0.02)
     fixes = _random_fixes(rng, 200)
-    imm = imm_filter(params, fixes)
+    imm = _form(form)(params, fixes)
     zsb = zsb_filter(params, fixes)
     np.testing.assert_allclose(imm.b_m, zsb.b_m, rtol=1e-13)
     np.testing.assert_allclose(imm.p_b_m2, zsb.p_b_m2, rtol=1e-13)
@@ -167,39 +302,45 @@ def test_single_hypothesis_is_the_scalar_kf_and_the_zsb() -> None:
     assert imm.p_b_m2[-1] == pytest.approx(p, rel=1e-12)
 
 
-def test_zero_q_a_gives_identity_transitions() -> None:
-    grid = ZsbParams.make_grid(-0.05, 0.05, 11)
-    np.testing.assert_array_equal(transition_matrix(grid, 0.0), np.eye(11))
-    t = transition_matrix(grid, 1e-4)
-    np.testing.assert_allclose(t.sum(axis=1), 1.0, rtol=1e-15)
-    assert t[5, 5] > t[5, 6] > t[5, 7] > 0.0
-    assert t[5, 6] == pytest.approx(t[5, 4], rel=1e-12)
-    # Q_a = 0 at every fix: mu stays on the candidate nearest a_init, like the ZSB.
-    params = _params(a_grid=grid, q_a_per_m=0.0, q_a_per_s=0.0, a_init=0.013)
-    fixes = _random_fixes(np.random.default_rng(34), 60)
-    imm = imm_filter(params, fixes)
-    zsb = zsb_filter(params, fixes)
-    np.testing.assert_array_equal(imm.mu[:, 6], 1.0)  # grid[6] = 0.01
-    np.testing.assert_array_equal(imm.a, zsb.a)
-    np.testing.assert_allclose(imm.b_m, zsb.b_m, rtol=1e-13)
-    np.testing.assert_allclose(imm.p_b_m2, zsb.p_b_m2, rtol=1e-13)
-
-
-def test_unreachable_hypotheses_stay_finite() -> None:
-    # sqrt(Q_a) far below the spacing: c_j underflows to 0 away from the current mode.
-    params = _params(a_grid=ZsbParams.make_grid(-0.05, 0.05, 101), q_a_per_s=1e-9)
-    out = imm_filter(params, _random_fixes(np.random.default_rng(35), 100))
+@pytest.mark.parametrize("form", FORMS)
+def test_unreachable_hypotheses_stay_finite(form: str) -> None:
+    # sqrt(Q_a) far below the spacing and sharp fixes: the modes far from the data fall
+    # to mu = 0 and the walk cannot bring them back (c_j = 0).
+    params = _params(
+        a_grid=ZsbParams.make_grid(-0.05, 0.05, 101),
+        q_a_per_s=1e-9,
+        q_a_per_m=0.0,
+        q_b_per_s=0.0,
+        q_b_per_m=0.0,
+        r_o_m2=0.01,
+    )
+    rng = np.random.default_rng(35)
+    n = 100
+    h = 600.0 + 500.0 * np.sin(np.arange(n) / 30.0)
+    dt = np.ones(n)
+    dt[0] = 0.0
+    fixes = FixInputs(
+        z_baro_m=20.0 + 1.02 * (h - 20.0) + 12.0 + rng.normal(0.0, 0.1, n),
+        z_ref_m=h + rng.normal(0.0, 0.1, n),
+        r_ref_m2=np.full(n, 0.01),
+        dt_s=dt,
+        dl_m=dt * 10.0,
+    )
+    out = _form(form)(params, fixes)
     assert np.any(out.mu == 0.0)
     assert np.all(np.isfinite(out.mu))
     np.testing.assert_allclose(out.mu.sum(axis=1), 1.0, atol=1e-13)
     assert np.all(np.isfinite(out.p_b_m2))
+    assert_matches_plain(out, _plain_imm(params, fixes))
 
 
-def test_rows_and_errors() -> None:
+@pytest.mark.parametrize("form", FORMS)
+def test_rows_and_errors(form: str) -> None:
+    filt = _form(form)
     rng = np.random.default_rng(36)
     params = _params(b_init_m=5.0)
     fixes = _random_fixes(rng, 30)
-    out = imm_filter(params, fixes)
+    out = filt(params, fixes)
     fix_t = np.cumsum(fixes.dt_s) + 2.0
     row_t = np.arange(0.0, fix_t[-1] + 2.0, 0.5)
     fix_row = np.searchsorted(row_t, fix_t).astype(np.int64)
@@ -212,12 +353,12 @@ def test_rows_and_errors() -> None:
     np.testing.assert_array_equal(rows.h_std_m, ref.h_std_m)
     assert rows.b_m[0] == 5.0  # before the first fix: the prior
     assert rows.fix_index[-1] == 29
-    empty = imm_filter(params, FixInputs(*(np.empty(0),) * 5))
+    empty = filt(params, FixInputs(*(np.empty(0),) * 5))
     assert empty.mu.shape == (0, 15)
     bad = FixInputs(fixes.z_baro_m, fixes.z_ref_m, fixes.r_ref_m2, -fixes.dt_s, fixes.dl_m)
     with pytest.raises(ValueError, match="dt_s must be finite and >= 0"):
-        imm_filter(params, bad)
+        filt(params, bad)
     no_noise = _params(r_o_m2=0.0, p_b_init_m2=0.0, q_b_per_m=0.0, q_b_per_s=0.0)
     zero_r = FixInputs(fixes.z_baro_m, fixes.z_ref_m, 0 * fixes.r_ref_m2, fixes.dt_s, fixes.dl_m)
     with pytest.raises(ValueError, match="innovation variance is not positive"):
-        imm_filter(no_noise, zero_r)
+        filt(no_noise, zero_r)

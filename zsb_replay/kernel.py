@@ -1,34 +1,50 @@
-"""Which ZSB kernel a replay uses, from the environment: ``ZSB_REPLAY_KERNEL``.
+"""The kernel a replay uses, from the environment, and numba's on-disk cache around it.
 
 ``ZSB_REPLAY_KERNEL`` = ``auto`` (default: the compiled numba kernel when it loads, else
 the numpy form), ``compiled`` (the compiled kernel or an error) or ``numpy`` (the numpy
-reference form; numba is then never imported).
+reference form; numba is then never imported). The decision itself is made in one place,
+:mod:`zsb_replay.filter.dispatch`; this module, above the filter package, reads the
+environment, prepares the cache folder, holds the file lock and logs.
 
-The compiled kernel is cached on disk the first time it runs (about a second), so later
-runs only load it: as a native object file loaded with llvmlite alone when possible
-(:mod:`zsb_replay.native`, ~0.03 s; ``ZSB_REPLAY_NATIVE=0`` turns that off), else through
-numba's own cache (~0.26 s: importing numba and its registries). numba looks for a
-writable place in this order: ``NUMBA_CACHE_DIR`` if set, the ``__pycache__`` folder next to
-``zsb_replay/filter/_compiled_zsb.py``, then its user-wide cache (``$XDG_CACHE_HOME/numba``
+The compiled kernels are cached by numba (``cache=True``): the first run after an install
+or upgrade compiles them (a few seconds), later runs load them. numba looks for a writable
+place in this order: ``NUMBA_CACHE_DIR`` if set, the ``__pycache__`` folder next to
+``zsb_replay/filter/_compiled_*.py``, then its user-wide cache (``$XDG_CACHE_HOME/numba``
 or ``~/.cache/numba``). When none of those is writable (a read-only install with a
 read-only home), :func:`prepare_cache_dir` points ``NUMBA_CACHE_DIR`` at a private folder
 in the temporary directory before numba is imported; if even that fails, the numpy form
 runs and the reason is logged at debug level (``zsb-replay -vv``).
+
+**Compile once.** Left alone, every cold process compiles at the same time (a batch of 8
+workers: 8 compilations). :func:`compile_once` puts the first call of a kernel behind an
+exclusive ``fcntl.flock`` on ``zsb-replay-compile.lock`` in that cache folder: the first
+process compiles and leaves a marker (``zsb-replay-<estimator>-<key>.compiled``, keyed by
+the kernels' source, its path, Python and numba); the others wait for the lock, find the
+marker and load numba's cache. Once the marker exists no lock is taken at all. Deleting
+the cache folder deletes the marker with it; a marker left behind by hand-deleted numba
+files only costs what it costs without the lock (each cold process compiles, once).
 """
 
 from __future__ import annotations
 
+import hashlib
 import logging
 import os
+import platform
 import stat
 import sys
 import tempfile
+import time
+from collections.abc import Callable
 from pathlib import Path
 
 from .errors import ConfigError
 
 __all__ = [
     "ENV_VAR",
+    "LOCK_NAME",
+    "cache_folder",
+    "compile_once",
     "kernel_from_env",
     "prepare_cache_dir",
     "private_temp_folder",
@@ -39,6 +55,11 @@ logger = logging.getLogger(__name__)
 
 #: The environment variable that chooses the kernel.
 ENV_VAR = "ZSB_REPLAY_KERNEL"
+
+#: The lock file, in the cache folder, that the first compilation is made behind.
+LOCK_NAME = "zsb-replay-compile.lock"
+
+_FILTER_DIR = Path(__file__).resolve().parent / "filter"
 
 _CHOICES = ("auto", "compiled", "numpy")
 
@@ -100,7 +121,7 @@ def private_temp_folder() -> Path | None:
 
 def _numba_cache_candidates() -> list[Path]:
     """Where numba would cache the kernel without NUMBA_CACHE_DIR (in its order)."""
-    in_tree = Path(__file__).resolve().parent / "filter" / "__pycache__"
+    in_tree = _FILTER_DIR / "__pycache__"
     xdg = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
     return [in_tree, Path(xdg) / "numba"]
 
@@ -126,11 +147,100 @@ def prepare_cache_dir() -> str | None:
     return str(fallback)
 
 
-def select_kernel(kernel: str | None = None) -> str:
-    """Resolve the kernel a replay will use, loading the compiled one if it is wanted.
+def cache_folder() -> Path | None:
+    """The folder numba caches the kernels in (its own order), or None when none is writable."""
+    if os.environ.get("NUMBA_CACHE_DIR"):
+        return Path(os.environ["NUMBA_CACHE_DIR"])
+    return next((p for p in _numba_cache_candidates() if _writable_dir(p)), None)
+
+
+def _marker_key() -> str:
+    """What the cached kernels depend on: their source and its path, Python, numba."""
+    digest = hashlib.sha256()
+    for source in sorted(_FILTER_DIR.glob("_compiled_*.py")):
+        digest.update(str(source).encode() + b"\0" + source.read_bytes() + b"\0")
+    numba = sys.modules.get("numba")
+    for part in (sys.version, platform.machine(), getattr(numba, "__version__", "?")):
+        digest.update(str(part).encode() + b"\0")
+    return digest.hexdigest()[:24]
+
+
+def _take_lock(path: Path) -> int | None:
+    """Open ``path`` (created if needed) and wait for an exclusive ``flock`` on it.
+
+    Returns:
+        The file descriptor holding the lock (closing it releases the lock; so does the
+        process ending), or None where ``fcntl`` does not exist (no lock).
+    """
+    try:
+        import fcntl
+    except ImportError:  # not POSIX
+        return None
+    fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o600)
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX)
+    except OSError:
+        os.close(fd)
+        raise
+    return fd
+
+
+def _write_marker(path: Path) -> None:
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=path.name, suffix=".tmp")
+    with os.fdopen(fd, "w") as fh:
+        fh.write(f"compiled by pid {os.getpid()} at {time.time():.0f}\n")
+    os.replace(tmp, path)
+
+
+def compile_once(estimator: str, first_call: Callable[[], None]) -> None:
+    """Make a compiled kernel's first call, compiling it at most once across processes.
+
+    A :data:`~zsb_replay.filter.dispatch.CompileGuard` (see the module docstring). Without
+    a usable cache folder or lock, ``first_call`` just runs.
+
+    Args:
+        estimator: The kernel's name (``"zsb"``, ``"imm"``), part of the marker's name.
+        first_call: Compiles the kernel or loads it from numba's cache.
+    """
+    folder = cache_folder()
+    if folder is None:
+        first_call()
+        return
+    marker = folder / f"zsb-replay-{estimator}-{_marker_key()}.compiled"
+    if marker.is_file():
+        first_call()  # compiled before: numba loads its cache
+        return
+    try:
+        folder.mkdir(mode=0o700, parents=True, exist_ok=True)
+        fd = _take_lock(folder / LOCK_NAME)
+    except OSError as exc:
+        logger.debug("no compile lock in %s (%s): compiling without it", folder, exc)
+        first_call()
+        return
+    try:
+        if marker.is_file():  # another process compiled it while this one waited
+            logger.debug("%s kernel: compiled by another process; loading the cache", estimator)
+            first_call()
+            return
+        logger.debug("%s kernel: compiling (first run; cached in %s)", estimator, folder)
+        t = time.perf_counter()
+        first_call()
+        logger.debug("%s kernel: compiled in %.1f s", estimator, time.perf_counter() - t)
+        try:
+            _write_marker(marker)
+        except OSError as exc:
+            logger.debug("cannot write the compile marker %s: %s", marker, exc)
+    finally:
+        if fd is not None:
+            os.close(fd)  # releases the lock
+
+
+def select_kernel(kernel: str | None = None, estimator: str = "zsb") -> str:
+    """Resolve the kernel an estimator will use, loading the compiled one if it is wanted.
 
     Args:
         kernel: ``"auto"``, ``"compiled"`` or ``"numpy"``; None reads ``ZSB_REPLAY_KERNEL``.
+        estimator: Whose kernel (a name of :data:`zsb_replay.filter.dispatch.COMPILED`).
 
     Returns:
         ``"compiled"`` or ``"numpy"``.
@@ -138,26 +248,21 @@ def select_kernel(kernel: str | None = None) -> str:
     Raises:
         ConfigError: An unknown name, or ``compiled`` when it cannot be loaded.
     """
-    from .filter.dispatch import compiled_loaded, compiled_status, resolve_kernel, use_compiled
+    from .filter import dispatch
 
     name = kernel_from_env() if kernel is None else kernel
     if name not in _CHOICES:
         raise ConfigError(f"unknown ZSB kernel {name!r}; choose from {', '.join(_CHOICES)}")
-    if name != "numpy" and not compiled_loaded():
-        from .native import build_native_kernel, load_native_kernel
-
-        native = load_native_kernel()  # without numba: ~0.03 s instead of ~0.26 s
-        if native is None:
-            prepare_cache_dir()
-            native = build_native_kernel()  # imports numba; the next run loads the file
-        if native is not None:
-            use_compiled(native)
+    if name != "numpy" and not dispatch.compiled_loaded(estimator):
+        prepare_cache_dir()
+        dispatch.load_compiled(estimator, compile_once)
     try:
-        resolved = resolve_kernel(name)
+        resolved = dispatch.resolve_kernel(name, estimator)
     except ValueError as exc:
         raise ConfigError(f"{exc}; set {ENV_VAR}=numpy to use the numpy form") from None
     if resolved == "numpy" and name == "auto":
-        logger.debug("ZSB kernel: numpy (compiled kernel not available: %s)", compiled_status()[1])
+        why = dispatch.compiled_status(estimator)[1]
+        logger.debug("%s kernel: numpy (compiled kernel not available: %s)", estimator, why)
     else:
-        logger.debug("ZSB kernel: %s", resolved)
+        logger.debug("%s kernel: %s", estimator, resolved)
     return resolved

@@ -34,11 +34,11 @@ from .filter import (
     ZsbParams,
     compensate,
     compiled_status,
-    imm_filter,
     imm_rows,
     kf2_filter,
     kf2_rows,
     kf2_rts,
+    run_imm_filter,
     run_zsb_filter,
     smooth_rows,
     zsb_smooth,
@@ -309,7 +309,9 @@ def replay(
             rts = kf2_rts(params, fixes, kf2)
             estimators["kf2_smooth"] = kf2_rows(params, rts, *grid, causal=False)
     if "imm" in compare:
-        estimators["imm"] = imm_rows(params, imm_filter(params, fixes), *grid)
+        imm_kernel = select_kernel(wanted, "imm")
+        imm = run_imm_filter(params, fixes, "auto" if wanted == "auto" else imm_kernel)
+        estimators["imm"] = imm_rows(params, imm, *grid)
     if smooth or compare:
         timings["estimators_s"] = time.perf_counter() - t
     for line in zsb.warnings:

@@ -1,23 +1,24 @@
 """The Zero-Scan-Back barometer/GPS filter (algorithm.md §2-3), pure numpy.
 
 * :func:`zsb_filter` / :class:`ZsbFilter` / :func:`zsb_step`: the recursion over GPS epochs.
-* :func:`run_zsb_filter`: the same as :func:`zsb_filter`, run by the compiled (numba)
-  kernel when it loads, else by the numpy form (``kernel="auto" | "compiled" | "numpy"``).
+* :func:`run_zsb_filter` / :func:`run_imm_filter`: the same as :func:`zsb_filter` /
+  :func:`imm_filter`, run by the compiled (numba) kernel when it loads, else by the numpy
+  form (``kernel="auto" | "compiled" | "numpy"``; the choice is made in :mod:`.dispatch`).
 * :func:`compensate`: the reference height of every baro sample from those estimates.
 * :func:`grid_pinning_warning`: says when the transition prior pins the scale factor.
 * :func:`zsb_smooth` / :func:`smooth_rows`: forward-backward smoothing (algorithm.md §4).
 * :func:`kf2_filter` / :func:`kf2_rts` / :func:`kf2_rows`: two-state Kalman comparator.
-* :func:`imm_filter` / :func:`imm_rows`: the reference [1] style IMM comparator.
+* :func:`imm_filter` / :func:`imm_rows`: the reference [1] style IMM comparator (§5).
 
 This package imports only numpy and the standard library, so it can be used, tested and
-compiled alone; numba is imported only by ``_compiled_zsb`` and only when the compiled
+compiled alone; numba is imported only by the ``_compiled_*`` modules and only when a compiled
 kernel is first used.
 """
 
 from __future__ import annotations
 
 from .compensate import RowEstimates, compensate
-from .dispatch import KERNELS, compiled_status, resolve_kernel, run_zsb_filter
+from .dispatch import KERNELS, compiled_status, resolve_kernel, run_imm_filter, run_zsb_filter
 from .imm import ImmOutput, imm_filter, imm_rows
 from .kf2 import Kf2Output, kf2_filter, kf2_rows, kf2_rts
 from .smoother import SmootherOutput, smooth_rows, zsb_smooth
@@ -62,6 +63,7 @@ __all__ = [
     "kf2_rts",
     "process_noise",
     "resolve_kernel",
+    "run_imm_filter",
     "run_zsb_filter",
     "smooth_rows",
     "zsb_filter",

@@ -33,9 +33,8 @@ The kernel is compiled once and cached on disk (``cache=True``: ``NUMBA_CACHE_DI
 set, else ``__pycache__`` next to this file, else numba's user-wide cache); importing
 this module raises if numba is missing or no cache location is writable, and the
 dispatcher (:mod:`zsb_replay.filter.dispatch`) then falls back to the numpy form.
-:func:`build_native` compiles the same loop behind a C signature into an object file that
-:mod:`zsb_replay.native` caches and later loads without numba (the pipeline's first
-choice: it saves the 0.26 s that importing numba and loading its cache cost per process).
+:func:`first_call` compiles it (or loads it from the cache); the pipeline makes that call
+behind a file lock, so concurrent first runs compile once (:mod:`zsb_replay.kernel`).
 
 This module is the only place in ``zsb_replay.filter`` that imports numba.
 """
@@ -43,7 +42,6 @@ This module is the only place in ``zsb_replay.filter`` that imports numba.
 from __future__ import annotations
 
 import math
-from typing import Any
 
 import numpy as np
 from numba import njit
@@ -60,7 +58,7 @@ from .zsb import (
     process_noise,
 )
 
-__all__ = ["NATIVE_ABI", "WORK_ROWS", "build_native", "zsb_filter_compiled"]
+__all__ = ["WORK_ROWS", "first_call", "zsb_filter_compiled"]
 
 _LOG_2PI = math.log(2.0 * math.pi)
 
@@ -346,8 +344,7 @@ def _zsb_loop(
 
     ``alpha`` must come in zero-filled: only the candidates that may carry weight are
     written. ``vector_min``: from this many such candidates on, the vectorisable log/exp.
-    ``work``: (:data:`WORK_ROWS`, m) float64 scratch. The loop allocates nothing, so the
-    same code also runs without numba's runtime (:func:`build_native`).
+    ``work``: (:data:`WORK_ROWS`, m) float64 scratch. The loop allocates nothing.
 
     Returns:
         -1 on success, else the index of the first epoch with an innovation variance
@@ -587,67 +584,15 @@ def _filter(params: ZsbParams, fixes: FixInputs, vector_min: int) -> ZsbOutput:
     return finish_output(params, cols, alpha, gated, q_a, q_b, n_eff=n_eff)
 
 
-#: Version of the C signature :func:`build_native` compiles (part of the cache key).
-NATIVE_ABI = 1
+def first_call() -> None:
+    """Compile :func:`_zsb_loop` (or load it from numba's cache) with a two-fix flight.
 
-
-def build_native() -> tuple[bytes, str, tuple[str, ...]]:
-    """Compile :func:`_zsb_loop` behind a C signature into a relocatable object file.
-
-    The object runs without numba being imported: ``zsb_replay.native`` caches it on disk
-    and loads it with llvmlite alone (about 0.03 s, where importing numba and loading its
-    own cache costs about 0.26 s per process). The C signature (:data:`NATIVE_ABI` 1)::
-
-        int64 f(const double *grid, int64 m, double h0, double r_o, double a_init,
-                double b_init, int64 b_auto, double p_b_init, double nis_gate,
-                const double *z_baro, const double *z_ref, const double *r_ref,
-                const double *q_a, const double *q_b, int64 n,
-                double *cols /* 7 x n */, double *alpha /* n x m, zeroed */,
-                uint8 *gated /* n */, double *n_eff /* n */, int64 vector_min,
-                double *work /* WORK_ROWS x m */)
-
-    returns what :func:`_zsb_loop` returns. All arrays C-contiguous.
-
-    This uses numba internals (``cfunc._library``, its final LLVM module and the code
-    generator's target machine); the caller treats any failure as "no native kernel".
-
-    Returns:
-        (object file bytes, the C function's symbol name, the symbols the object
-        leaves undefined that its own module declares).
+    The arguments have the types every real call passes (:func:`_filter`), so this is
+    the one compilation the process needs.
     """
-    from numba import cfunc, types
-    from numba.np.numpy_support import carray
-
-    f64p = types.CPointer(types.float64)  # type: ignore[no-untyped-call]
-    i64, f64 = types.int64, types.float64
-    sig = i64(
-        f64p, i64, f64, f64, f64, f64, i64, f64, f64,
-        f64p, f64p, f64p, f64p, f64p, i64,
-        f64p, f64p, types.CPointer(types.uint8), f64p, i64, f64p,  # type: ignore[no-untyped-call]
+    params = ZsbParams(
+        a_grid=np.array([-0.01, 0.01]), q_a_per_m=0.0, q_a_per_s=1e-6, q_b_per_m=0.0,
+        q_b_per_s=0.01, r_o_m2=1.0, h0_m=0.0,
     )  # fmt: skip
-
-    @cfunc(sig, error_model="numpy")
-    def zsb_native(  # pragma: no cover  (compiled)
-        grid_p: Any, m: int, h0: float, r_o: float, a_init: float, b_init: float,
-        b_auto: int, p_b_init: float, nis_gate: float, zb_p: Any, zr_p: Any, rr_p: Any,
-        qa_p: Any, qb_p: Any, n: int, cols_p: Any, alpha_p: Any, gated_p: Any,
-        neff_p: Any, vector_min: int, work_p: Any,
-    ) -> int:  # fmt: skip
-        return int(
-            _zsb_loop(
-                carray(grid_p, (m,)), h0, r_o, a_init, b_init, b_auto != 0, p_b_init,
-                nis_gate, carray(zb_p, (n,)), carray(zr_p, (n,)), carray(rr_p, (n,)),
-                carray(qa_p, (n,)), carray(qb_p, (n,)), carray(cols_p, (7, n)),
-                carray(alpha_p, (n, m)), carray(gated_p, (n,)).view(np.bool_),
-                carray(neff_p, (n,)), vector_min, carray(work_p, (WORK_ROWS, m)),
-            )
-        )  # fmt: skip
-
-    library: Any = zsb_native._library  # type: ignore[attr-defined]  # numba internal
-    library._ensure_finalized()
-    module = library._final_module
-    obj = bytes(library._codegen._tm.emit_object(module))
-    declared = {f.name for f in module.functions if f.is_declaration}
-    declared |= {g.name for g in module.global_variables if g.is_declaration}
-    externals = tuple(sorted(x for x in declared if not x.startswith("llvm.")))
-    return obj, str(zsb_native.native_name), externals
+    ones = np.ones(2)
+    _filter(params, FixInputs(ones, ones, ones, ones, ones), _VECTOR_MIN)

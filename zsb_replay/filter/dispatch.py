@@ -1,87 +1,144 @@
-"""Which form of the ZSB time loop runs: the compiled kernel when it can, else numpy.
+"""Which form of an estimator's time loop runs: the compiled kernel when it can, else numpy.
 
-* ``"numpy"``: :func:`~zsb_replay.filter.zsb.zsb_filter`, the reference form.
-* ``"compiled"``: :func:`~zsb_replay.filter._compiled_zsb.zsb_filter_compiled` (numba,
-  cached on disk); an error if it cannot be loaded.
-* ``"auto"`` (the default): the compiled kernel if it loads, else the numpy form.
+This is the one place that decides it. Estimators with a compiled (numba) form, by name
+(:data:`COMPILED`):
 
-The compiled module is imported on first use, not when this package is imported, so
-code that never runs the filter never pays numba's import. Why it could not be loaded
-is kept (:func:`compiled_status`) for the caller to log; this package itself does not
-log or read the environment (the pipeline does: ``ZSB_REPLAY_KERNEL``, see
-:mod:`zsb_replay.kernel`).
+* ``"zsb"``: the paper's ZSB recursion (algorithm.md §2),
+  :func:`~zsb_replay.filter.zsb.zsb_filter` /
+  :func:`~zsb_replay.filter._compiled_zsb.zsb_filter_compiled`;
+* ``"imm"``: the IMM comparator (algorithm.md §5), :func:`~zsb_replay.filter.imm.imm_filter`
+  / :func:`~zsb_replay.filter._compiled_imm.imm_filter_compiled`.
+
+Kernel names (:data:`KERNELS`):
+
+* ``"numpy"``: the numpy form, the reference the compiled one is tested against;
+* ``"compiled"``: the compiled form; an error if it cannot be loaded;
+* ``"auto"`` (the default): the compiled form if it loads, else the numpy form; a compiled
+  form that fails while running (anything but the caller's own :class:`ValueError`) is
+  given up for the rest of the process and the numpy form runs instead.
+
+A compiled module is imported on first use, not when this package is imported, so code
+that never runs a filter never pays numba's import. :func:`load_compiled` imports it and
+makes its first call (numba compiles it, or loads it from its on-disk cache, there);
+the caller may pass a ``guard`` that runs that first call once across processes (the
+pipeline's :func:`zsb_replay.kernel.select_kernel` does it behind a file lock). Why a
+form could not be loaded is kept (:func:`compiled_status`) for the caller to log: this
+package itself does not log, read the environment or touch files.
 """
 
 from __future__ import annotations
 
 from collections.abc import Callable
+from typing import Any
 
+from .imm import ImmOutput, imm_filter
 from .zsb import FixInputs, ZsbOutput, ZsbParams, zsb_filter
 
 __all__ = [
+    "COMPILED",
     "KERNELS",
+    "CompileGuard",
+    "FirstCall",
     "compiled_loaded",
     "compiled_status",
+    "load_compiled",
     "resolve_kernel",
+    "run_imm_filter",
     "run_zsb_filter",
     "use_compiled",
 ]
 
-#: The kernel names :func:`run_zsb_filter` accepts.
+#: The kernel names the ``run_*`` functions accept.
 KERNELS = ("auto", "compiled", "numpy")
 
-_Filter = Callable[[ZsbParams, FixInputs], ZsbOutput]
+#: Estimators with a compiled form -> the module of ``zsb_replay.filter`` that holds it.
+COMPILED = {"zsb": "_compiled_zsb", "imm": "_compiled_imm"}
 
-# The outcome of the one attempt to load the compiled kernel: (function or None, reason).
-_loaded: list[tuple[_Filter | None, str]] = []
+#: The first call of a compiled form: compiles it, or loads it from numba's cache.
+FirstCall = Callable[[], None]
 
+#: ``guard(estimator, first_call)`` runs ``first_call`` (once across processes, say).
+CompileGuard = Callable[[str, FirstCall], None]
 
-def _load_compiled() -> tuple[_Filter | None, str]:
-    """Import the compiled kernel once; (its filter function or None, why not)."""
-    if not _loaded:
-        try:
-            from ._compiled_zsb import zsb_filter_compiled
-        except Exception as exc:  # numba missing, no writable cache, a broken install
-            _loaded.append((None, f"{type(exc).__name__}: {exc}"))
-        else:
-            _loaded.append((zsb_filter_compiled, ""))
-    return _loaded[0]
+# The outcome of the one attempt to load each compiled form: (function or None, reason).
+_loaded: dict[str, tuple[Callable[..., Any] | None, str]] = {}
 
 
-def use_compiled(func: _Filter) -> None:
-    """Use ``func`` as the compiled kernel from now on (instead of importing numba's).
+def _check_estimator(estimator: str) -> None:
+    if estimator not in COMPILED:
+        raise ValueError(f"no compiled form of {estimator!r}; known: {', '.join(COMPILED)}")
 
-    ``zsb_replay.native`` registers the kernel it loaded from its object-file cache this
-    way; ``func`` must honour the :func:`~zsb_replay.filter.zsb.zsb_filter` contract.
+
+def _import(estimator: str) -> tuple[Callable[..., Any], FirstCall]:
+    """Import the compiled module of ``estimator``: (its filter function, its first call)."""
+    if estimator == "zsb":
+        from . import _compiled_zsb
+
+        return _compiled_zsb.zsb_filter_compiled, _compiled_zsb.first_call
+    from . import _compiled_imm
+
+    return _compiled_imm.imm_filter_compiled, _compiled_imm.first_call
+
+
+def load_compiled(estimator: str = "zsb", guard: CompileGuard | None = None) -> tuple[bool, str]:
+    """Import and warm the compiled form of ``estimator`` (once per process).
+
+    Args:
+        estimator: A name of :data:`COMPILED`.
+        guard: Runs the first call (compile or cache load); None calls it directly.
+
+    Returns:
+        (True, "") or (False, why not: the exception that importing or compiling raised).
+
+    Raises:
+        ValueError: An estimator without a compiled form.
     """
-    _loaded[:] = [(func, "")]
+    _check_estimator(estimator)
+    if estimator not in _loaded:
+        try:
+            compiled, first = _import(estimator)
+            if guard is None:
+                first()
+            else:
+                guard(estimator, first)
+        except Exception as exc:  # numba missing, no writable cache, a broken install
+            _loaded[estimator] = (None, f"{type(exc).__name__}: {exc}")
+        else:
+            _loaded[estimator] = (compiled, "")
+    func, reason = _loaded[estimator]
+    return func is not None, reason
 
 
-def compiled_loaded() -> bool:
-    """Whether a compiled kernel was loaded or registered already (imports nothing)."""
-    return bool(_loaded) and _loaded[0][0] is not None
+def use_compiled(estimator: str, func: Callable[..., Any] | None, reason: str = "") -> None:
+    """Use ``func`` as the compiled form of ``estimator`` from now on (None: unavailable).
+
+    For tests, and for a caller that loaded the form some other way; ``func`` must honour
+    the contract of the numpy form.
+    """
+    _check_estimator(estimator)
+    _loaded[estimator] = (func, reason if func is None else "")
 
 
-def _mark_broken(reason: str) -> None:
-    """Stop using the compiled kernel for the rest of the process."""
-    _loaded[:] = [(None, reason)]
+def compiled_loaded(estimator: str = "zsb") -> bool:
+    """Whether the compiled form was loaded already (imports nothing)."""
+    return estimator in _loaded and _loaded[estimator][0] is not None
 
 
-def compiled_status() -> tuple[bool, str]:
-    """Whether the compiled kernel is usable (loading it on first call), and why not.
+def compiled_status(estimator: str = "zsb") -> tuple[bool, str]:
+    """Whether the compiled form is usable (loading it on first call), and why not.
 
     Returns:
         (True, "") or (False, the reason: the exception that loading or running it raised).
     """
-    func, reason = _load_compiled()
-    return func is not None, reason
+    return load_compiled(estimator)
 
 
-def resolve_kernel(kernel: str = "auto") -> str:
+def resolve_kernel(kernel: str = "auto", estimator: str = "zsb") -> str:
     """The kernel that ``kernel`` stands for here: ``"compiled"`` or ``"numpy"``.
 
     Args:
         kernel: One of :data:`KERNELS`.
+        estimator: A name of :data:`COMPILED`.
 
     Returns:
         ``"compiled"`` or ``"numpy"``.
@@ -90,24 +147,38 @@ def resolve_kernel(kernel: str = "auto") -> str:
         ValueError: An unknown name, or ``"compiled"`` when it cannot be loaded.
     """
     if kernel not in KERNELS:
-        raise ValueError(f"unknown ZSB kernel {kernel!r}; choose from {', '.join(KERNELS)}")
+        raise ValueError(f"unknown kernel {kernel!r}; choose from {', '.join(KERNELS)}")
     if kernel == "numpy":
         return "numpy"
-    ok, reason = compiled_status()
+    ok, reason = compiled_status(estimator)
     if ok:
         return "compiled"
     if kernel == "compiled":
-        raise ValueError(f"the compiled ZSB kernel is not available ({reason})")
+        raise ValueError(f"the compiled {estimator.upper()} kernel is not available ({reason})")
     return "numpy"
 
 
-def run_zsb_filter(params: ZsbParams, fixes: FixInputs, kernel: str = "auto") -> ZsbOutput:
-    """Run the ZSB recursion over every epoch with the chosen kernel.
+def _run(estimator: str, kernel: str, numpy_form: Callable[..., Any], *args: Any) -> Any:
+    """Run ``estimator`` with the chosen kernel (see the module docstring for ``auto``)."""
+    if resolve_kernel(kernel, estimator) == "numpy":
+        return numpy_form(*args)
+    func = _loaded[estimator][0]
+    assert func is not None
+    if kernel == "compiled":
+        return func(*args)
+    try:
+        return func(*args)
+    except ValueError:
+        raise
+    except Exception as exc:  # a broken cache or compiler: the numpy form still works
+        _loaded[estimator] = (None, f"{type(exc).__name__} while running: {exc}")
+        return numpy_form(*args)
 
-    Both kernels give the same outputs to rounding (tested to 1e-12 at every epoch). With
-    ``"auto"``, a compiled kernel that fails for any reason other than the caller's input
-    (which raises :class:`ValueError` in both forms) is given up for the rest of the process
-    and the numpy form runs instead; :func:`compiled_status` then says why.
+
+def run_zsb_filter(params: ZsbParams, fixes: FixInputs, kernel: str = "auto") -> ZsbOutput:
+    """Run the ZSB recursion (algorithm.md §2) over every epoch with the chosen kernel.
+
+    Both kernels give the same outputs to rounding (tested to 1e-12 at every epoch).
 
     Args:
         params: Filter parameters.
@@ -121,16 +192,26 @@ def run_zsb_filter(params: ZsbParams, fixes: FixInputs, kernel: str = "auto") ->
         ValueError: Malformed measurements (a caller bug), an unknown kernel name, or
             ``"compiled"`` when it cannot be loaded.
     """
-    if resolve_kernel(kernel) == "numpy":
-        return zsb_filter(params, fixes)
-    func, _ = _load_compiled()
-    assert func is not None
-    if kernel == "compiled":
-        return func(params, fixes)
-    try:
-        return func(params, fixes)
-    except ValueError:
-        raise
-    except Exception as exc:  # a broken cache or compiler: the numpy form still works
-        _mark_broken(f"{type(exc).__name__} while running: {exc}")
-        return zsb_filter(params, fixes)
+    out: ZsbOutput = _run("zsb", kernel, zsb_filter, params, fixes)
+    return out
+
+
+def run_imm_filter(params: ZsbParams, fixes: FixInputs, kernel: str = "auto") -> ImmOutput:
+    """Run the IMM comparator (algorithm.md §5) over every fix with the chosen kernel.
+
+    Both kernels give the same outputs to rounding (tested to 1e-12 at every fix).
+
+    Args:
+        params: Filter parameters.
+        fixes: The fixes in time order.
+        kernel: One of :data:`KERNELS`.
+
+    Returns:
+        The outputs at every fix, as :func:`~zsb_replay.filter.imm.imm_filter`.
+
+    Raises:
+        ValueError: Malformed measurements, an unknown kernel name, or ``"compiled"``
+            when it cannot be loaded.
+    """
+    out: ImmOutput = _run("imm", kernel, imm_filter, params, fixes)
+    return out
