@@ -48,7 +48,10 @@ from .schema import I64, SourceInfo
 
 __all__ = [
     "COMPARATORS",
+    "Estimates",
     "ReplayResult",
+    "estimate",
+    "estimate_segments",
     "file_sha256",
     "make_params",
     "parse_compare",
@@ -217,6 +220,146 @@ def parse_compare(text: str | None) -> tuple[str, ...]:
     return names
 
 
+@dataclass
+class Estimates:
+    """What the estimators produced for one aligned flight (or one segment of it).
+
+    Attributes:
+        zsb: The ZSB filter's per-fix outputs.
+        rows: The ZSB's per-row estimates.
+        smoother: The smoother's per-fix output (``smooth=True``), else None.
+        estimators: Per-row estimates of the other estimators, by name.
+        kernel: The form of the ZSB loop that ran: ``"compiled"`` or ``"numpy"``.
+    """
+
+    zsb: ZsbOutput
+    rows: RowEstimates
+    smoother: SmootherOutput | None
+    estimators: dict[str, RowEstimates]
+    kernel: str
+
+
+def estimate(
+    params: ZsbParams,
+    flight: AlignedFlight,
+    *,
+    smooth: bool = False,
+    compare: tuple[str, ...] = (),
+    kernel: str = "auto",
+    kernel_used: str = "numpy",
+    timings_s: dict[str, float] | None = None,
+) -> Estimates:
+    """Run the ZSB filter (and the smoother and comparators asked for) on an aligned flight.
+
+    Args:
+        params: Filter parameters.
+        flight: The aligned baro/GPS table.
+        smooth: Also run the smoother (and KF2's RTS smoother).
+        compare: Comparator names of :data:`COMPARATORS`.
+        kernel: The kernel asked for (``"auto"``, ``"compiled"``, ``"numpy"``).
+        kernel_used: The kernel :func:`zsb_replay.kernel.select_kernel` chose for it.
+        timings_s: Where to add the stage times (s), if given.
+
+    Returns:
+        The estimates.
+    """
+    timings = {} if timings_s is None else timings_s
+    t = time.perf_counter()
+    fixes = FixInputs(
+        z_baro_m=flight.fix_baro_m,
+        z_ref_m=flight.fix_gps_alt_m,
+        r_ref_m2=flight.fix_var_m2,
+        dt_s=flight.fix_dt_s,
+        dl_m=flight.fix_dl_m,
+    )
+    zsb = run_zsb_filter(params, fixes, "auto" if kernel == "auto" else kernel_used)
+    if kernel_used == "compiled" and not compiled_status()[0]:  # it failed; numpy ran
+        logger.debug("ZSB kernel: numpy (the compiled kernel failed: %s)", compiled_status()[1])
+        kernel_used = "numpy"
+    grid = (
+        flight.fix_t_s,
+        flight.fix_row,
+        flight.fix_dt_s,
+        flight.fix_dl_m,
+        flight.t_s,
+        flight.filter_baro_m,
+    )
+    rows = compensate(params, zsb, *grid)
+    timings["filter_s"] = timings.get("filter_s", 0.0) + time.perf_counter() - t
+
+    t = time.perf_counter()
+    smoother: SmootherOutput | None = None
+    estimators: dict[str, RowEstimates] = {}
+    if smooth:
+        smoother = zsb_smooth(params, fixes, zsb, kernel=kernel_used)
+        estimators["smooth"] = smooth_rows(params, smoother, *grid)
+    if "kf2" in compare:
+        kf2 = kf2_filter(params, fixes)
+        estimators["kf2"] = kf2_rows(params, kf2, *grid, causal=True)
+        if smooth:
+            rts = kf2_rts(params, fixes, kf2)
+            estimators["kf2_smooth"] = kf2_rows(params, rts, *grid, causal=False)
+    if "imm" in compare:
+        from .kernel import select_kernel
+
+        imm_kernel = select_kernel(kernel, "imm")
+        imm = run_imm_filter(params, fixes, "auto" if kernel == "auto" else imm_kernel)
+        estimators["imm"] = imm_rows(params, imm, *grid)
+    if smooth or compare:
+        timings["estimators_s"] = timings.get("estimators_s", 0.0) + time.perf_counter() - t
+    return Estimates(zsb, rows, smoother, estimators, kernel_used)
+
+
+def estimate_segments(params: ZsbParams, flight: AlignedFlight, **kw: Any) -> Estimates:
+    """:func:`estimate` once per segment of the flight (split at logger gaps), joined.
+
+    Each segment is estimated on its own slice (the filter restarts at its first fix);
+    the per-fix and per-row outputs are concatenated (:func:`zsb_replay.segments.concat_parts`);
+    a segment without a fix gets blank rows (NaN). Arguments as :func:`estimate`.
+    """
+    from .segments import blank_like, concat_parts
+
+    bounds = flight.segment_bounds()
+    if len(bounds) == 1:
+        return estimate(params, flight, **kw)
+    parts: list[Estimates | None] = []
+    for rows, fixes in bounds:
+        has_fix = fixes.stop > fixes.start
+        parts.append(estimate(params, flight.segment(rows, fixes), **kw) if has_fix else None)
+    done = [p for p in parts if p is not None]
+    template = done[0]
+    n_template = len(template.rows.a)
+    row_parts: list[RowEstimates] = []
+    row_lengths = [rows.stop - rows.start for rows, _ in bounds]
+    fix_offsets = [fixes.start for _, fixes in bounds]
+    for part, n in zip(parts, row_lengths, strict=True):
+        row_parts.append(
+            part.rows if part is not None else blank_like(template.rows, n_template, n)
+        )
+    with_fix = [i for i, p in enumerate(parts) if p is not None]
+    fix_lengths = [bounds[i][1].stop - bounds[i][1].start for i in with_fix]
+    fix_starts = [fix_offsets[i] for i in with_fix]
+    estimators: dict[str, RowEstimates] = {}
+    for name in template.estimators:
+        est_parts = [
+            p.estimators[name] if p is not None else blank_like(template.rows, n_template, n)
+            for p, n in zip(parts, row_lengths, strict=True)
+        ]
+        estimators[name] = concat_parts(est_parts, row_lengths, fix_offsets)
+    smoother = None
+    if template.smoother is not None:
+        smoother = concat_parts(
+            [p.smoother for p in done if p.smoother is not None], fix_lengths, fix_starts
+        )
+    return Estimates(
+        zsb=concat_parts([p.zsb for p in done], fix_lengths, fix_starts),
+        rows=concat_parts(row_parts, row_lengths, fix_offsets),
+        smoother=smoother,
+        estimators=estimators,
+        kernel=template.kernel,
+    )
+
+
 def replay(
     path: Path | str,
     config: Config | None = None,
@@ -271,49 +414,19 @@ def replay(
     del log  # the aligned flight holds copies of everything the rest needs
     timings["align_s"] = time.perf_counter() - t
 
-    t = time.perf_counter()
     params = make_params(config, flight.h0_m)
-    fixes = FixInputs(
-        z_baro_m=flight.fix_baro_m,
-        z_ref_m=flight.fix_gps_alt_m,
-        r_ref_m2=flight.fix_var_m2,
-        dt_s=flight.fix_dt_s,
-        dl_m=flight.fix_dl_m,
-    )
     kernel_used = select_kernel(wanted)
-    zsb = run_zsb_filter(params, fixes, "auto" if wanted == "auto" else kernel_used)
-    if kernel_used == "compiled" and not compiled_status()[0]:  # it failed; numpy ran
-        logger.debug("ZSB kernel: numpy (the compiled kernel failed: %s)", compiled_status()[1])
-        kernel_used = "numpy"
-    grid = (
-        flight.fix_t_s,
-        flight.fix_row,
-        flight.fix_dt_s,
-        flight.fix_dl_m,
-        flight.t_s,
-        flight.filter_baro_m,
+    est = estimate_segments(
+        params,
+        flight,
+        smooth=smooth,
+        compare=compare,
+        kernel=wanted,
+        kernel_used=kernel_used,
+        timings_s=timings,
     )
-    rows = compensate(params, zsb, *grid)
-    timings["filter_s"] = time.perf_counter() - t
-
-    t = time.perf_counter()
-    smoother: SmootherOutput | None = None
-    estimators: dict[str, RowEstimates] = {}
-    if smooth:
-        smoother = zsb_smooth(params, fixes, zsb, kernel=kernel_used)
-        estimators["smooth"] = smooth_rows(params, smoother, *grid)
-    if "kf2" in compare:
-        kf2 = kf2_filter(params, fixes)
-        estimators["kf2"] = kf2_rows(params, kf2, *grid, causal=True)
-        if smooth:
-            rts = kf2_rts(params, fixes, kf2)
-            estimators["kf2_smooth"] = kf2_rows(params, rts, *grid, causal=False)
-    if "imm" in compare:
-        imm_kernel = select_kernel(wanted, "imm")
-        imm = run_imm_filter(params, fixes, "auto" if wanted == "auto" else imm_kernel)
-        estimators["imm"] = imm_rows(params, imm, *grid)
-    if smooth or compare:
-        timings["estimators_s"] = time.perf_counter() - t
+    zsb = est.zsb
+    kernel_used = est.kernel
     for line in zsb.warnings:
         logger.warning("%s: %s", path, line)
     if zsb.gated is not None and zsb.gated.any():
@@ -330,9 +443,9 @@ def replay(
         config=config,
         params=params,
         zsb=zsb,
-        rows=rows,
-        smoother=smoother,
-        estimators=estimators,
+        rows=est.rows,
+        smoother=est.smoother,
+        estimators=est.estimators,
         warnings=warnings,
         timings_s=timings,
         kernel=kernel_used,
