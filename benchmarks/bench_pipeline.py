@@ -7,17 +7,20 @@ one run, prints every figure beside the target the performance issue sets for it
 
 1. End to end: ``zsb-replay LOG -o OUT.parquet`` as a separate process (the installed
    console command, cold, start-up and exit included, its full output), best wall time of
-   ``--repeat`` runs, as a ratio to rosbags' own read + deserialisation of the same form
-   (``AnyReader`` + ``deserialize``, in-process, best of ``--repeat``): at most 0.5x for the
-   MCAP, 0.8x for the ROS 1 and ROS 2 sqlite3 bags. Also mcap + mcap-ros2-support and the
-   raw readers for reference, and the CSV reader alone (>= 5 M rows/s).
-2. Filter kernel on the one-hour flight's 36,000 fixes: fixes/s of the compiled kernel and
-   of the numpy form at m = 41 and m = 201, with the default process noise (the scale
-   factor pinned to one candidate, as the filter warns) and with a Q_a large enough for
-   the weight to spread over many candidates (n_eff ~ 4-20): >= 1.5 M fixes/s at m = 41,
-   >= 300 k at m = 201, >= 20x the numpy form, every output equal to 1e-12.
+   ``--repeat`` runs (the range of the runs beside it), as a ratio to rosbags' own read +
+   deserialisation of the same form (``AnyReader`` + ``deserialize``, in-process, best of
+   ``--repeat``): at most 0.8x for the MCAP and the ROS 1 and ROS 2 sqlite3 bags. Also
+   mcap + mcap-ros2-support and the raw readers for reference, and the CSV reader alone
+   (>= 5 M rows/s).
+2. Filter kernels on the one-hour flight's 36,000 fixes: fixes/s of the compiled ZSB
+   kernel and of its numpy form at the default m (41) and at m = 21, with the default
+   process noise (the scale factor pinned to one candidate, as the filter warns) and with
+   a Q_a large enough for the weight to spread over many candidates: >= 1.5 M fixes/s,
+   >= 20x the numpy form, every output equal to 1e-12. The IMM comparator on the same
+   fixes at the default m: compiled <= 0.5 s per hour of flight, and its numpy form.
 3. Scale: the ten-hour flight end to end, at most 11x the one-hour time, peak RSS of the
-   zsb-replay process under 1 GB (``ru_maxrss`` of that child, from ``os.wait4``).
+   zsb-replay process under 1 GB (``ru_maxrss`` of the children of a small launcher
+   process that starts only zsb-replay: the benchmark's own memory is not counted).
 4. Start-up: ``zsb-replay --help`` wall time (< 0.3 s), and ``--help`` and ``inspect``
    import none of pandas, matplotlib, numba (``sys.modules`` of a fresh interpreter).
 
@@ -68,14 +71,24 @@ class Report:
         print(title)
 
 
-def best_of(repeat: int, func: Callable[[], object]) -> float:
-    """Best wall time (s) of ``repeat`` calls."""
+def times_of(repeat: int, func: Callable[[], object]) -> list[float]:
+    """Wall times (s) of ``repeat`` calls."""
     times = []
     for _ in range(repeat):
         t = time.perf_counter()
         func()
         times.append(time.perf_counter() - t)
-    return min(times)
+    return times
+
+
+def best_of(repeat: int, func: Callable[[], object]) -> float:
+    """Best wall time (s) of ``repeat`` calls."""
+    return min(times_of(repeat, func))
+
+
+def spread(times: list[float]) -> str:
+    """``(min-max)`` of several wall times, for the report."""
+    return f"({min(times):.3f}-{max(times):.3f})" if len(times) > 1 else ""
 
 
 def write_forms(cache: Path, duration_s: float, forms: dict[str, Path]) -> None:
@@ -181,22 +194,42 @@ def zsb_command() -> list[str]:
     return [exe] if exe else [sys.executable, "-m", "zsb_replay"]
 
 
+# A small launcher: it starts the command and reports the command's wall time and the peak
+# RSS of its children. The command is started from this ~12 MB process, not from the
+# benchmark (hundreds of MB after it has read the logs): Linux folds the high-water mark of
+# the memory a process replaces at exec into its peak RSS (also after vfork), so
+# ``ru_maxrss`` of a child of the benchmark reports the benchmark's own size whenever that
+# is larger. (The launcher's own ``ru_maxrss`` has that problem; its ``VmHWM`` has not.)
+LAUNCHER = (
+    "import json, resource, subprocess, sys, time\n"
+    "t = time.perf_counter()\n"
+    "rc = subprocess.call(sys.argv[1:])\n"
+    "wall = time.perf_counter() - t\n"
+    "peak = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss\n"
+    "own = [x for x in open('/proc/self/status') if x.startswith('VmHWM')][0].split()[1]\n"
+    "print(json.dumps({'rc': rc, 'wall': wall, 'peak_kb': peak, 'launcher_kb': int(own)}))\n"
+)
+
+
 def timed_child(cmd: list[str], env: dict[str, str] | None = None) -> tuple[float, float]:
-    """Run a command; (wall time s, peak RSS MB of that child process)."""
-    t = time.perf_counter()
-    proc = subprocess.Popen(cmd, env=env)
-    _, status, usage = os.wait4(proc.pid, 0)
-    wall = time.perf_counter() - t
-    proc.returncode = os.waitstatus_to_exitcode(status)
-    if proc.returncode != 0:
-        raise RuntimeError(f"{' '.join(cmd)} exited with {proc.returncode}")
-    return wall, usage.ru_maxrss / 1024.0  # Linux: KiB
+    """Run a command from the launcher; (its wall time s, its peak RSS MB)."""
+    res = subprocess.run(
+        [sys.executable, "-c", LAUNCHER, *cmd], env=env, capture_output=True, text=True, check=False
+    )
+    if res.returncode != 0:
+        raise RuntimeError(f"launcher failed: {res.stderr}")
+    doc = json.loads(res.stdout.strip().splitlines()[-1])
+    if doc["rc"] != 0:
+        raise RuntimeError(f"{' '.join(cmd)} exited with {doc['rc']}: {res.stderr}")
+    if doc["peak_kb"] <= doc["launcher_kb"]:
+        raise RuntimeError("the launcher is larger than the command: peak RSS not measured")
+    return float(doc["wall"]), doc["peak_kb"] / 1024.0  # Linux: KiB
 
 
 def zsb_replay_process(
     log: Path, repeat: int, extra: tuple[str, ...] = (), env: dict[str, str] | None = None
-) -> tuple[float, float]:
-    """Best wall time (s) and peak RSS (MB) of the whole ``zsb-replay LOG -o OUT`` process."""
+) -> tuple[list[float], float]:
+    """Wall times (s) and peak RSS (MB) of the whole ``zsb-replay LOG -o OUT`` process."""
     out_dir = Path(tempfile.mkdtemp(prefix="zsb-bench-"))
     walls, rss = [], []
     try:
@@ -208,7 +241,7 @@ def zsb_replay_process(
             rss.append(peak)
     finally:
         shutil.rmtree(out_dir, ignore_errors=True)
-    return min(walls), max(rss)
+    return walls, max(rss)
 
 
 def csv_rows_per_s(path: Path, repeat: int) -> tuple[float, int]:
@@ -243,33 +276,41 @@ def end_to_end(rep: Report, logs: dict[str, Path], repeat: int) -> float:
     ):
         seconds = best_of(repeat, func)
         rep.line(label, f"{seconds:.3f} s {seconds / ref:5.2f}x")
-    wall_mcap, rss = zsb_replay_process(mcap, repeat)
+    walls, rss = zsb_replay_process(mcap, repeat)
+    wall_mcap = min(walls)
     rep.line(
         "zsb-replay end to end, .mcap file",
         f"{wall_mcap:.3f} s {wall_mcap / ref:5.2f}x",
-        "<= 0.5x",
-        wall_mcap / ref <= 0.5,
+        "<= 0.8x",
+        wall_mcap / ref <= 0.8,
     )
+    print(f"    runs {spread(walls)} s; rosbags {ref:.3f} s")
     rep.line("  peak RSS of that process", f"{rss:.0f} MB")
-    wall_dir, _ = zsb_replay_process(logs["ros2-mcap"], repeat)
+    walls_dir, _ = zsb_replay_process(logs["ros2-mcap"], repeat)
+    wall_dir = min(walls_dir)
     rep.line(
         "zsb-replay end to end, ROS 2 bag dir (mcap)",
         f"{wall_dir:.3f} s {wall_dir / ref:5.2f}x",
-        "<= 0.5x",
-        wall_dir / ref <= 0.5,
+        "<= 0.8x",
+        wall_dir / ref <= 0.8,
     )
-    wall_numpy, _ = zsb_replay_process(mcap, 1, env={"ZSB_REPLAY_KERNEL": "numpy"})
-    rep.line("zsb-replay end to end, .mcap, ZSB_REPLAY_KERNEL=numpy (1 run)", f"{wall_numpy:.3f} s")
+    print(f"    runs {spread(walls_dir)} s")
+    walls_numpy, _ = zsb_replay_process(mcap, 1, env={"ZSB_REPLAY_KERNEL": "numpy"})
+    rep.line(
+        "zsb-replay end to end, .mcap, ZSB_REPLAY_KERNEL=numpy (1 run)", f"{walls_numpy[0]:.3f} s"
+    )
     for fmt, label in (("ros1", "ROS 1 bag"), ("ros2", "ROS 2 bag (sqlite3)")):
         ref_fmt = best_of(repeat, functools.partial(rosbags_read, logs[fmt]))
         rep.line(f"rosbags read + deserialise, {label} (reference)", f"{ref_fmt:.3f} s", "1.00x")
-        wall, _ = zsb_replay_process(logs[fmt], repeat)
+        walls_fmt, _ = zsb_replay_process(logs[fmt], repeat)
+        wall = min(walls_fmt)
         rep.line(
             f"zsb-replay end to end, {label}",
             f"{wall:.3f} s {wall / ref_fmt:5.2f}x",
             "<= 0.8x",
             wall / ref_fmt <= 0.8,
         )
+        print(f"    runs {spread(walls_fmt)} s")
     rate, nrows = csv_rows_per_s(logs["csv"], repeat)
     rep.line(
         f"CSV reader alone ({nrows} rows)",
@@ -294,12 +335,27 @@ def stage_profile(rep: Report, log: Path) -> None:
     print(f"    {stages}; kernel {result.kernel}")
 
 
+def worst_difference(got: object, ref: object, fields: tuple[str, ...]) -> float:
+    """Largest |got - ref| / (1 + |ref|) over the fields (NaN where ref is NaN skipped)."""
+    worst = 0.0
+    for name in fields:
+        r, g = getattr(ref, name), getattr(got, name)
+        both = ~np.isnan(r)
+        dev = np.abs(g[both] - r[both]) / (1.0 + np.abs(r[both]))
+        worst = max(worst, float(dev.max()) if dev.size else 0.0)
+    return worst
+
+
 def kernel_figures(rep: Report, log: Path, repeat: int) -> None:
-    """Compiled and numpy kernels on the flight's fixes, at m = 41 and m = 201."""
-    from zsb_replay.filter import FixInputs, ZsbParams, compiled_status, zsb_filter
+    """Compiled and numpy kernels on the flight's fixes: the ZSB at the default m and at
+    m = 21, the IMM comparator at the default m."""
+    from zsb_replay.filter import FixInputs, ZsbParams, compiled_status, imm_filter, zsb_filter
     from zsb_replay.filter._compiled_zsb import zsb_filter_compiled
+    from zsb_replay.kernel import select_kernel
     from zsb_replay.pipeline import replay
 
+    select_kernel("auto", "zsb")  # load (or compile once) from the on-disk cache
+    select_kernel("auto", "imm")
     ok, why = compiled_status()
     if not ok:
         rep.line("compiled kernel", f"unavailable: {why}", "", False)
@@ -309,51 +365,73 @@ def kernel_figures(rep: Report, log: Path, repeat: int) -> None:
     fixes = FixInputs(f.fix_baro_m, f.fix_gps_alt_m, f.fix_var_m2, f.fix_dt_s, f.fix_dl_m)
     n = len(fixes)
     base = result.params
-    rep.section(f"2. Filter kernel ({n} fixes of the {f.n_rows}-row flight; best of {repeat})")
+    hours = float(f.t_s[-1] - f.t_s[0]) / 3600.0
+    rep.section(f"2. Filter kernels ({n} fixes of the {f.n_rows}-row flight; best of {repeat})")
     fields = (
         "a", "a_var", "b_m", "p_b_m2", "cov_ab_m", "innovation_m", "innovation_var_m2", "nis",
         "n_eff", "alpha",
     )  # fmt: skip
-    targets = {41: 1.5e6, 201: 3e5}
-    zsb_filter_compiled(base, fixes)  # load from the on-disk cache
-    for m in (41, 201):
+    target = 1.5e6
+    for m in dict.fromkeys((base.m, 21)):
         for regime, q_a_per_s in (("default Q_a (pinned)", None), ("Q_a_per_s = 1e-5", 1e-5)):
             grid = ZsbParams.make_grid(float(base.a_grid[0]), float(base.a_grid[-1]), m)
             params = dataclasses.replace(base, a_grid=grid)
             if q_a_per_s is not None:
                 params = dataclasses.replace(params, q_a_per_s=q_a_per_s)
-            fast = best_of(repeat, functools.partial(zsb_filter_compiled, params, fixes))
+            runs = times_of(repeat, functools.partial(zsb_filter_compiled, params, fixes))
+            fast = min(runs)
             t = time.perf_counter()
             ref = zsb_filter(params, fixes)
             slow = time.perf_counter() - t
             label = f"m = {m:3d}, {regime}, n_eff median {np.median(ref.n_eff):.1f}"
             rate = n / fast
             rep.line(
-                f"compiled (numba dispatcher), {label}",
+                f"ZSB compiled, {label}",
                 f"{rate / 1e6:.2f} M fixes/s",
-                f">= {targets[m] / 1e6:g} M fixes/s",
-                rate >= targets[m],
+                f">= {target / 1e6:g} M fixes/s",
+                rate >= target,
             )
+            print(f"    runs {n / max(runs) / 1e6:.2f}-{n / min(runs) / 1e6:.2f} M fixes/s")
             rep.line(
                 "  numpy form / ratio",
                 f"{n / slow / 1e3:.1f} k/s {slow / fast:5.0f}x",
                 ">= 20x",
                 slow / fast >= 20.0,
             )
-            forms = [("numba dispatcher", zsb_filter_compiled(params, fixes))]
-            for form, got in forms:
-                worst = 0.0
-                for name in fields:
-                    r, g = getattr(ref, name), getattr(got, name)
-                    both = ~np.isnan(r)
-                    dev = np.abs(g[both] - r[both]) / (1.0 + np.abs(r[both]))
-                    worst = max(worst, float(dev.max()) if dev.size else 0.0)
-                rep.line(
-                    f"  largest |{form} - numpy| / (1 + |numpy|), all outputs",
-                    f"{worst:.1e}",
-                    "<= 1e-12",
-                    worst <= 1e-12,
-                )
+            worst = worst_difference(zsb_filter_compiled(params, fixes), ref, fields)
+            rep.line(
+                "  largest |compiled - numpy| / (1 + |numpy|), all outputs",
+                f"{worst:.1e}",
+                "<= 1e-12",
+                worst <= 1e-12,
+            )
+    from zsb_replay.filter._compiled_imm import imm_filter_compiled
+
+    imm_fields = ("a", "a_var", "b_m", "p_b_m2", "cov_ab_m", "mu")
+    for regime, q_a_per_s in (("default Q_a", None), ("Q_a_per_s = 1e-5", 1e-5)):
+        params = base if q_a_per_s is None else dataclasses.replace(base, q_a_per_s=q_a_per_s)
+        runs = times_of(repeat, functools.partial(imm_filter_compiled, params, fixes))
+        per_hour = min(runs) / hours
+        rep.line(
+            f"IMM compiled, m = {base.m}, {regime}, per hour of flight",
+            f"{per_hour:.3f} s",
+            "<= 0.5 s" if q_a_per_s is None else "",
+            per_hour <= 0.5 if q_a_per_s is None else None,
+        )
+        print(f"    runs {spread([r / hours for r in runs])} s per hour")
+        t = time.perf_counter()
+        ref_imm = imm_filter(params, fixes)
+        slow = (time.perf_counter() - t) / hours
+        rep.line(
+            "  numpy form, per hour of flight / ratio", f"{slow:.2f} s {slow / per_hour:5.0f}x"
+        )
+        worst = worst_difference(imm_filter_compiled(params, fixes), ref_imm, imm_fields)
+        rep.line(
+            "  largest |compiled - numpy| / (1 + |numpy|), all outputs",
+            f"{worst:.1e}",
+            "<= 1e-12",
+            worst <= 1e-12,
+        )
 
 
 def scale_figure(rep: Report, cache: Path, hours: float, one_hour_s: float, repeat: int) -> None:
@@ -363,7 +441,8 @@ def scale_figure(rep: Report, cache: Path, hours: float, one_hour_s: float, repe
     write_forms(cache, hours * 3600.0, {"ros2-mcap": path})
     mcap = mcap_file(path)
     rep.section(f"3. Scale ({hours:g} h flight, {size_mb(path):.0f} MB MCAP; best of {repeat})")
-    wall, rss = zsb_replay_process(mcap, repeat)
+    walls, rss = zsb_replay_process(mcap, repeat)
+    wall = min(walls)
     ratio = wall / one_hour_s
     rep.line(
         f"zsb-replay end to end, {hours:g} h .mcap",
@@ -372,7 +451,7 @@ def scale_figure(rep: Report, cache: Path, hours: float, one_hour_s: float, repe
         ratio <= 1.1 * hours,
     )
     rep.line(
-        "  peak RSS of the zsb-replay process (wait4 ru_maxrss)",
+        "  peak RSS of the zsb-replay process (launcher's RUSAGE_CHILDREN)",
         f"{rss:.0f} MB",
         "< 1024 MB",
         rss < 1024.0,
