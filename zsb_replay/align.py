@@ -43,6 +43,31 @@ PRESSURE_UNITS = {"pa": 1.0, "hpa": 100.0, "mbar": 100.0, "kpa": 1000.0}
 #: Largest plausible |altitude| (m); beyond it the values are in the wrong unit.
 MAX_PLAUSIBLE_ALT_M = 100_000.0
 
+#: Physical bounds of a baro sample (algorithm.md §11): outside them it is corrupt.
+BARO_PRESSURE_RANGE_PA = (1.0, 120000.0)
+BARO_ALT_RANGE_M = (-1000.0, 60000.0)
+
+#: A baro sample is a spike (corrupt) when it departs from the median of its
+#: 2 * BARO_SPIKE_HALF_WINDOW + 1 neighbourhood by more than
+#: ``alignment.max_vertical_speed_m_s`` times the time to its nearest neighbour plus this
+#: floor (m; well above baro noise and gust jumps).
+BARO_SPIKE_FLOOR_M = 10.0
+BARO_SPIKE_HALF_WINDOW = 5
+
+#: The median baro altitude (after the unit conversion) must lie in this band (m), else
+#: the unit is wrong (a Pa log read as hPa is tens of kilometres below sea level).
+PLAUSIBLE_MEDIAN_ALT_M = (-500.0, 50000.0)
+
+#: Time sanity, for every reader alike: a stream's sorted stamps are split into clusters at
+#: gaps longer than TIME_GAP_PERIODS median periods (at least TIME_GAP_MIN_S); the largest
+#: cluster is the log's bulk, and another cluster is kept only when it holds at least
+#: TIME_CLUSTER_SHARE of the samples (and 10 or more distinct stamps: a second flight in the
+#: same file). Every other stamp is rejected and counted as a time outlier, so one corrupt
+#: stamp can never stretch the output.
+TIME_GAP_MIN_S = 60.0
+TIME_GAP_PERIODS = 1000.0
+TIME_CLUSTER_SHARE = 0.1
+
 #: A fix is interpolated only between baro samples at most this far apart: the larger of
 #: this many median baro periods and :data:`MIN_BARO_GAP_S`.
 BARO_GAP_PERIODS = 10.0
@@ -169,6 +194,115 @@ def _sort_dedupe(
     return t_ns, values
 
 
+def time_outliers(t_ns: I64) -> np.ndarray[Any, np.dtype[np.bool_]]:
+    """Which stamps lie far outside the stream's bulk (see :data:`TIME_GAP_MIN_S`).
+
+    Args:
+        t_ns: The stream's stamps (ns), in any order.
+
+    Returns:
+        A mask, True for a rejected stamp.
+    """
+    n = int(t_ns.shape[0])
+    out = np.zeros(n, dtype=bool)
+    if n < 3:
+        return out
+    order = np.argsort(t_ns, kind="stable")
+    ts = t_ns[order].astype(np.float64)  # float: no int64 wrap-around for any stamps
+    gaps = np.diff(ts)
+    positive = gaps[gaps > 0]
+    period_ns = float(np.median(positive)) if positive.shape[0] else 0.0
+    bound_ns = max(TIME_GAP_MIN_S * 1e9, TIME_GAP_PERIODS * period_ns)
+    breaks = np.flatnonzero(gaps > bound_ns)
+    if breaks.shape[0] == 0:
+        return out
+    starts = np.concatenate(([0], breaks + 1))
+    ends = np.concatenate((breaks + 1, [n]))
+    sizes = ends - starts
+    largest = int(np.argmax(sizes))
+    rejected = np.zeros(n, dtype=bool)
+    for c, (a, b) in enumerate(zip(starts, ends, strict=True)):
+        if c == largest:
+            continue
+        distinct = int(np.unique(ts[a:b]).shape[0])
+        if b - a >= TIME_CLUSTER_SHARE * n and distinct >= max(10, 0.5 * (b - a)):
+            continue
+        rejected[a:b] = True
+    out[order] = rejected
+    return out
+
+
+def baro_spikes(t_ns: I64, alt_m: F64, max_speed_m_s: float) -> np.ndarray[Any, np.dtype[np.bool_]]:
+    """Which baro samples are isolated spikes (corrupt), judged against their neighbourhood.
+
+    A sample is a spike when it departs from the median of the 2k + 1 samples around it
+    (k = :data:`BARO_SPIKE_HALF_WINDOW`, the window shifted inward at the ends) by more than
+    ``max_speed_m_s`` times the time to its nearest neighbour plus
+    :data:`BARO_SPIKE_FLOOR_M`. The median ignores up to k bad samples in the window, so
+    one bad sample never makes its good neighbours look bad; a monotone climb or descent at
+    any speed has its own sample as the median and is never rejected.
+
+    Args:
+        t_ns: Sample times (ns), ascending and unique.
+        alt_m: Altitudes (m), finite.
+        max_speed_m_s: The vertical speed limit (m/s).
+
+    Returns:
+        A mask, True for a spike.
+    """
+    n = int(t_ns.shape[0])
+    out = np.zeros(n, dtype=bool)
+    if n < 3:
+        return out
+    rel_s = (t_ns - t_ns[0]).astype(np.float64) * 1e-9
+    dt = np.diff(rel_s)
+    nearest = np.empty(n)
+    nearest[0], nearest[-1] = dt[0], dt[-1]
+    nearest[1:-1] = np.minimum(dt[:-1], dt[1:])
+    allowed = max_speed_m_s * nearest + BARO_SPIKE_FLOOR_M
+    step = np.abs(np.diff(alt_m))
+    # Only a sample far from one of its neighbours can be a spike: the median is taken for
+    # those alone (a few in a clean log), not for every row.
+    far = np.zeros(n, dtype=bool)
+    far[:-1] |= step > allowed[:-1]
+    far[1:] |= step > allowed[1:]
+    cand = np.flatnonzero(far)
+    if cand.shape[0] == 0:
+        return out
+    w = min(n, 2 * BARO_SPIKE_HALF_WINDOW + 1)
+    start = np.clip(cand - BARO_SPIKE_HALF_WINDOW, 0, n - w)
+    window = alt_m[start[:, None] + np.arange(w)[None, :]]
+    med = np.median(window, axis=1)
+    out[cand] = np.abs(alt_m[cand] - med) > allowed[cand]
+    return out
+
+
+def _reject_time_outliers(
+    t_ns: I64, what: str, counts: dict[str, Any], warnings: list[str]
+) -> np.ndarray[Any, np.dtype[np.bool_]]:
+    """Mask of stamps to keep; the rest are counted (``time_outlier``) and warned about."""
+    bad = time_outliers(t_ns)
+    k = _count_reject(counts, what, "time_outlier", bad)
+    if k:
+        good = t_ns[~bad]
+        lo, hi = _fmt_utc(int(good.min())), _fmt_utc(int(good.max()))
+        warnings.append(
+            f"{what}: {k} sample(s) with a time stamp far outside the log's bulk ({lo} to "
+            f"{hi}) were rejected (a corrupt stamp)"
+        )
+    keep: np.ndarray[Any, np.dtype[np.bool_]] = ~bad
+    return keep
+
+
+def _fmt_utc(t_ns: int) -> str:
+    import datetime as dt
+
+    try:
+        return dt.datetime.fromtimestamp(t_ns / 1e9, tz=dt.UTC).strftime("%Y-%m-%dT%H:%M:%SZ")
+    except (OverflowError, OSError, ValueError):
+        return f"{t_ns} ns"
+
+
 def _count_reject(
     counts: dict[str, Any], what: str, reason: str, mask: np.ndarray[Any, Any]
 ) -> int:
@@ -193,17 +327,20 @@ def _clean_baro(
     counts["baro_read"] = n_read
     if n_read == 0:
         raise DataError(path, f"baro channel {topic} has no samples")
+    in_time = _reject_time_outliers(baro.t_ns, "baro", counts, warnings)
     pressure = baro.pressure_pa
     from_pressure = pressure is not None and bool(np.all(np.isnan(baro.alt_m)))
     if pressure is not None:
-        pressure = pressure * pressure_factor
+        with np.errstate(over="ignore", invalid="ignore"):
+            pressure = pressure * pressure_factor
+    p_lo, p_hi = BARO_PRESSURE_RANGE_PA
     if from_pressure:
         assert pressure is not None
         finite = np.isfinite(pressure)
-        _count_reject(counts, "baro", "nan", ~finite)
+        _count_reject(counts, "baro", "nan", ~finite & in_time)
         nonpos = finite & (pressure <= 0)
-        _count_reject(counts, "baro", "non_positive_pressure", nonpos)
-        keep = finite & ~nonpos
+        _count_reject(counts, "baro", "non_positive_pressure", nonpos & in_time)
+        keep = finite & ~nonpos & in_time
         if np.any(keep):
             p_max = float(np.max(pressure[keep]))
             if p_max < 1100.0 and pressure_factor == 1.0:
@@ -213,21 +350,44 @@ def _clean_baro(
                     f"baro pressure on {topic} peaks at {p_max:.6g}, which looks like {unit}, "
                     f"not Pa; if the log really is in {unit}, pass --pressure-unit {unit}",
                 )
+            _check_median_altitude(
+                path, topic, isa_altitude_m(pressure[keep], config.isa), from_pressure=True
+            )
+        out_of_range = keep & ((pressure < p_lo) | (pressure > p_hi))
+        _count_reject(counts, "baro", "pressure_out_of_range", out_of_range)
+        keep &= ~out_of_range
         alt = np.full(n_read, np.nan)
         alt[keep] = isa_altitude_m(pressure[keep], config.isa)
     else:
         alt = baro.alt_m
-        keep = np.isfinite(alt)
-        _count_reject(counts, "baro", "nan", ~keep)
+        finite = np.isfinite(alt)
+        _count_reject(counts, "baro", "nan", ~finite & in_time)
+        keep = finite & in_time
         if pressure is not None:
-            pressure = np.where(np.isfinite(pressure) & (pressure > 0), pressure, np.nan)
+            with np.errstate(invalid="ignore"):
+                plausible = np.isfinite(pressure) & (pressure >= p_lo) & (pressure <= p_hi)
+            pressure = np.where(plausible, pressure, np.nan)
+        if np.any(keep):
+            med_abs = float(np.median(np.abs(alt[keep])))
+            if med_abs <= MAX_PLAUSIBLE_ALT_M:  # beyond it: the unit message below
+                _check_median_altitude(path, topic, alt[keep], from_pressure=False)
+    a_lo, a_hi = BARO_ALT_RANGE_M
+    with np.errstate(invalid="ignore"):
+        alt_bad = keep & ((alt < a_lo) | (alt > a_hi))
+    if np.any(alt_bad) and np.count_nonzero(alt_bad) <= 0.5 * np.count_nonzero(keep):
+        _count_reject(counts, "baro", "altitude_out_of_range", alt_bad)
+        keep &= ~alt_bad
     if not np.any(keep):
         rejected = counts.get("baro_rejected", {})
         why = ", ".join(f"{v} {k.replace('_', ' ')}" for k, v in rejected.items())
         raise DataError(path, f"baro channel {topic} has no valid sample ({n_read} read: {why})")
-    n_bad = n_read - int(np.count_nonzero(keep))
+    n_bad = int(np.count_nonzero(in_time)) - int(np.count_nonzero(keep))
     if n_bad:
-        warnings.append(f"baro: {n_bad} of {n_read} sample(s) rejected (NaN or bad pressure)")
+        rejected = counts.get("baro_rejected", {})
+        why = ", ".join(
+            f"{v} {k.replace('_', ' ')}" for k, v in rejected.items() if k != "time_outlier"
+        )
+        warnings.append(f"baro: {n_bad} of {n_read} sample(s) rejected ({why})")
     t_ns = baro.t_ns[keep]
     alt = alt[keep]
     med = float(np.median(np.abs(alt)))
@@ -239,14 +399,63 @@ def _clean_baro(
         )
     cols = [alt] if pressure is None else [alt, pressure[keep]]
     t_ns, cols = _sort_dedupe(t_ns, cols, "baro", counts, warnings)
+    spikes = baro_spikes(t_ns, cols[0], config.alignment.max_vertical_speed_m_s)
+    n_spikes = _count_reject(counts, "baro", "spike", spikes)
+    if n_spikes:
+        t_ns = t_ns[~spikes]
+        cols = [c[~spikes] for c in cols]
+        warnings.append(
+            f"baro: {n_spikes} sample(s) departing from their neighbours faster than "
+            f"alignment.max_vertical_speed_m_s = {config.alignment.max_vertical_speed_m_s:g} "
+            "m/s were rejected (a corrupt sample)"
+        )
     counts["baro_samples"] = int(t_ns.shape[0])
     return t_ns, cols[0], (cols[1] if pressure is not None else None)
 
 
+def _check_median_altitude(path: Any, topic: str, alt_m: F64, *, from_pressure: bool) -> None:
+    """Exit 3 when the median baro altitude shows the unit is wrong."""
+    lo, hi = PLAUSIBLE_MEDIAN_ALT_M
+    finite = alt_m[np.isfinite(alt_m)]
+    if finite.shape[0] == 0:
+        return
+    med = float(np.median(finite))
+    if lo <= med <= hi:
+        return
+    if from_pressure:
+        hint = (
+            "the pressure unit is wrong: pass --pressure-unit with the unit the log is really "
+            "in (Pa, hPa or kPa)"
+        )
+    else:
+        hint = "check the unit (mm? ft?) or the field named with --baro-field"
+    raise DataError(
+        path,
+        f"baro altitude on {topic} has median {med:.6g} m, outside the plausible "
+        f"{lo:g} to {hi:g} m: {hint}",
+    )
+
+
+def _aux_window(t_ns: I64) -> tuple[int, int]:
+    """The stamps (ns) an auxiliary sample may have: the baro span plus a day each side."""
+    day = 86_400 * 10**9
+    lo = max(int(t_ns[0]) - day, -(2**63) + 1)
+    hi = min(int(t_ns[-1]) + day, 2**63 - 1)
+    return lo, hi
+
+
+def _aux_outside(aux: AuxSeries, t_ns: I64) -> bool:
+    lo, hi = _aux_window(t_ns)
+    return bool(np.any((aux.t_ns < lo) | (aux.t_ns > hi)))
+
+
 def _aux_to_rows(aux: AuxSeries, t_ns: I64, t0_ns: int) -> F64:
-    order = np.argsort(aux.t_ns, kind="stable")
-    at = (aux.t_ns[order] - t0_ns).astype(np.float64)
-    av = aux.values[order]
+    lo, hi = _aux_window(t_ns)
+    inside = (aux.t_ns >= lo) & (aux.t_ns <= hi)  # no int64 wrap-around below
+    a_t, a_v = aux.t_ns[inside], aux.values[inside]
+    order = np.argsort(a_t, kind="stable")
+    at = (a_t[order] - t0_ns).astype(np.float64)
+    av = a_v[order]
     good = np.isfinite(av)
     at, av = at[good], av[good]
     rt = (t_ns - t0_ns).astype(np.float64)
@@ -302,11 +511,12 @@ def align(log: SensorLog, config: Config, *, pressure_unit: str | None = None) -
     gps_topic = log.source.gps_channel.topic if log.source.gps_channel else "GPS"
     g_read = len(gps)
     counts["gps_read"] = g_read
-    no_fix = ~gps.fix_ok
+    gps_in_time = _reject_time_outliers(gps.t_ns, "fixes", counts, warnings)
+    no_fix = ~gps.fix_ok & gps_in_time
     _count_reject(counts, "fixes", "no_fix", no_fix)
-    nan_alt = gps.fix_ok & ~np.isfinite(gps.alt_m)
+    nan_alt = gps.fix_ok & gps_in_time & ~np.isfinite(gps.alt_m)
     _count_reject(counts, "fixes", "nan", nan_alt)
-    ok = gps.fix_ok & np.isfinite(gps.alt_m)
+    ok = gps.fix_ok & gps_in_time & np.isfinite(gps.alt_m)
     implausible = ok & (np.abs(gps.alt_m) > MAX_PLAUSIBLE_ALT_M)
     if np.any(ok) and np.count_nonzero(implausible) > 0.5 * np.count_nonzero(ok):
         med = float(np.median(np.abs(gps.alt_m[ok])))
@@ -429,6 +639,8 @@ def align(log: SensorLog, config: Config, *, pressure_unit: str | None = None) -
         h0 = float(config.measurement.h0)
 
     aux = {name: _aux_to_rows(series, t_ns, t0) for name, series in log.aux.items()}
+    if any(_aux_outside(series, t_ns) for series in log.aux.values()):
+        warnings.append("auxiliary channels: samples far outside the baro's time span ignored")
 
     for line in warnings:
         logger.warning("%s: %s", path, line)

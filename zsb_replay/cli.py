@@ -20,6 +20,7 @@ import click
 
 from . import __version__
 from .errors import EXIT_INTERNAL, EXIT_INTERRUPTED, ConfigError, ZsbError
+from .safety import escape_text, same_path
 
 if TYPE_CHECKING:
     from .config import Config
@@ -47,6 +48,39 @@ class _DefaultGroup(click.Group):
             return "run", self.commands["run"], args
         return super().resolve_command(ctx, args)
 
+    def main(
+        self,
+        args: Sequence[str] | None = None,
+        prog_name: str | None = None,
+        complete_var: str | None = None,
+        standalone_mode: bool = True,
+        **extra: Any,
+    ) -> Any:
+        """Run the command line; every usage error is one line plus a hint (exit 2).
+
+        Click's own usage block (four lines and the usage text) is replaced by
+        ``zsb-replay: error: <what is wrong> (see 'zsb-replay CMD --help')``.
+        """
+        if not standalone_mode:
+            return super().main(args, prog_name, complete_var, False, **extra)
+        try:
+            rv = super().main(args, prog_name, complete_var, False, **extra)
+        except click.UsageError as exc:
+            path = exc.ctx.command_path if exc.ctx is not None else "zsb-replay"
+            click.echo(
+                f"zsb-replay: error: {escape_text(exc.format_message())} "
+                f"(see '{escape_text(path)} --help')",
+                err=True,
+            )
+            sys.exit(exc.exit_code)
+        except click.ClickException as exc:
+            click.echo(f"zsb-replay: error: {escape_text(exc.format_message())}", err=True)
+            sys.exit(exc.exit_code)
+        except click.Abort:
+            click.echo("zsb-replay: interrupted", err=True)
+            sys.exit(EXIT_INTERRUPTED)
+        sys.exit(rv if isinstance(rv, int) else 0)
+
     def format_usage(self, ctx: click.Context, formatter: click.HelpFormatter) -> None:
         formatter.write_usage(ctx.command_path, "[OPTIONS] LOG -o OUT.parquet [RUN OPTIONS]")
         formatter.write_usage(ctx.command_path, "[OPTIONS] COMMAND [ARGS]...", prefix="       ")
@@ -54,7 +88,7 @@ class _DefaultGroup(click.Group):
 
 class _LevelFormatter(logging.Formatter):
     def format(self, record: logging.LogRecord) -> str:
-        return f"zsb-replay: {record.levelname.lower()}: {record.getMessage()}"
+        return f"zsb-replay: {record.levelname.lower()}: {escape_text(record.getMessage())}"
 
 
 def _setup_logging(verbose: int, quiet: int) -> None:
@@ -78,7 +112,7 @@ def _handle_errors(func: F) -> F:
         try:
             return func(*args, **kwargs)
         except ZsbError as exc:
-            click.echo(f"zsb-replay: error: {exc}", err=True)
+            click.echo(f"zsb-replay: error: {escape_text(exc)}", err=True)
             ctx.exit(exc.exit_code)
         except KeyboardInterrupt:
             click.echo("zsb-replay: interrupted; no partial output was left", err=True)
@@ -89,7 +123,8 @@ def _handle_errors(func: F) -> F:
             if logger.isEnabledFor(logging.DEBUG) or ctx.find_root().meta.get("verbose"):
                 traceback.print_exc()
             click.echo(
-                f"zsb-replay: internal error: {type(exc).__name__}: {exc} (this is a bug in "
+                f"zsb-replay: internal error: {type(exc).__name__}: {escape_text(exc)} (this "
+                "is a bug in "
                 "zsb-replay; rerun with -v for the traceback and please report it)",
                 err=True,
             )
@@ -286,20 +321,38 @@ def run(
     from .pipeline import parse_compare
     from .pipeline import run as run_pipeline
 
+    from .atomic import check_output_path
+
+    if report_path is not None and same_path(report_path, output):
+        raise ConfigError(
+            f"{report_path}: --report names the same file as -o; give the report its own "
+            "name (.html or .pdf)",
+            key="--report",
+        )
+    config_path = kw.get("config_path")
+    inputs = [log, *([Path(config_path)] if config_path else [])]
+    # Data safety first: an output that is an input, a directory or a device is exit 4.
+    check_output_path(output, force=force, inputs=inputs)
+    if output.suffix.lower() not in (".parquet", ".pq"):
+        raise ConfigError(
+            f"{output}: the output is a Parquet file; name it .parquet or .pq (for a report "
+            "use --report FILE.html or .pdf)",
+            key="--output",
+        )
     config = _config(kw)
     options = _read_options(kw)
     names = parse_compare(compare)
     if report_path is not None:
         from .report import check_report_output
 
-        check_report_output(report_path, force=force, option="--report")
+        check_report_output(report_path, force=force, option="--report", inputs=inputs)
     result = run_pipeline(log, output, config, options, force=force, smooth=smooth, compare=names)
     if not click.get_current_context().find_root().meta.get("quiet"):
         counts = result.counts()
         rejected = sum(counts.get("fixes_rejected", {}).values())
         fin = result.final_estimates()
         click.echo(
-            f"zsb-replay: wrote {output}: {result.flight.n_rows} rows, "
+            f"zsb-replay: wrote {escape_text(output)}: {result.flight.n_rows} rows, "
             f"{result.flight.n_fixes} fixes used ({rejected} not used), "
             f"a = {fin['a']:.4f} +- {fin['a_std']:.4f}, "
             f"b = {fin['b_m']:.2f} +- {fin['b_std_m']:.2f} m, "
@@ -311,7 +364,7 @@ def run(
 
         build_report(output, report_path, force=force)
         if not click.get_current_context().find_root().meta.get("quiet"):
-            click.echo(f"zsb-replay: wrote {report_path}", err=True)
+            click.echo(f"zsb-replay: wrote {escape_text(report_path)}", err=True)
     _DONE.append(True)
 
 
@@ -360,30 +413,30 @@ def inspect(log: Path, as_json: bool, **kw: Any) -> None:
         }
         click.echo(json.dumps(doc, indent=2))
         return
-    click.echo(f"{log}: {reader.format}, {len(channels)} channel(s)")
+    click.echo(f"{escape_text(log)}: {reader.format}, {len(channels)} channel(s)")
     header = ("topic", "type", "encoding", "count", "rate", "start (UTC)", "end (UTC)", "role")
     table = [header]
     for c in channels:
         rate = f"{c.rate_hz:.2f} Hz" if c.rate_hz else "-"
         table.append(
             (
-                c.topic,
-                c.msgtype,
-                c.encoding,
+                escape_text(c.topic),
+                escape_text(c.msgtype),
+                escape_text(c.encoding),
                 str(c.count),
                 rate,
                 _fmt_time(c.t_start_ns),
                 _fmt_time(c.t_end_ns),
-                c.role or "-",
+                escape_text(c.role or "-"),
             )
         )
     widths = [max(len(row[i]) for row in table) for i in range(len(header))]
     for row in table:
         click.echo("  " + "  ".join(cell.ljust(w) for cell, w in zip(row, widths, strict=True)))
     for line in reasons:
-        click.echo(f"uses {line}")
+        click.echo(f"uses {escape_text(line)}")
     for line in problems:
-        click.echo(f"problem: {line}")
+        click.echo(f"problem: {escape_text(line)}")
 
 
 @main.command("config")
@@ -402,7 +455,7 @@ def config_cmd(check_path: Path | None) -> None:
         click.echo(DEFAULT_TOML, nl=False)
         return
     load_config(check_path)
-    click.echo(f"{check_path}: ok")
+    click.echo(f"{escape_text(check_path)}: ok")
 
 
 @main.command()
@@ -509,7 +562,7 @@ def report(parquet: Path, output: Path, force: bool) -> None:
 
     build_report(parquet, output, force=force)
     if not click.get_current_context().find_root().meta.get("quiet"):
-        click.echo(f"zsb-replay: wrote {output}", err=True)
+        click.echo(f"zsb-replay: wrote {escape_text(output)}", err=True)
 
 
 from .batch.command import batch as _batch  # noqa: E402  (click and stdlib only)

@@ -22,6 +22,7 @@ from typing import Any, Literal
 from .errors import ConfigError
 
 __all__ = [
+    "BOUNDS",
     "DEFAULT_TOML",
     "AlignmentConfig",
     "Config",
@@ -113,10 +114,15 @@ class AlignmentConfig:
     Attributes:
         time_source: ``"header"`` (message header stamp) or ``"log"`` (receive time).
         gps_delay_s: Latency of the GPS altitude (s); fix times are shifted back by it.
+        max_vertical_speed_m_s: A baro sample whose altitude departs from the median of its
+            neighbours by more than this speed times the time to its nearest neighbour
+            (plus :data:`~zsb_replay.align.BARO_SPIKE_FLOOR_M`) is rejected as corrupt
+            (m/s).
     """
 
     time_source: TimeSource = "header"
     gps_delay_s: float = 0.0
+    max_vertical_speed_m_s: float = 150.0
 
 
 @dataclass(frozen=True)
@@ -246,12 +252,61 @@ class Config:
         for name in ("p0_pa", "t0_k", "lapse_k_per_m", "r_j_per_kg_k", "g_m_per_s2"):
             if not getattr(isa, name) > 0:
                 fail(f"isa.{name}", "must be positive")
+        # Then the sane bounds of every numeric key (:data:`BOUNDS`).
+        data = self.to_dict()
+        for dotted, (low, high) in BOUNDS.items():
+            section, _, key = dotted.partition(".")
+            value = data[section][key]
+            if isinstance(value, str):  # "auto"
+                continue
+            if isinstance(value, float) and not math.isfinite(value):
+                fail(dotted, f"must be finite, got {value!r}")
+            if (low is not None and value < low) or (high is not None and value > high):
+                lo = "-inf" if low is None else f"{low:g}"
+                hi = "inf" if high is None else f"{high:g}"
+                fail(dotted, f"must lie in [{lo}, {hi}], got {value!r}")
 
     @property
     def h0_is_auto(self) -> bool:
         """Whether the scale reference h0 is chosen from the log (``h0 = "auto"``)."""
         return self.measurement.h0 == "auto"
 
+
+#: Inclusive bounds of every numeric key: ``"section.key": (low, high)`` (None = open).
+#: Nothing a user types reaches an allocation or an integer conversion unchecked; add a
+#: row here with every new numeric key. The physics behind each bound:
+BOUNDS: dict[str, tuple[float | None, float | None]] = {
+    # One hypothesis per candidate: memory and time grow with count (and m^2 for the IMM);
+    # 1001 candidates on +-5 % is a 1e-4 spacing, far finer than any real effect.
+    "hypotheses.count": (1, 1001),
+    # 1 + a > 0; |a| = 0.5 is a 150 K error of the mean column temperature.
+    "hypotheses.a_min": (-0.5, 0.5),
+    "hypotheses.a_max": (-0.5, 0.5),
+    # Variance rates: 1 per s (a) or 1e4 m^2 per s (b) is already a free-running estimate.
+    "process_noise.q_a_per_m": (0.0, 1.0),
+    "process_noise.q_a_per_s": (0.0, 1.0),
+    "process_noise.q_b_per_m": (0.0, 1.0e4),
+    "process_noise.q_b_per_s": (0.0, 1.0e4),
+    # Variances of metres-scale sensors: (1 km)^2 is no measurement at all.
+    "measurement.baro_var": (0.0, 1.0e6),
+    "measurement.gps_var": (1.0e-12, 1.0e6),
+    "measurement.h0": (-1000.0, 60000.0),  # the baro's altitude band (algorithm.md §11)
+    "measurement.nis_gate": (0.0, 1.0e6),
+    "init.a": (-0.5, 0.5),
+    "init.b": (-1.0e5, 1.0e5),
+    "init.p_b": (0.0, 1.0e10),
+    # A GPS latency is milliseconds to a second or two; a minute is a wrong clock.
+    "alignment.gps_delay_s": (-60.0, 60.0),
+    # Faster than any balloon burst (50-80 m/s) or hobby rocket this tool is meant for;
+    # below 1 m/s a hovering vehicle's baro noise would be rejected.
+    "alignment.max_vertical_speed_m_s": (1.0, 1000.0),
+    # The ISA constants of Earth, with room for a deliberately odd reference.
+    "isa.p0_pa": (1000.0, 200000.0),
+    "isa.t0_k": (100.0, 400.0),
+    "isa.lapse_k_per_m": (1.0e-6, 0.1),
+    "isa.r_j_per_kg_k": (100.0, 1000.0),
+    "isa.g_m_per_s2": (1.0, 30.0),
+}
 
 _SECTION_TYPES: dict[str, type[Any]] = {
     "hypotheses": HypothesesConfig,
@@ -401,7 +456,12 @@ p_b = 100.0         # m^2, initial bias variance: 10 m 1-sigma
 
 [alignment]
 time_source = "header"  # "header": message header stamp; "log": receive (log) time
-gps_delay_s = 0.0       # s, GPS altitude latency: fix times are shifted back by it
+gps_delay_s = 0.0       # s, GPS altitude latency: fix times are shifted back by it (|.| <= 60)
+# m/s: a baro sample that departs from the median of its neighbours by more than this
+# speed times the time to its nearest neighbour, plus 10 m, is rejected as corrupt (one
+# flipped byte, one sample 500 m off). 150 m/s is above a balloon's burst descent (50-80
+# m/s) and a light rocket's climb, while one corrupt sample at 10 Hz is caught from 25 m.
+max_vertical_speed_m_s = 150.0
 
 [isa]
 # ISA troposphere: H = (t0 / L) * (1 - (P / p0) ** (R * L / g))

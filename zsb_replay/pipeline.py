@@ -362,15 +362,17 @@ def run(
         The result that was written.
 
     Raises:
-        OutputError: The output exists (without ``force``) or cannot be written; this is
-            checked before the log is read, so no work is wasted.
+        OutputError: The output exists (without ``force``), is the log or lies inside a
+            bag directory given as the log, is a directory or not a regular file, or
+            cannot be written; this is checked before the log is read, so no work is
+            wasted.
         ZsbError: Any problem with the log or the configuration.
     """
     from .atomic import check_output_path
     from .output.parquet import write_parquet
 
     output = Path(output)
-    check_output_path(output, force=force)
+    check_output_path(output, force=force, inputs=(Path(path),))
     result = replay(path, config, read_options, smooth=smooth, compare=compare)
     t = time.perf_counter()
     write_parquet(result, output, force=force)

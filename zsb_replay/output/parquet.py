@@ -186,7 +186,7 @@ def write_parquet(result: ReplayResult, path: Path, *, force: bool = False) -> N
     first = build_table(result, 0, min(n, ROW_GROUP_ROWS), row_fix=row_fix, meta=meta)
     floats = [f.name for f in first.schema if str(f.type) in ("double", "float")]
     with (
-        atomic_output(path, force=force) as tmp,
+        atomic_output(path, force=force, inputs=(Path(result.source.path),)) as tmp,
         pq.ParquetWriter(
             tmp,
             first.schema,

@@ -15,10 +15,12 @@ format modules import their heavy libraries only when a log is opened).
 
 from __future__ import annotations
 
+import stat
 from importlib import import_module
 from pathlib import Path
 
 from ..errors import CorruptLogError, LogError, UnknownFormatError
+from ..safety import check_input
 from ..schema import SensorLog
 from .base import CsvOptions, LogReader, ReadOptions, registered_readers
 
@@ -76,14 +78,14 @@ def detect_reader(path: Path) -> type[LogReader]:
     """Find the reader class for a path.
 
     Raises:
-        LogError: The path does not exist or cannot be read.
+        LogError: The path does not exist, is not a regular file or directory (a FIFO, a
+            device, a socket), or cannot be read.
         CorruptLogError: The file is empty.
         UnknownFormatError: No registered format recognises it.
     """
-    if not path.exists():
-        raise LogError(path, "no such file or directory; check the path")
+    st = check_input(path)  # a FIFO, device or socket is refused before any read
     head = b""
-    if path.is_file():
+    if stat.S_ISREG(st.st_mode):
         try:
             with path.open("rb") as fh:
                 head = fh.read(64)

@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import logging
 import time
+from collections.abc import Iterable
 from pathlib import Path
 
 from ..atomic import atomic_output, check_output_path
@@ -59,13 +60,20 @@ def report_format(output: Path, *, option: str = "--output") -> str:
     return fmt
 
 
-def check_report_output(output: Path, *, force: bool = False, option: str = "--output") -> str:
+def check_report_output(
+    output: Path,
+    *,
+    force: bool = False,
+    option: str = "--output",
+    inputs: Iterable[Path] = (),
+) -> str:
     """Check a report path before any work is done (format, existing file, directory).
 
     Args:
         output: The report file to write.
         force: Allow replacing an existing file.
         option: The command-line option that named it (for the message).
+        inputs: The run's inputs (the log, the Parquet file), never overwritten.
 
     Returns:
         The report format.
@@ -75,7 +83,7 @@ def check_report_output(output: Path, *, force: bool = False, option: str = "--o
         OutputError: Exists without ``force``, or its directory is missing or unwritable.
     """
     fmt = report_format(output, option=option)
-    check_output_path(output, force=force)
+    check_output_path(output, force=force, inputs=inputs)
     return fmt
 
 
@@ -96,11 +104,11 @@ def build_report(parquet: Path, output: Path, *, force: bool = False) -> None:
         OutputError: The report exists (without ``force``) or cannot be written.
     """
     parquet, output = Path(parquet), Path(output)
-    fmt = check_report_output(output, force=force)
+    fmt = check_report_output(output, force=force, inputs=(parquet,))
     start = time.perf_counter()
     data = load_report_data(parquet)
     loaded = time.perf_counter()
-    with atomic_output(output, force=force) as tmp:
+    with atomic_output(output, force=force, inputs=(parquet,)) as tmp:
         if fmt == "pdf":
             from .pdf import write_pdf
 

@@ -357,7 +357,7 @@ def write_rosbag2(
     store = get_typestore(Stores.ROS2_HUMBLE)
     topics = build_messages(streams, store, "cdr")
     which, index, log_t = _interleave(topics)
-    with atomic_output(path, force=force) as tmp:
+    with atomic_output(path, force=force, directory=True) as tmp:
         # rosbags refuses an existing directory and names the storage file after it: let it
         # create <tmp>/<name>, then move its files up into the temporary directory.
         tmp.mkdir()
