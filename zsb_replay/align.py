@@ -53,19 +53,24 @@ BARO_ALT_RANGE_M = (-1000.0, 60000.0)
 #: floor (m; well above baro noise and gust jumps).
 BARO_SPIKE_FLOOR_M = 10.0
 BARO_SPIKE_HALF_WINDOW = 5
+#: The same test for GPS fixes, with a floor above GPS noise and re-acquisition jumps (m):
+#: a fix hundreds of metres off its neighbours (a corrupt altitude) never reaches the filter.
+GPS_SPIKE_FLOOR_M = 50.0
 
 #: The median baro altitude (after the unit conversion) must lie in this band (m), else
 #: the unit is wrong (a Pa log read as hPa is tens of kilometres below sea level).
 PLAUSIBLE_MEDIAN_ALT_M = (-500.0, 50000.0)
 
-#: Time sanity, for every reader alike: a stream's sorted stamps are split into clusters at
+#: Time sanity, for every reader alike: the baro's sorted stamps are split into clusters at
 #: gaps longer than TIME_GAP_PERIODS median periods (at least TIME_GAP_MIN_S); the largest
 #: cluster is the log's bulk, and another cluster is kept only when it holds at least
 #: TIME_CLUSTER_SHARE of the samples (and 10 or more distinct stamps: a second flight in the
 #: same file). Every other stamp is rejected and counted as a time outlier, so one corrupt
-#: stamp can never stretch the output.
+#: stamp can never stretch the output (the rows are the baro samples). GPS fixes outside
+#: the kept baro span are rejected as before the first / after the last baro sample, and a
+#: fix stamp so far out that the delay shift would overflow is a time outlier.
 TIME_GAP_MIN_S = 60.0
-TIME_GAP_PERIODS = 1000.0
+TIME_GAP_PERIODS = 100.0
 TIME_CLUSTER_SHARE = 0.1
 
 #: A fix is interpolated only between baro samples at most this far apart: the larger of
@@ -232,20 +237,24 @@ def time_outliers(t_ns: I64) -> np.ndarray[Any, np.dtype[np.bool_]]:
     return out
 
 
-def baro_spikes(t_ns: I64, alt_m: F64, max_speed_m_s: float) -> np.ndarray[Any, np.dtype[np.bool_]]:
+def baro_spikes(
+    t_ns: I64, alt_m: F64, max_speed_m_s: float, floor_m: float = BARO_SPIKE_FLOOR_M
+) -> np.ndarray[Any, np.dtype[np.bool_]]:
     """Which baro samples are isolated spikes (corrupt), judged against their neighbourhood.
 
     A sample is a spike when it departs from the median of the 2k + 1 samples around it
     (k = :data:`BARO_SPIKE_HALF_WINDOW`, the window shifted inward at the ends) by more than
-    ``max_speed_m_s`` times the time to its nearest neighbour plus
-    :data:`BARO_SPIKE_FLOOR_M`. The median ignores up to k bad samples in the window, so
-    one bad sample never makes its good neighbours look bad; a monotone climb or descent at
-    any speed has its own sample as the median and is never rejected.
+    ``max_speed_m_s`` times the time to its nearest neighbour plus ``floor_m``
+    (:data:`BARO_SPIKE_FLOOR_M`; :data:`GPS_SPIKE_FLOOR_M` for fixes). The median
+    ignores up to k bad samples in the window, so one bad sample never makes its good
+    neighbours look bad; a monotone climb or descent at any speed has its own sample as
+    the median and is never rejected.
 
     Args:
         t_ns: Sample times (ns), ascending and unique.
         alt_m: Altitudes (m), finite.
         max_speed_m_s: The vertical speed limit (m/s).
+        floor_m: The allowed departure at zero time (m).
 
     Returns:
         A mask, True for a spike.
@@ -259,7 +268,7 @@ def baro_spikes(t_ns: I64, alt_m: F64, max_speed_m_s: float) -> np.ndarray[Any, 
     nearest = np.empty(n)
     nearest[0], nearest[-1] = dt[0], dt[-1]
     nearest[1:-1] = np.minimum(dt[:-1], dt[1:])
-    allowed = max_speed_m_s * nearest + BARO_SPIKE_FLOOR_M
+    allowed = max_speed_m_s * nearest + floor_m
     step = np.abs(np.diff(alt_m))
     # Only a sample far from one of its neighbours can be a spike: the median is taken for
     # those alone (a few in a clean log), not for every row.
@@ -511,7 +520,9 @@ def align(log: SensorLog, config: Config, *, pressure_unit: str | None = None) -
     gps_topic = log.source.gps_channel.topic if log.source.gps_channel else "GPS"
     g_read = len(gps)
     counts["gps_read"] = g_read
-    gps_in_time = _reject_time_outliers(gps.t_ns, "fixes", counts, warnings)
+    limit = 2**62  # far beyond any real stamp (year 2116); the delay shift cannot overflow
+    gps_in_time = (gps.t_ns > -limit) & (gps.t_ns < limit)
+    _count_reject(counts, "fixes", "time_outlier", ~gps_in_time)
     no_fix = ~gps.fix_ok & gps_in_time
     _count_reject(counts, "fixes", "no_fix", no_fix)
     nan_alt = gps.fix_ok & gps_in_time & ~np.isfinite(gps.alt_m)
@@ -537,6 +548,10 @@ def align(log: SensorLog, config: Config, *, pressure_unit: str | None = None) -
     f_t, (f_alt, f_var_log, f_lat, f_lon) = _sort_dedupe(
         f_t, [f_alt, f_var_log, f_lat, f_lon], "fixes", counts, warnings
     )
+    spikes = baro_spikes(f_t, f_alt, config.alignment.max_vertical_speed_m_s, GPS_SPIKE_FLOOR_M)
+    if _count_reject(counts, "fixes", "spike", spikes):
+        f_t, f_alt, f_var_log = f_t[~spikes], f_alt[~spikes], f_var_log[~spikes]
+        f_lat, f_lon = f_lat[~spikes], f_lon[~spikes]
 
     # Fixes must lie inside the baro span, away from baro gaps, to be interpolated.
     before = f_t < t_ns[0]

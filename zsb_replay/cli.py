@@ -318,10 +318,9 @@ def run(
     **kw: Any,
 ) -> None:
     """Replay LOG and write the compensated height to a Parquet file."""
+    from .atomic import check_output_path
     from .pipeline import parse_compare
     from .pipeline import run as run_pipeline
-
-    from .atomic import check_output_path
 
     if report_path is not None and same_path(report_path, output):
         raise ConfigError(

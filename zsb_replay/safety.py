@@ -14,14 +14,26 @@ whatever ``--force`` says.
 
 from __future__ import annotations
 
+import contextlib
+import io
 import os
 import stat
-from collections.abc import Iterable
+import sys
+import tempfile
+from collections.abc import Iterable, Iterator
 from pathlib import Path
 
 from .errors import LogError, OutputError
 
-__all__ = ["check_input", "check_not_input", "escape_text", "kind_of", "same_path"]
+__all__ = [
+    "captured_output",
+    "check_input",
+    "check_not_input",
+    "escape_text",
+    "kind_of",
+    "noise_warning",
+    "same_path",
+]
 
 # C0 controls, DEL, C1 controls; the Unicode line and paragraph separators and the
 # bidirectional embedding / override / isolate controls (they reorder what a reader sees).
@@ -181,3 +193,62 @@ def check_not_input(output: Path, inputs: Iterable[Path], *, what: str = "output
                 f"the {what} lies inside the input directory {item}; it is never written "
                 "there (not even with --force): choose a path outside it",
             )
+
+
+def _flush_c_stdio() -> None:
+    with contextlib.suppress(Exception):
+        import ctypes
+
+        ctypes.CDLL(None).fflush(None)
+
+
+@contextlib.contextmanager
+def captured_output() -> Iterator[list[str]]:
+    """Capture what a third-party library prints meanwhile, from Python or from C.
+
+    ``sys.stdout``/``sys.stderr`` are redirected to memory and file descriptors 1 and 2 to
+    a temporary file (C ``printf`` of compiled extensions such as pymavlink's indexer);
+    on exit everything is restored and the yielded list is filled with the non-empty
+    lines that were printed.
+
+    Yields:
+        The captured lines (filled when the ``with`` block ends).
+    """
+    lines: list[str] = []
+    py_sink = io.StringIO()
+    for stream in (sys.stdout, sys.stderr):
+        with contextlib.suppress(Exception):
+            stream.flush()
+    _flush_c_stdio()
+    saved: list[int] = []
+    with tempfile.TemporaryFile() as tmp:
+        try:
+            saved = [os.dup(1), os.dup(2)]
+            os.dup2(tmp.fileno(), 1)
+            os.dup2(tmp.fileno(), 2)
+        except OSError:  # no descriptors 1/2 (a daemon): Python-level capture only
+            for fd in saved:
+                os.close(fd)
+            saved = []
+        try:
+            with contextlib.redirect_stdout(py_sink), contextlib.redirect_stderr(py_sink):
+                yield lines
+        finally:
+            _flush_c_stdio()
+            if saved:
+                os.dup2(saved[0], 1)
+                os.dup2(saved[1], 2)
+                for fd in saved:
+                    os.close(fd)
+            tmp.seek(0)
+            text = py_sink.getvalue() + tmp.read().decode("utf-8", "replace")
+            lines.extend(ln.strip() for ln in text.splitlines() if ln.strip())
+
+
+def noise_warning(library: str, lines: list[str]) -> str:
+    """One warning line for what a library printed (counted, the first line quoted)."""
+    first = lines[0] if len(lines[0]) <= 120 else lines[0][:117] + "..."
+    return (
+        f"{library} reported {len(lines)} problem(s) while reading (first: {first!r}); the "
+        "damaged records were skipped"
+    )

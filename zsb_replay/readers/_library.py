@@ -382,7 +382,7 @@ class _McapCollector:
     def channels(self) -> list[ScanChannel]:
         out: list[ScanChannel] = []
         for cid, (topic, msgtype, enc, _sid) in self.chans.items():
-            t = np.asarray(self.times[cid], dtype=np.int64)
+            t = rm.ns_array(self.times[cid])
             raw = None
             if self.keep[cid]:
                 raw = rm.RawMessages.from_payloads(self.payloads[cid], self.times[cid])

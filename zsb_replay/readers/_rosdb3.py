@@ -79,9 +79,18 @@ def scan_db3(
     if not head.startswith(SQLITE_MAGIC):
         raise CorruptLogError(path, "not an sqlite3 database (bad magic); is it a ROS 2 bag?")
     con, errors = _connect(path)
+    damaged: tuple[type[Exception], ...] = (
+        *errors,
+        UnicodeDecodeError,
+        ValueError,
+        TypeError,
+        OverflowError,
+    )
     try:
         return _scan_sqlite(path, con, wanted, collect)
-    except errors as exc:
+    except damaged as exc:
+        # A damaged database: sqlite's own errors, text that is not UTF-8, a stamp that is
+        # not an int64 integer. The pages are walked directly instead.
         sqlite_error = str(exc)
     finally:
         con.close()

@@ -326,7 +326,7 @@ class Collector:
             block = len(self._blocks)
             self._blocks.append(np.frombuffer(b"".join(self._loose), dtype=np.uint8))
             for key, (idx, times) in self._loose_meta.items():
-                t = np.asarray(times, dtype=np.int64)
+                t = rm.ns_array(times)
                 sel = np.asarray(idx, dtype=np.int64)
                 self._times.setdefault(key, []).append(t)
                 if self.collect:
@@ -334,7 +334,7 @@ class Collector:
             self._loose_meta.clear()
             self._loose.clear()
         for key, ts in self._loose_times.items():
-            self._times.setdefault(key, []).append(np.asarray(ts, dtype=np.int64))
+            self._times.setdefault(key, []).append(rm.ns_array(ts))
         self._loose_times.clear()
         sizes = [b.shape[0] for b in self._blocks]
         base = np.zeros(len(sizes), dtype=np.int64)

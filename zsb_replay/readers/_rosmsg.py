@@ -503,7 +503,7 @@ class RawMessages:
         if len(payloads) > 1:
             np.cumsum(lengths[:-1], out=starts[1:])
         data = np.frombuffer(b"".join(payloads), dtype=np.uint8)
-        return cls(data, starts, lengths, np.asarray(log_t_ns, dtype=np.int64))
+        return cls(data, starts, lengths, ns_array(log_t_ns))
 
     @classmethod
     def empty(cls) -> RawMessages:
@@ -851,3 +851,17 @@ def channel_info(
         t_end_ns=t_end_ns,
         role=channel_role(topic, msgtype, encoding),
     )
+
+
+def ns_array(values: Any) -> NDArray[np.int64]:
+    """Stamps (ns) as int64; an unsigned stamp beyond int64's range becomes int64's maximum.
+
+    MCAP and ROS 2 store log times as uint64: a corrupt one can exceed 2^63 - 1. It is
+    kept (as the largest int64) for the alignment's time sanity to reject and count, rather
+    than escaping as an OverflowError.
+    """
+    try:
+        return np.asarray(values, dtype=np.int64)
+    except OverflowError:
+        wide = np.asarray(values, dtype=np.uint64)
+        return np.minimum(wide, np.uint64(2**63 - 1)).astype(np.int64)

@@ -56,9 +56,11 @@ goes to ``pandas.to_datetime``, which then imports pandas.
 from __future__ import annotations
 
 import csv
+import functools
 import io
 import logging
 import re
+import sys
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, ClassVar
@@ -315,6 +317,7 @@ class _Loaded:
     fix_ok: B1 | None
     counts: dict[str, int] = field(default_factory=dict)
     warnings: list[str] = field(default_factory=list)
+    completeness: float = 1.0
 
 
 @dataclass
@@ -452,7 +455,7 @@ class CsvReader(LogReader):
             selection=_selection_lines(cols, self.options.csv.time_format),
             time_source="file",
             time_is_utc=loaded.time_is_utc,
-            completeness=1.0,
+            completeness=loaded.completeness,
             counts=dict(loaded.counts),
             warnings=warnings,
         )
@@ -645,6 +648,15 @@ class CsvReader(LogReader):
             raise DataError(self.path, "no data rows (only a header?); nothing to replay")
         warnings: list[str] = []
         bad_cells = 0
+        file_bytes = counts.pop("file_bytes", 0)
+        complete_bytes = counts.pop("complete_bytes", file_bytes)
+        completeness = complete_bytes / file_bytes if file_bytes else 1.0
+        if "cut_line_bytes" in counts:
+            warnings.append(
+                f"the file ends in a line cut off at byte {counts['cut_line_at']} of "
+                f"{file_bytes} (no line end; {counts['cut_line_bytes']} byte(s)): truncated? "
+                "That line was dropped"
+            )
 
         def column(role: str) -> Any:
             arr = table.column(f"c{columns[role].index}")
@@ -737,6 +749,7 @@ class CsvReader(LogReader):
             fix_ok=fix_ok,
             counts=counts,
             warnings=warnings,
+            completeness=completeness,
         )
 
 
@@ -1000,14 +1013,13 @@ def _file_bytes(path: Path) -> NDArray[np.uint8]:
     return np.frombuffer(data, dtype=np.uint8)
 
 
-def _padded_bytes(path: Path, sniff: _Sniff) -> tuple[NDArray[np.uint8], int, int]:
-    """The file with every short data line padded with empty trailing fields.
+def _padded_bytes(buf: NDArray[np.uint8], sniff: _Sniff) -> tuple[NDArray[np.uint8], int, int]:
+    """The data lines (header already cut off), every short line padded with empty fields.
 
     Returns:
         The padded bytes, the number of lines padded, and the row width used (the header
         width, or for a headerless file the widest line).
     """
-    buf = _file_bytes(path)
     delimiter = ord(sniff.delimiter)
     _, content_end, fields = _line_layout(buf, delimiter)
     width = sniff.width
@@ -1015,12 +1027,72 @@ def _padded_bytes(path: Path, sniff: _Sniff) -> tuple[NDArray[np.uint8], int, in
         width = max(width, int(fields.max()))
     need = np.maximum(width - fields, 0)
     need[fields == 0] = 0  # blank lines stay blank (pyarrow skips them)
-    need[: sniff.skip_rows] = 0
     n_padded = int(np.count_nonzero(need))
     if n_padded == 0:
         return buf, 0, width
     positions = np.repeat(content_end, need)
     return np.insert(buf, positions, np.uint8(delimiter)), n_padded, width
+
+
+def _data_bytes(path: Path, sniff: _Sniff) -> tuple[NDArray[np.uint8], dict[str, int]]:
+    """The file's data lines as bytes, without the header and without a cut last line.
+
+    The header is cut off by byte offset (so a CR or LF inside a quoted header name is
+    fine). A last line without its line end is a line cut off (a power loss, a full disk) when it
+    has another number of fields than the line before it, or the same number but a
+    shorter last field (the cut fell inside it: "94512.3" read as "945"); it is dropped.
+
+    Returns:
+        The bytes, and counts: ``file_bytes``, ``complete_bytes`` (bytes in complete lines
+        and the header), ``cut_line_bytes`` and ``cut_line_at`` (its first byte) when a
+        cut last line was dropped.
+
+    Raises:
+        CorruptLogError: The file is not valid text in the detected encoding (exit 3).
+    """
+    buf = _file_bytes(path)
+    n = int(buf.shape[0])
+    counts: dict[str, int] = {"file_bytes": n, "complete_bytes": n}
+    if sniff.encoding == "utf-8" and n and bool(np.any(buf >= 0x80)):
+        try:
+            buf.tobytes().decode("utf-8")
+        except UnicodeDecodeError as exc:
+            line = int(np.count_nonzero(buf[: exc.start] == 10)) + 1
+            raise CorruptLogError(
+                path,
+                f"not valid UTF-8 text at byte {exc.start} (line {line}): the file is damaged "
+                "or in another encoding; save it as UTF-8 CSV",
+            ) from None
+    start = 0
+    if sniff.skip_rows:
+        quotes = np.flatnonzero(buf == 34)
+        newlines = np.flatnonzero(buf == 10)
+        if quotes.size:
+            newlines = newlines[(np.searchsorted(quotes, newlines) & 1) == 0]
+        # The header ends at the skip_rows-th line end outside quotes.
+        lf_all = np.flatnonzero(buf == 10)
+        k = min(sniff.skip_rows, lf_all.shape[0]) - 1
+        if k >= 0:
+            header_lf = int(lf_all[k])
+            after = newlines[newlines >= header_lf]
+            start = int(after[0]) + 1 if after.size else n
+    end = n
+    if n and buf[-1] != 10:
+        last_nl = (
+            int(np.flatnonzero(buf[start:] == 10)[-1]) + start if np.any(buf[start:] == 10) else -1
+        )
+        if last_nl >= start:
+            prev_nl = buf[start:last_nl].tobytes().rfind(b"\n")
+            prev = buf[start + prev_nl + 1 : last_nl].tobytes().rstrip(b"\r")
+            last = buf[last_nl + 1 :].tobytes().rstrip(b"\r")
+            delim = sniff.delimiter.encode("latin-1")
+            pf, lf = prev.split(delim), last.split(delim)
+            if last.strip() and (len(lf) != len(pf) or len(lf[-1].strip()) < len(pf[-1].strip())):
+                end = last_nl + 1
+                counts["complete_bytes"] = end
+                counts["cut_line_bytes"] = n - end
+                counts["cut_line_at"] = end
+    return buf[start:end], counts
 
 
 def _read_table(
@@ -1055,14 +1127,15 @@ def _read_table(
         types[name] = wanted
     include = sorted(types, key=lambda n: int(n[1:]))
 
-    source: Any = str(path)
-    counts: dict[str, int] = {"short_rows": 0, "long_rows": 0}
+    data, byte_counts = _data_bytes(path, sniff)
+    source: Any = pa.BufferReader(pa.py_buffer(data))
+    counts: dict[str, int] = {"short_rows": 0, "long_rows": 0, **byte_counts}
     padded = False
     while True:
         width = sniff.width
         read_options = pacsv.ReadOptions(
             column_names=[f"c{i}" for i in range(width)],
-            skip_rows=sniff.skip_rows,
+            skip_rows=0,
             encoding=sniff.encoding,
             use_threads=True,
             block_size=1 << 22,
@@ -1078,6 +1151,11 @@ def _read_table(
         )
         state.needs_padding = False
         state.long_rows = 0
+        unraisable: list[BaseException] = []
+        saved_hook = sys.unraisablehook
+        # pyarrow calls the row handler from C: an exception there (a row that is not
+        # text) would only be printed as "Exception ignored"; it is caught here instead.
+        sys.unraisablehook = functools.partial(_keep_unraisable, unraisable)
         try:
             table = pacsv.read_csv(
                 source,
@@ -1085,10 +1163,18 @@ def _read_table(
                 parse_options=parse_options,
                 convert_options=convert_options,
             )
+            if unraisable:
+                raise CorruptLogError(
+                    path, f"cannot parse as CSV: a damaged row ({type(unraisable[0]).__name__})"
+                )
         except pa.ArrowInvalid as exc:
+            if unraisable:
+                raise CorruptLogError(
+                    path, f"cannot parse as CSV: a damaged row ({type(unraisable[0]).__name__})"
+                ) from None
             message = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
             if state.needs_padding and not padded:
-                data, counts["short_rows"], sniff.width = _padded_bytes(path, sniff)
+                data, counts["short_rows"], sniff.width = _padded_bytes(data, sniff)
                 source = pa.BufferReader(pa.py_buffer(data))
                 padded = True
                 continue
@@ -1104,16 +1190,21 @@ def _read_table(
                     types = dict.fromkeys(include, pa.string())
                 else:
                     raise CorruptLogError(path, f"cannot parse as CSV: {message}") from None
-                if padded:
-                    source = pa.BufferReader(pa.py_buffer(data))
+                source = pa.BufferReader(pa.py_buffer(data))  # read it again
                 continue
             raise CorruptLogError(path, f"cannot parse as CSV: {message}") from None
         except pa.ArrowException as exc:
             raise CorruptLogError(path, f"cannot parse as CSV: {exc}") from None
         except OSError as exc:
             raise LogError(path, f"cannot read the file: {exc.strerror or exc}") from None
+        finally:
+            sys.unraisablehook = saved_hook
         counts["long_rows"] = state.long_rows
         return table, counts
+
+
+def _keep_unraisable(box: list[BaseException], info: Any) -> None:
+    box.append(info.exc_value or Exception())
 
 
 def _as_string_array(arr: Any) -> Any:

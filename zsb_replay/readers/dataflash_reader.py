@@ -36,7 +36,6 @@ have ``BARO`` and ``BAR2`` (the second barometer), ``GPS`` and ``GPS2``.
 from __future__ import annotations
 
 import contextlib
-import io
 import logging
 import re
 from dataclasses import dataclass, field, replace
@@ -47,6 +46,7 @@ from typing import Any
 import numpy as np
 
 from ..errors import ChannelError, CorruptLogError, LogError
+from ..safety import captured_output, noise_warning
 from ..schema import F64, I64, BaroSeries, ChannelInfo, GpsSeries, SensorLog, SourceInfo
 from .base import LogReader, ReadOptions, choose_channel, register_reader
 
@@ -175,7 +175,7 @@ class _Index:
     formats: dict[str, _Format]
     covered_bytes: int
     truncated_at: int | None
-    chatter: str
+    chatter: list[str]
 
 
 def _open_index(path: Path) -> _Index:
@@ -191,9 +191,8 @@ def _open_index(path: Path) -> _Index:
         def init_clock(self) -> None:
             self.clock = None
 
-    sink = io.StringIO()
     try:
-        with contextlib.redirect_stdout(sink), contextlib.redirect_stderr(sink):
+        with captured_output() as chatter:
             reader = _NoClockReader(str(path))
     except OSError as exc:
         raise LogError(path, f"cannot read the file: {exc.strerror or exc}") from None
@@ -248,7 +247,7 @@ def _open_index(path: Path) -> _Index:
         formats=formats,
         covered_bytes=covered,
         truncated_at=truncated_at,
-        chatter=sink.getvalue().strip(),
+        chatter=chatter,
     )
 
 
@@ -598,7 +597,8 @@ class DataflashReader(LogReader):
             counts["skipped_bytes"] = skipped
             warnings.append(f"{skipped} byte(s) are not DataFlash messages and were skipped")
         if index.chatter:
-            logger.debug("%s: pymavlink said: %s", self.path, index.chatter)
+            counts["library_messages"] = len(index.chatter)
+            warnings.append(noise_warning("pymavlink", index.chatter))
 
         source = SourceInfo(
             path=str(self.path),

@@ -353,7 +353,7 @@ class _McapWalker:
                 self.orphans += len(times)
                 self.orphan_ids.add(cid)
                 continue
-            t = np.asarray(times, dtype=np.int64)
+            t = rm.ns_array(times)
             if ch.wanted:
                 found[cid] = (
                     np.asarray(starts, dtype=np.int64),

@@ -51,8 +51,6 @@ corrupt messages is read up to / around the damage with a warning.
 
 from __future__ import annotations
 
-import contextlib
-import io
 import logging
 import mmap
 import os
@@ -66,6 +64,7 @@ import numpy as np
 
 from ..errors import ChannelError, CorruptLogError, LogError
 from ..isa import isa_altitude_m
+from ..safety import captured_output, noise_warning
 from ..schema import (
     F64,
     I64,
@@ -444,9 +443,8 @@ class UlogReader(LogReader):
         from pyulog import ULog
         from pyulog.exceptions import ULogException
 
-        sink = io.StringIO()
         try:
-            with contextlib.redirect_stdout(sink):
+            with captured_output() as chatter:
                 ulog = ULog(str(self.path), message_name_filter_list=names)
         except ULogException as exc:
             raise CorruptLogError(self.path, f"pyulog cannot parse the file: {exc}") from None
@@ -456,9 +454,7 @@ class UlogReader(LogReader):
             raise CorruptLogError(
                 self.path, f"damaged ULog file ({type(exc).__name__}: {exc}); cannot decode it"
             ) from None
-        chatter = sink.getvalue().strip()
-        if chatter:
-            logger.debug("%s: pyulog said: %s", self.path, chatter)
+        self.chatter = chatter
         return ulog
 
     def _times_us(self, data: Mapping[str, Any]) -> I64:
@@ -494,6 +490,9 @@ class UlogReader(LogReader):
         ]
         names = sorted({baro_ch.msgtype, gps_ch.msgtype, BIAS_MESSAGE, "vehicle_local_position"})
         ulog = self._load(names)
+        if self.chatter:
+            counts["library_messages"] = len(self.chatter)
+            warnings.append(noise_warning("pyulog", self.chatter))
 
         datasets: dict[str, Any] = {}
         for d in ulog.data_list:
