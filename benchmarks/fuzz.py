@@ -149,6 +149,11 @@ def _child(args: list[str], out_fd: int, timeout_s: float) -> None:  # pragma: n
         os.dup2(out_fd, 2)
         sys.stdout = open(1, "w", closefd=False)  # noqa: SIM115
         sys.stderr = open(2, "w", closefd=False)  # noqa: SIM115
+        import logging
+
+        zsb_logger = logging.getLogger("zsb_replay")
+        for handler in list(zsb_logger.handlers):  # bound to the parent's streams
+            zsb_logger.removeHandler(handler)
         signal.signal(signal.SIGALRM, signal.SIG_DFL)
         signal.setitimer(signal.ITIMER_REAL, timeout_s)
         from zsb_replay.cli import main

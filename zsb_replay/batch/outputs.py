@@ -29,6 +29,7 @@ from typing import Any
 
 from .. import __version__
 from ..atomic import atomic_output
+from ..safety import escape_text
 from .results import SUMMARY_COLUMNS, BatchResult, LogRow
 
 __all__ = [
@@ -83,7 +84,7 @@ def _csv_cell(value: Any) -> str:
         return "true" if value else "false"
     if isinstance(value, float):
         return repr(value) if math.isfinite(value) else ""
-    return str(value)
+    return escape_text(value)
 
 
 def write_summary_csv(result: BatchResult, path: Path) -> None:
@@ -114,7 +115,7 @@ ul.counts li { display: inline; margin-right: 1.5em; }
 
 
 def _e(value: Any) -> str:
-    return html.escape("" if value is None else str(value), quote=True)
+    return html.escape(escape_text("" if value is None else value), quote=True)
 
 
 def _href(rel: str) -> str:
@@ -237,9 +238,15 @@ def write_index_html(result: BatchResult, path: Path) -> None:
 _XML_BAD = re.compile("[\x00-\x08\x0b\x0c\x0e-\x1f\ufffe\uffff]")
 
 
-def _x(text: Any) -> str:
-    """Text safe for XML 1.0 (characters XML cannot hold become U+FFFD)."""
-    return _XML_BAD.sub("\ufffd", "" if text is None else str(text))
+def _x(text: Any, *, lines: bool = False) -> str:
+    """Text safe for XML 1.0 and for a human.
+
+    Controls become visible escapes (:func:`~zsb_replay.safety.escape_text`; with
+    ``lines``, line by line, the line breaks kept); characters XML cannot hold, U+FFFD.
+    """
+    raw = "" if text is None else str(text)
+    safe = "\n".join(map(escape_text, raw.split("\n"))) if lines else escape_text(raw)
+    return _XML_BAD.sub("\ufffd", safe)
 
 
 def _figures_text(row: LogRow) -> str:
@@ -297,7 +304,7 @@ def write_junit(result: BatchResult, path: Path) -> None:
         unchanged = "unchanged since the last run: " if row.status == "skipped" else ""
         if row.result == "crash":
             el = ET.SubElement(case, "error", {"type": "crash", "message": _x(row.message)})
-            el.text = _x(row.traceback or row.message)
+            el.text = _x(row.traceback or row.message, lines=True)
         elif not row.passed:
             el = ET.SubElement(
                 case, "failure", {"type": row.result, "message": _x(unchanged + row.message)}
@@ -318,7 +325,7 @@ def write_junit(result: BatchResult, path: Path) -> None:
         if row.warnings:
             out += "\nwarnings:\n" + "\n".join(row.warnings)
         if out:
-            ET.SubElement(case, "system-out").text = _x(out)
+            ET.SubElement(case, "system-out").text = _x(out, lines=True)
     tree = ET.ElementTree(suites)
     ET.indent(tree)
     with atomic_output(path, force=True) as tmp:

@@ -14,6 +14,7 @@ import io
 import logging
 from pathlib import Path
 
+from ..safety import escape_text
 from .data import ReportData
 from .figures import ReportFigure, iter_figures
 from .tables import summary_tables
@@ -62,7 +63,7 @@ figcaption { color: #444; font-size: 0.92em; margin-top: 0.3em; }
 
 
 def _e(text: object) -> str:
-    return html.escape(str(text), quote=True)
+    return html.escape(escape_text(text), quote=True)
 
 
 def _png(fig: ReportFigure) -> str:

@@ -16,6 +16,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 from .. import __version__
+from ..safety import escape_text
 from .data import ReportData
 from .figures import FIGSIZE_IN, iter_figures
 from .tables import SummaryTables, summary_tables
@@ -50,7 +51,9 @@ class _Pages:
         fig = Figure(figsize=FIGSIZE_IN)
         n = len(self.figures) + 1
         title = f"{self.data.name}: summary" + (f" (continued, page {n})" if n > 1 else "")
-        fig.text(_LEFT, 0.95, title, fontsize=13, weight="bold", va="top", parse_math=False)
+        fig.text(
+            _LEFT, 0.95, escape_text(title), fontsize=13, weight="bold", va="top", parse_math=False
+        )
         self.figures.append(fig)
         self.y = _TOP
 
@@ -74,7 +77,14 @@ class _Pages:
         color: str = "black",
     ) -> None:
         self.figures[-1].text(
-            x, self.y, text, fontsize=size, weight=weight, va="top", color=color, parse_math=False
+            x,
+            self.y,
+            escape_text(text),
+            fontsize=size,
+            weight=weight,
+            va="top",
+            color=color,
+            parse_math=False,
         )
 
     def row(self, cells: list[tuple[float, str]], *, weight: str = "normal") -> None:
