@@ -45,14 +45,28 @@ def test_failure_leaves_nothing(tmp_path: Path):
     assert _leftovers(tmp_path) == []
 
 
-def test_directory_output_replaced_with_force(tmp_path: Path):
+def test_bag_directory_output_replaced_with_force(tmp_path: Path):
     target = tmp_path / "bag"
     target.mkdir()
-    (target / "old.txt").write_text("old")
-    with atomic_output(target, force=True) as tmp:
+    (target / "metadata.yaml").write_text("old")
+    with atomic_output(target, force=True, directory=True) as tmp:
         tmp.mkdir()
         (tmp / "new.txt").write_text("new")
     assert sorted(p.name for p in target.iterdir()) == ["new.txt"]
+
+
+@pytest.mark.parametrize("directory", [False, True])
+def test_user_directory_is_never_replaced_even_with_force(tmp_path: Path, directory: bool):
+    target = tmp_path / "photos"
+    target.mkdir()
+    (target / "old.txt").write_text("old")
+    with (
+        pytest.raises(OutputError, match="is a directory"),
+        atomic_output(target, force=True, directory=directory) as tmp,
+    ):
+        tmp.mkdir()  # pragma: no cover
+    assert (target / "old.txt").read_text() == "old"
+    assert [p.name for p in tmp_path.iterdir()] == ["photos"]
 
 
 def test_missing_directory(tmp_path: Path):

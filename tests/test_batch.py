@@ -727,7 +727,11 @@ def test_junit_and_index_survive_hostile_names_and_messages(tmp_path: Path) -> N
     assert suite is not None
     assert (suite.get("failures"), suite.get("errors"), suite.get("skipped")) == ("1", "1", "1")
     names = [c.get("name") for c in suite.findall("testcase")]
-    assert names == ["a\ufffdb.csv", "<script>.mcap", "ok.mcap"]
+    assert names == ["a\\x01b.csv", "<script>.mcap", "ok.mcap"]  # controls made visible
+    failure = suite.find("testcase/failure")
+    assert failure is not None and "\x1b" not in ET.tostring(failure, encoding="unicode")
+    assert "\\x1b[31mred\\x00" in (failure.get("message") or "")
     write_index_html(result, tmp_path / "index.html")
     text = (tmp_path / "index.html").read_text()
+    assert "\x1b" not in text and "\\x1b[31m" in text
     assert "<script" not in text and "&lt;script&gt;.mcap" in text

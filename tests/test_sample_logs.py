@@ -73,7 +73,8 @@ def test_samples_are_reproducible(tmp_path, name, fmt):
     subprocess.run(cmd, check=True, timeout=120)
     a, b = read_log(SAMPLES / name), read_log(out)
     assert np.array_equal(a.baro.t_ns, b.baro.t_ns)
-    assert np.array_equal(a.baro.pressure_pa, b.baro.pressure_pa)
+    # Pressures come from a power law (ISA): libm/SIMD may differ in the last bit.
+    np.testing.assert_allclose(a.baro.pressure_pa, b.baro.pressure_pa, rtol=1e-14, atol=0)
     assert np.array_equal(a.gps.alt_m, b.gps.alt_m, equal_nan=True)
     assert np.array_equal(a.gps.var_m2, b.gps.var_m2, equal_nan=True)
     assert np.array_equal(a.aux["h_true_m"].values, b.aux["h_true_m"].values)

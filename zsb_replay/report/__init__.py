@@ -104,11 +104,12 @@ def build_report(parquet: Path, output: Path, *, force: bool = False) -> None:
         OutputError: The report exists (without ``force``) or cannot be written.
     """
     parquet, output = Path(parquet), Path(output)
-    fmt = check_report_output(output, force=force, inputs=(parquet,))
+    inputs = (parquet,) if parquet.is_file() else ()  # else load_report_data says why
+    fmt = check_report_output(output, force=force, inputs=inputs)
     start = time.perf_counter()
     data = load_report_data(parquet)
     loaded = time.perf_counter()
-    with atomic_output(output, force=force, inputs=(parquet,)) as tmp:
+    with atomic_output(output, force=force, inputs=inputs) as tmp:
         if fmt == "pdf":
             from .pdf import write_pdf
 
