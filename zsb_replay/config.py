@@ -118,11 +118,15 @@ class AlignmentConfig:
             neighbours by more than this speed times the time to its nearest neighbour
             (plus :data:`~zsb_replay.align.BARO_SPIKE_FLOOR_M`) is rejected as corrupt
             (m/s).
+        max_gap_s: A stretch longer than this (s) with no baro sample at all is a logger
+            gap: it splits the log into segments (separate flights, a logger restart),
+            and the filter restarts in each segment from its first fix.
     """
 
     time_source: TimeSource = "header"
     gps_delay_s: float = 0.0
     max_vertical_speed_m_s: float = 150.0
+    max_gap_s: float = 600.0
 
 
 @dataclass(frozen=True)
@@ -248,6 +252,8 @@ class Config:
             fail("init.a", f"must be above -1 (1 + a > 0), got {self.init.a}")
         if self.alignment.time_source not in ("header", "log"):
             fail("alignment.time_source", "must be 'header' or 'log'")
+        if not self.alignment.max_gap_s > 0:
+            fail("alignment.max_gap_s", f"must be positive, got {self.alignment.max_gap_s}")
         isa = self.isa
         for name in ("p0_pa", "t0_k", "lapse_k_per_m", "r_j_per_kg_k", "g_m_per_s2"):
             if not getattr(isa, name) > 0:
@@ -300,6 +306,8 @@ BOUNDS: dict[str, tuple[float | None, float | None]] = {
     # Faster than any balloon burst (50-80 m/s) or hobby rocket this tool is meant for;
     # below 1 m/s a hovering vehicle's baro noise would be rejected.
     "alignment.max_vertical_speed_m_s": (1.0, 1000.0),
+    # A logger gap: from a hundredth of a second to a year.
+    "alignment.max_gap_s": (0.01, 3.2e7),
     # The ISA constants of Earth, with room for a deliberately odd reference.
     "isa.p0_pa": (1000.0, 200000.0),
     "isa.t0_k": (100.0, 400.0),
@@ -462,6 +470,11 @@ gps_delay_s = 0.0       # s, GPS altitude latency: fix times are shifted back by
 # flipped byte, one sample 500 m off). 150 m/s is above a balloon's burst descent (50-80
 # m/s) and a light rocket's climb, while one corrupt sample at 10 Hz is caught from 25 m.
 max_vertical_speed_m_s = 150.0
+# s: a stretch this long with no baro sample at all is a logger gap (two flights in one
+# file, a logger restart): the log is split into segments there and the filter restarts
+# in each from its first fix. A GPS outage (baro logged, no fix) never splits. 10 minutes:
+# longer than any pause within a flight, and b drifts by about 3 m (q_b_per_s) meanwhile.
+max_gap_s = 600.0
 
 [isa]
 # ISA troposphere: H = (t0 / L) * (1 - (P / p0) ** (R * L / g))
