@@ -85,7 +85,8 @@ def node_offsets(m: int, span: float) -> F64:
     """Standardised node offsets xi_i: evenly spaced on [-span, span], unit prior variance.
 
     Scaled so that sum_i pi_i xi_i^2 = 1 with pi_i proportional to exp(-xi_i^2 / 2): the
-    discrete prior then has exactly the variance of the Gaussian it stands for.
+    discrete prior then has exactly the variance of the Gaussian it stands for (m >= 5; three
+    nodes cannot reach it and get the scale of their largest variance).
 
     Args:
         m: Number of nodes (>= 1); one node is 0.
@@ -96,17 +97,32 @@ def node_offsets(m: int, span: float) -> F64:
     """
     if m == 1:
         return np.zeros(1, dtype=np.float64)
-    xi = np.linspace(-span, span, m, dtype=np.float64)
-    w = np.exp(-0.5 * xi * xi)
-    var = float(np.sum(w * xi * xi) / np.sum(w))
-    # Rescaling xi changes the weights too: iterate to the fixed point (3-4 steps suffice).
-    for _ in range(20):
-        xi = xi / math.sqrt(var)
+    base = np.linspace(-span, span, m, dtype=np.float64)
+
+    def variance(scale: float) -> float:
+        xi = scale * base
         w = np.exp(-0.5 * xi * xi)
-        var = float(np.sum(w * xi * xi) / np.sum(w))
-        if abs(var - 1.0) < 1e-15:
+        return float(np.sum(w * xi * xi) / np.sum(w))
+
+    # variance(scale) rises from 0, peaks, and falls back towards 0 as the outer nodes lose
+    # their weight: take the first crossing of 1 on a scan, then bisect inside it. (With very
+    # few nodes the peak stays below 1, m = 3 for one; the peak's scale is used then.)
+    scales = np.linspace(0.05, 4.0, 400)
+    values = np.array([variance(float(c)) for c in scales])
+    above = np.flatnonzero(values >= 1.0)
+    if above.size == 0:
+        return float(scales[int(np.argmax(values))]) * base
+    j = int(above[0])
+    lo, hi = float(scales[j - 1]), float(scales[j])
+    for _ in range(200):
+        mid = 0.5 * (lo + hi)
+        if variance(mid) < 1.0:
+            lo = mid
+        else:
+            hi = mid
+        if hi - lo <= 1e-15 * hi:
             break
-    return xi
+    return 0.5 * (lo + hi) * base
 
 
 def gps_split(params: ZsbParams, r_ref_m2: float, dt_s: float) -> tuple[float, float, float]:

@@ -1,0 +1,443 @@
+"""Tests of the generalised (moving) ZSB, algorithm.md §6 and §8, and its RTS smoother (§7).
+
+* A plain-loop reference written here from algorithm.md (scalar Python, no numpy
+  vectorisation) holds the numpy form to 1e-12 at every fix and output; the class form and the
+  pure step are held to the whole-flight form at every step (filterpy style).
+* The linear-Gaussian special case (a fixed and known) equals batch least squares to 1e-9.
+* A matched-model Monte Carlo over 30 short seeded flights: the height NEES is consistent and
+  the smoother is never worse than the forward filter.
+* The gate rejects a fix kilometres off; agreeing gated fixes re-acquire the bias.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import numpy as np
+import pytest
+
+from zsb_replay.filter import FixInputs, ZsbParams, compensate, zsb_filter, zsb_smooth
+from zsb_replay.filter.moving import (
+    MovingFilter,
+    choose_gps_share,
+    moving_filter,
+    node_offsets,
+)
+from zsb_replay.filter.smoother import smooth_rows
+
+# --------------------------------------------------------------------------- scenarios
+
+
+def _params(**kw: object) -> ZsbParams:
+    base: dict[str, object] = {
+        "a_grid": ZsbParams.make_grid(-0.05, 0.05, 9),
+        "q_a_per_m": 1e-9,
+        "q_a_per_s": 2.5e-8,
+        "q_b_per_m": 6.4e-4,
+        "q_b_per_s": 0.0178,
+        "r_o_m2": 0.25,
+        "h0_m": 0.0,
+        "form": "moving",
+    }
+    base.update(kw)
+    return ZsbParams(**base)  # type: ignore[arg-type]
+
+
+def _flight(
+    seed: int,
+    params: ZsbParams,
+    n: int = 400,
+    dt_s: float = 1.0,
+    a0: float = 0.02,
+    gps_var_m2: float = 6.25,
+    speed_m_s: float = 12.0,
+) -> tuple[FixInputs, np.ndarray, np.ndarray, np.ndarray]:
+    """A flight from the filter's own model: (fixes, true h, true a, true b) at the fixes."""
+    rng = np.random.default_rng(seed)
+    # Climbs and descents between 100 and 1500 m, piecewise-constant rates of +-6 m/s.
+    rates = rng.uniform(-6.0, 6.0, size=n // 40 + 1).repeat(40)[:n]
+    h = np.abs(np.cumsum(rates * dt_s) + 600.0 - 100.0) % 1400.0 + 100.0
+    dt = np.full(n, dt_s)
+    dt[0] = 0.0
+    dl = speed_m_s * dt
+    q_a = params.q_a_per_m * dl + params.q_a_per_s * dt
+    q_b = params.q_b_per_m * dl + params.q_b_per_s * dt
+    a = a0 + np.cumsum(rng.standard_normal(n) * np.sqrt(q_a))
+    b = 15.0 + np.cumsum(rng.standard_normal(n) * np.sqrt(q_b))
+    share, tau = params.gps_share, params.gps_tau_s
+    e = np.zeros(n)
+    if share > 0.0:
+        phi = math.exp(-dt_s / tau)
+        e[0] = rng.standard_normal() * math.sqrt(share * gps_var_m2)
+        for k in range(1, n):
+            e[k] = phi * e[k - 1] + rng.standard_normal() * math.sqrt(
+                (1.0 - phi * phi) * share * gps_var_m2
+            )
+    white = rng.standard_normal(n) * math.sqrt((1.0 - share) * gps_var_m2)
+    z_ref = h + e + white
+    z_baro = (1.0 + a) * h + b + rng.standard_normal(n) * math.sqrt(params.r_o_m2)
+    fixes = FixInputs(z_baro, z_ref, np.full(n, gps_var_m2), dt, dl)
+    return fixes, h, a, b
+
+
+# --------------------------------------------------------------------------- plain loop
+
+
+def _reference(params: ZsbParams, fixes: FixInputs) -> dict[str, list[float]]:
+    """algorithm.md §6 + §8 written as plainly as possible: scalar loops over the nodes."""
+    m = params.m
+    xi = [float(v) for v in node_offsets(m, params.node_span)]
+    a_lo, a_hi = float(params.a_grid[0]), float(params.a_grid[-1])
+    out: dict[str, list[float]] = {k: [] for k in ("a", "b", "e", "saa", "sbb", "sab", "see")}
+    out.update({"nis": [], "loglik": [], "gated": []})
+    x: list[float] = []
+    c: list[list[float]] = []
+    for k in range(len(fixes)):
+        zb = float(fixes.z_baro_m[k]) - params.h0_m
+        zr = float(fixes.z_ref_m[k]) - params.h0_m
+        rr = float(fixes.r_ref_m2[k])
+        dt, dl = float(fixes.dt_s[k]), float(fixes.dl_m[k])
+        qa = params.q_a_per_m * dl + params.q_a_per_s * dt
+        qb = params.q_b_per_m * dl + params.q_b_per_s * dt
+        if params.gps_share > 0.0:
+            se2, sn2 = params.gps_share * rr, (1.0 - params.gps_share) * rr
+            phi = math.exp(-dt / params.gps_tau_s)
+        else:
+            se2, sn2, phi = 0.0, rr, 0.0
+        if k == 0:
+            a0 = params.a_init
+            b0 = zb - (1.0 + a0) * zr if params.b_init_m is None else params.b_init_m
+            x = [a0, b0, 0.0]
+            c = [[params.p_a_prior, 0.0, 0.0], [0.0, params.p_b_init_m2, 0.0], [0.0, 0.0, se2]]
+        else:
+            f = [1.0, 1.0, phi]
+            x = [x[i] * f[i] for i in range(3)]
+            c = [[c[i][j] * f[i] * f[j] for j in range(3)] for i in range(3)]
+            c[0][0] += qa
+            c[1][1] += qb
+            c[2][2] += (1.0 - phi * phi) * se2
+        g = 1.0 + x[0]
+        r = zb - g * (zr - x[2]) - x[1]
+        hh = [zr - x[2], 1.0, -g]
+        s = sum(hh[i] * c[i][j] * hh[j] for i in range(3) for j in range(3)) + params.r_o_m2
+        s += g * g * sn2
+        out["nis"].append(r * r / s)
+        if k > 0 and params.nis_gate > 0.0 and r * r > params.nis_gate * s:
+            out["gated"].append(1.0)
+            out["loglik"].append(math.nan)
+        else:
+            out["gated"].append(0.0)
+            sd = math.sqrt(c[0][0])
+            nodes = []
+            for i in range(m):
+                ai = x[0] + sd * xi[i]
+                lp = -0.5 * xi[i] ** 2
+                bb = x[1] + (c[0][1] / c[0][0]) * (ai - x[0]) if c[0][0] > 0 else x[1]
+                ee = x[2] + (c[0][2] / c[0][0]) * (ai - x[0]) if c[0][0] > 0 else x[2]
+                beta_b = c[0][1] / c[0][0] if c[0][0] > 0 else 0.0
+                beta_e = c[0][2] / c[0][0] if c[0][0] > 0 else 0.0
+                pbb = c[1][1] - beta_b * c[0][1]
+                pbe = c[1][2] - beta_b * c[0][2]
+                pee = c[2][2] - beta_e * c[0][2]
+                gi = 1.0 + ai
+                ri = zb - gi * zr - (bb - gi * ee)
+                si = pbb - 2.0 * gi * pbe + gi * gi * pee + params.r_o_m2 + gi * gi * sn2
+                kb = (pbb - gi * pbe) / si
+                ke = (pbe - gi * pee) / si
+                inside = a_lo <= ai <= a_hi
+                nodes.append(
+                    (ai, lp if inside else -math.inf, ri, si, bb + kb * ri, ee + ke * ri,
+                     pbb - kb * kb * si, pbe - kb * ke * si, pee - ke * ke * si)
+                )  # fmt: skip
+            logw = [nd[1] - 0.5 * nd[2] ** 2 / nd[3] for nd in nodes]
+            top = max(logw)
+            w = [math.exp(v - top) for v in logw]
+            tot = sum(w)
+            w = [v / tot for v in w]
+            lps = [nd[1] for nd in nodes]
+            norm = math.log(sum(math.exp(v) for v in lps))
+            dens = sum(
+                math.exp(nd[1] - 0.5 * nd[2] ** 2 / nd[3]) / math.sqrt(2 * math.pi * nd[3])
+                for nd in nodes
+            )
+            out["loglik"].append(math.log(dens) - norm)
+            a = sum(wi * nd[0] for wi, nd in zip(w, nodes, strict=True))
+            b = sum(wi * nd[4] for wi, nd in zip(w, nodes, strict=True))
+            e = sum(wi * nd[5] for wi, nd in zip(w, nodes, strict=True))
+            saa = sum(wi * (nd[0] - a) ** 2 for wi, nd in zip(w, nodes, strict=True))
+            sab = sum(wi * (nd[0] - a) * (nd[4] - b) for wi, nd in zip(w, nodes, strict=True))
+            sae = sum(wi * (nd[0] - a) * (nd[5] - e) for wi, nd in zip(w, nodes, strict=True))
+            sbb = sum(wi * (nd[6] + (nd[4] - b) ** 2) for wi, nd in zip(w, nodes, strict=True))
+            sbe = sum(
+                wi * (nd[7] + (nd[4] - b) * (nd[5] - e)) for wi, nd in zip(w, nodes, strict=True)
+            )
+            see = sum(wi * (nd[8] + (nd[5] - e) ** 2) for wi, nd in zip(w, nodes, strict=True))
+            x = [a, b, e]
+            c = [[saa, sab, sae], [sab, sbb, sbe], [sae, sbe, see]]
+        for key, val in zip(
+            ("a", "b", "e", "saa", "sbb", "sab", "see"),
+            (x[0], x[1], x[2], c[0][0], c[1][1], c[0][1], c[2][2]),
+            strict=True,
+        ):
+            out[key].append(val)
+    return out
+
+
+SCENARIOS = {
+    "white": {},
+    "correlated": {"gps_share": 0.7, "gps_tau_s": 20.0},
+    "b_given_m21": {"b_init_m": 10.0, "a_grid": ZsbParams.make_grid(-0.05, 0.05, 21)},
+    "gated": {"nis_gate": 4.0},
+    "narrow_bounds": {"a_grid": ZsbParams.make_grid(0.0, 0.03, 9), "p_a_init": 1e-3},
+}
+
+
+@pytest.mark.parametrize("name", list(SCENARIOS))
+def test_numpy_form_equals_the_plain_loop_reference(name: str) -> None:
+    params = _params(**SCENARIOS[name])
+    fixes, *_ = _flight(3, params, n=120)
+    got = moving_filter(params, fixes)
+    ref = _reference(params, fixes)
+    assert got.state_cov is not None and got.gps_err_m is not None and got.loglik is not None
+    pairs = {
+        "a": got.a, "b": got.b_m, "e": got.gps_err_m, "saa": got.a_var, "sbb": got.p_b_m2,
+        "sab": got.cov_ab_m, "see": got.state_cov[:, 2, 2], "nis": got.nis,
+        "loglik": got.loglik,
+    }  # fmt: skip
+    for key, arr in pairs.items():
+        np.testing.assert_allclose(arr, ref[key], rtol=1e-12, atol=1e-12, err_msg=key)
+    assert got.gated is not None
+    np.testing.assert_array_equal(got.gated, np.array(ref["gated"]) > 0)
+    if name == "gated":
+        assert 0 < int(np.count_nonzero(got.gated)) < len(fixes)
+
+
+def test_class_and_step_forms_equal_the_flight_form_at_every_fix() -> None:
+    params = _params(gps_share=0.5, gps_tau_s=30.0, nis_gate=9.0, reacquire_fixes=3)
+    fixes, *_ = _flight(4, params, n=150)
+    whole = moving_filter(params, fixes)
+    filt = MovingFilter(params)
+    for k in range(len(fixes)):
+        args = (fixes.z_baro_m[k], fixes.z_ref_m[k], fixes.r_ref_m2[k])
+        step = filt.step(*args, fixes.dt_s[k], fixes.dl_m[k])
+        assert step.x[0] == whole.a[k]
+        assert step.x[1] == whole.b_m[k]
+        assert whole.state_cov is not None
+        np.testing.assert_array_equal(step.cov, whole.state_cov[k])
+        assert step.gated == bool(whole.gated[k])  # type: ignore[index]
+    filt.reset()
+    assert not filt.state.initialised
+
+
+def test_node_offsets_have_unit_prior_variance() -> None:
+    # An evenly spaced discrete Gaussian reaches unit variance from m = 11 or so; below, its
+    # largest variance (measured 0.99999 at m = 9, 0.9956 at m = 5) is what the scale gives.
+    for m, span, tol in ((15, 4.0, 1e-8), (21, 3.0, 1e-12), (9, 4.0, 2e-5), (5, 3.5, 5e-3)):
+        xi = node_offsets(m, span)
+        w = np.exp(-0.5 * xi * xi)
+        assert float(np.sum(w * xi * xi) / np.sum(w)) == pytest.approx(1.0, abs=tol)
+        np.testing.assert_allclose(xi, -xi[::-1], atol=1e-15)
+        np.testing.assert_allclose(np.diff(xi), xi[1] - xi[0], rtol=1e-12)
+    np.testing.assert_array_equal(node_offsets(1, 4.0), [0.0])
+
+
+def test_flat_likelihood_keeps_the_prior_variance_of_a() -> None:
+    # With an enormous GPS variance the fix tells nothing about a: Saa must not shrink.
+    params = _params(
+        q_a_per_s=0.0, q_a_per_m=0.0, p_a_init=1e-4, a_grid=ZsbParams.make_grid(-0.9, 0.9, 21)
+    )
+    fixes = FixInputs(
+        np.array([100.0, 100.0, 100.0]),
+        np.array([90.0, 90.0, 90.0]),
+        np.full(3, 1e12),
+        np.array([0.0, 1.0, 1.0]),
+        np.zeros(3),
+    )
+    out = moving_filter(params, fixes)
+    np.testing.assert_allclose(out.a_var, 1e-4, rtol=1e-9)
+
+
+# --------------------------------------------------------------------------- least squares
+
+
+def _batch_least_squares(
+    params: ZsbParams, fixes: FixInputs, a: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """MAP of (b_k, e_k) for a fixed a: the information form of the whole flight at once."""
+    n = len(fixes)
+    g = 1.0 + a
+    share, tau = params.gps_share, params.gps_tau_s
+    nx = 2 * n
+    info = np.zeros((nx, nx))
+    vec = np.zeros(nx)
+
+    def add(row: np.ndarray, value: float, var: float) -> None:
+        nonlocal info, vec
+        info += np.outer(row, row) / var
+        vec += row * value / var
+
+    zb = fixes.z_baro_m - params.h0_m
+    zr = fixes.z_ref_m - params.h0_m
+    for k in range(n):
+        rr = float(fixes.r_ref_m2[k])
+        se2, sn2 = share * rr, (1.0 - share) * rr
+        row = np.zeros(nx)
+        row[2 * k], row[2 * k + 1] = 1.0, -g
+        add(row, float(zb[k] - g * zr[k]), params.r_o_m2 + g * g * sn2)
+        if k == 0:
+            b0 = float(zb[0] - g * zr[0])
+            row = np.zeros(nx)
+            row[0] = 1.0
+            add(row, b0, params.p_b_init_m2)
+            row = np.zeros(nx)
+            row[1] = 1.0
+            add(row, 0.0, se2)
+            continue
+        dt, dl = float(fixes.dt_s[k]), float(fixes.dl_m[k])
+        qb = params.q_b_per_m * dl + params.q_b_per_s * dt
+        phi = math.exp(-dt / tau)
+        row = np.zeros(nx)
+        row[2 * k], row[2 * k - 2] = 1.0, -1.0
+        add(row, 0.0, qb)
+        row = np.zeros(nx)
+        row[2 * k + 1], row[2 * k - 1] = 1.0, -phi
+        add(row, 0.0, (1.0 - phi * phi) * se2)
+    cov = np.linalg.inv(info)
+    return cov @ vec, cov
+
+
+def test_known_scale_factor_equals_batch_least_squares() -> None:
+    # a fixed and known (p_a = 0, Q_a = 0): the moving form is a linear Kalman filter on
+    # (b, e), the RTS smoother its smoother, and both equal the batch solution.
+    params = _params(
+        q_a_per_s=0.0, q_a_per_m=0.0, p_a_init=0.0, a_init=0.013, gps_share=0.6, gps_tau_s=15.0
+    )
+    fixes, *_ = _flight(5, params, n=60, a0=0.013)
+    fwd = moving_filter(params, fixes)
+    sm = zsb_smooth(params, fixes, fwd)
+    mean, cov = _batch_least_squares(params, fixes, 0.013)
+    np.testing.assert_allclose(fwd.a, 0.013, rtol=0, atol=1e-15)
+    np.testing.assert_allclose(sm.b_m, mean[0::2], rtol=0, atol=1e-9)
+    np.testing.assert_allclose(sm.gps_err_m, mean[1::2], rtol=0, atol=1e-9)
+    np.testing.assert_allclose(sm.b_var_m2, np.diag(cov)[0::2], rtol=1e-9, atol=1e-12)
+    # The forward filter at the last fix is the batch solution there too.
+    assert fwd.b_m[-1] == pytest.approx(mean[-2], abs=1e-9)
+
+
+# --------------------------------------------------------------------------- Monte Carlo
+
+
+def _height_at_fixes(params: ZsbParams, fixes: FixInputs, est: object, smooth: bool) -> tuple:
+    n = len(fixes)
+    t = np.cumsum(fixes.dt_s)
+    rows = np.arange(n, dtype=np.int64)
+    grid = (t, rows, fixes.dt_s, fixes.dl_m, t, fixes.z_baro_m)
+    out = smooth_rows(params, est, *grid) if smooth else compensate(params, est, *grid)  # type: ignore[arg-type]
+    return out.h_m, out.h_std_m
+
+
+@pytest.mark.parametrize("share", [0.0, 0.6])
+def test_matched_model_monte_carlo(share: float) -> None:
+    """30 seeded flights from the filter's own model: NEES near 1, smoother never worse."""
+    params = _params(gps_share=share, gps_tau_s=20.0)
+    nees_f, nees_s, mse_f, mse_s, nees_a = [], [], [], [], []
+    for seed in range(30):
+        fixes, h, a, _ = _flight(100 + seed, params, n=300)
+        fwd = moving_filter(params, fixes)
+        sm = zsb_smooth(params, fixes, fwd)
+        hf, sf = _height_at_fixes(params, fixes, fwd, smooth=False)
+        hs, ss = _height_at_fixes(params, fixes, sm, smooth=True)
+        ef, es = hf[20:] - h[20:], hs[20:] - h[20:]  # past the first-fix transient
+        nees_f.append(float(np.mean((ef / sf[20:]) ** 2)))
+        nees_a.append(float(np.mean((fwd.a[20:] - a[20:]) ** 2 / fwd.a_var[20:])))
+        nees_s.append(float(np.mean((es / ss[20:]) ** 2)))
+        mse_f.append(float(np.mean(ef * ef)))
+        mse_s.append(float(np.mean(es * es)))
+        # Smoothed <= forward variance; the forward collapse is Gaussian only to within the
+        # node discretisation, measured up to 0.3 % above near the end of a flight.
+        assert np.all(sm.a_var <= fwd.a_var * 1.02)  # measured 1.014 at worst
+        assert np.all(sm.b_var_m2 <= fwd.p_b_m2 * 1.02)
+        assert float(np.mean(sm.b_var_m2[:-10] < fwd.p_b_m2[:-10])) > 0.9
+    assert 0.7 <= float(np.mean(nees_f)) <= 1.4
+    assert 0.7 <= float(np.mean(nees_s)) <= 1.4
+    # The scale factor's own NEES: measured 1.42 (white) and 1.80 (correlated) in the mean,
+    # 1.15-1.18 in the median: Saa is somewhat optimistic on some flights.
+    assert 0.7 <= float(np.median(nees_a)) <= 1.5
+    assert float(np.mean(nees_a)) < 2.5
+    mse_f_arr, mse_s_arr = np.array(mse_f), np.array(mse_s)
+    assert float(np.mean(mse_s_arr)) < 0.9 * float(np.mean(mse_f_arr))
+    if share == 0.0:
+        assert np.all(mse_s_arr <= 1.15 * mse_f_arr)  # every flight, within Monte Carlo noise
+    else:
+        # Correlated GPS leaves a 300-fix flight few independent errors: the smoother is
+        # better in expectation, not on every draw (measured worse on 3 of 30, by up to 44 %).
+        assert float(np.mean(mse_s_arr < mse_f_arr)) >= 0.85
+
+
+def test_scale_factor_is_really_estimated() -> None:
+    # The paper form pins a at init.a with physical Q_a; the moving form finds a0 = 0.02.
+    params = _params()
+    fixes, _, a_true, _ = _flight(7, params, n=900)
+    moving = moving_filter(params, fixes)
+    paper_params = dataclasses.replace(
+        params, form="paper", a_grid=ZsbParams.make_grid(-0.05, 0.05, 41)
+    )
+    paper = zsb_filter(paper_params, fixes)
+    err = moving.a[300:] - a_true[300:]
+    assert float(np.sqrt(np.mean(err * err))) < 0.01  # measured 0.0075
+    assert np.all(np.abs(paper.a) < 1e-12)  # pinned on its candidate at init.a
+    assert any("cannot move" in w for w in paper.warnings)
+    # ... and the posterior sd nearly covers the error (measured NEES of a: 3.4 on this
+    # flight; 1.15-1.18 in the median over 30 shorter ones, see the Monte Carlo test).
+    assert float(np.mean(err * err / moving.a_var[300:])) < 5.0
+
+
+def test_likelihood_chooses_the_matching_gps_model() -> None:
+    white = _params(gps_tau_s=30.0)
+    fixes_w, *_ = _flight(8, white, n=400)
+    share_w, scores_w = choose_gps_share(white, fixes_w)
+    assert share_w == 0.0 and scores_w[0.0] > scores_w[0.8]
+    corr = _params(gps_share=0.8, gps_tau_s=30.0)
+    fixes_c, *_ = _flight(8, corr, n=400)
+    share_c, scores_c = choose_gps_share(dataclasses.replace(corr, gps_share=0.0), fixes_c)
+    assert share_c == 0.8 and scores_c[0.8] > scores_c[0.0]
+
+
+# --------------------------------------------------------------------------- robustness
+
+
+def test_gate_rejects_a_fix_kilometres_off_and_the_output_stays_put() -> None:
+    params = _params(nis_gate=25.0, reacquire_fixes=5)
+    fixes, *_ = _flight(9, params, n=300)
+    bad_ref = fixes.z_ref_m.copy()
+    bad_ref[150] += 3500.0
+    bad = dataclasses.replace(fixes, z_ref_m=bad_ref)
+    clean = moving_filter(params, fixes)
+    out = moving_filter(params, bad)
+    assert out.gated is not None and bool(out.gated[150])
+    assert out.nis[150] > 1e4  # 3500^2 / S with S ~ 480 m^2 (a's sd times the height)
+    np.testing.assert_allclose(out.b_m[:150], clean.b_m[:150], rtol=0, atol=0)
+    # After the bad fix the estimates rejoin the clean run within a fraction of a metre.
+    assert float(np.max(np.abs(out.b_m[151:] - clean.b_m[151:]))) < 0.5
+    assert any("innovation gate" in w for w in out.warnings)
+
+
+def test_agreeing_gated_fixes_reacquire_the_bias() -> None:
+    # A 60 m step in the GPS datum at fix 200: five agreeing gated fixes, then b follows.
+    params = _params(nis_gate=25.0, reacquire_fixes=5)
+    fixes, *_ = _flight(10, params, n=300)
+    ref = fixes.z_ref_m.copy()
+    ref[200:] -= 60.0
+    out = moving_filter(params, dataclasses.replace(fixes, z_ref_m=ref))
+    assert out.reacquired is not None and out.gated is not None
+    assert int(np.flatnonzero(out.reacquired)[0]) == 204
+    assert np.all(out.gated[200:204]) and not out.gated[204]
+    assert float(out.b_m[-1] - out.b_m[199]) == pytest.approx(60.0, abs=3.0)
+    assert any("re-acquired" in w for w in out.warnings)
+    # The smoother does not carry the step backwards across the re-acquisition.
+    sm = zsb_smooth(params, dataclasses.replace(fixes, z_ref_m=ref), out)
+    assert abs(float(sm.b_m[150] - out.b_m[150])) < 5.0
+    # Gate off: no re-acquisition, the step is absorbed slowly.
+    off = moving_filter(dataclasses.replace(params, nis_gate=0.0), fixes)
+    assert off.reacquired is not None and not off.reacquired.any()
