@@ -111,6 +111,42 @@ def test_simulate_every_format_replays(fmt, tmp_path):
     assert "h_true_m" in pq.read_schema(tmp_path / "out.parquet").names
 
 
+def test_simulate_cruise_height_and_correlated_gps(tmp_path):
+    log = tmp_path / "sim.csv"
+    args = ("simulate", "-o", log, "--duration-s", "600", "--gps-std-m", "5", "--seed", "2")
+    res = invoke(*args, "--cruise-agl-m", "500", "--gps-correlated-share", "0.8")
+    assert res.exit_code == 0, res.output
+    table = pq_csv(log)
+    fix = np.isfinite(table["gps_alt_m"])
+    h_fix = np.interp(table["timestamp_ns"][fix], table["timestamp_ns"], table["h_true_m_filled"])
+    err = table["gps_alt_m"][fix] - h_fix
+    assert float(np.max(table["h_true_m_filled"])) >= 450 + 500  # cruise at 500 m above take-off
+    assert float(np.corrcoef(err[:-1], err[1:])[0, 1]) > 0.6  # share * phi = 0.79 (white: 0)
+    white = tmp_path / "white.csv"
+    assert invoke(*args[:2], white, *args[3:]).exit_code == 0
+    w = pq_csv(white)
+    wfix = np.isfinite(w["gps_alt_m"])
+    h_w = np.interp(w["timestamp_ns"][wfix], w["timestamp_ns"], w["h_true_m_filled"])
+    werr = w["gps_alt_m"][wfix] - h_w
+    assert abs(float(np.corrcoef(werr[:-1], werr[1:])[0, 1])) < 0.1
+    res = invoke("simulate", "-o", tmp_path / "x.csv", "--gps-correlated-share", "1.5")
+    assert_clean_error(res, EXIT_CONFIG, "gps_correlated_share")
+
+
+def pq_csv(path):
+    """The simulated CSV's columns as numpy arrays (truth forward-filled onto GPS rows)."""
+    import pyarrow.csv as pacsv
+
+    t = pacsv.read_csv(path)
+    cols = {n: t.column(n).to_numpy(zero_copy_only=False).astype(float) for n in t.column_names}
+    truth = cols["h_true_m"]
+    known = np.isfinite(truth)
+    cols["h_true_m_filled"] = np.interp(
+        cols["timestamp_ns"], cols["timestamp_ns"][known], truth[known]
+    )
+    return cols
+
+
 def test_simulate_bad_outage(tmp_path):
     res = invoke("simulate", "-o", tmp_path / "x.mcap", "--outage", "9:3")
     assert_clean_error(res, EXIT_CONFIG)

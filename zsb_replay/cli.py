@@ -500,6 +500,24 @@ def config_cmd(check_path: Path | None) -> None:
 @click.option("--a0", type=float, default=None, help="Initial true scale-factor error.")
 @click.option("--b0-m", type=float, default=None, help="Initial true bias (m).")
 @click.option("--gps-std-m", type=float, default=None, help="Typical GPS vertical 1-sigma (m).")
+@click.option(
+    "--gps-tau-s",
+    type=float,
+    default=None,
+    help="Time constant of the correlated part of the GPS error (s; default 30).",
+)
+@click.option(
+    "--gps-correlated-share",
+    type=float,
+    default=None,
+    help="Share of the GPS error variance that is correlated, 0-1 (default 0: white).",
+)
+@click.option(
+    "--cruise-agl-m",
+    type=float,
+    default=None,
+    help="Cruise height above take-off (m); more height gives more climb (multirotor: 120).",
+)
 @click.option("--no-gps-variance", is_flag=True, help="Fixes report no vertical accuracy.")
 @click.option("--force", is_flag=True, help="Replace an existing output.")
 @_config_options
@@ -516,6 +534,9 @@ def simulate(
     a0: float | None,
     b0_m: float | None,
     gps_std_m: float | None,
+    gps_tau_s: float | None,
+    gps_correlated_share: float | None,
+    cruise_agl_m: float | None,
     no_gps_variance: bool,
     force: bool,
     **kw: Any,
@@ -551,7 +572,14 @@ def simulate(
             "gps_reports_variance": not no_gps_variance,
         }
     )
-    for name, value in (("a0", a0), ("b0_m", b0_m), ("gps_std_m", gps_std_m)):
+    for name, value in (
+        ("a0", a0),
+        ("b0_m", b0_m),
+        ("gps_std_m", gps_std_m),
+        ("gps_tau_s", gps_tau_s),
+        ("gps_correlated_share", gps_correlated_share),
+        ("cruise_agl_m", cruise_agl_m),
+    ):
         if value is not None:
             changes[name] = value
     params = dataclasses.replace(SimulationParams(), **changes)
