@@ -26,7 +26,7 @@ from ..schema import AUX_COLUMNS, ESTIMATOR_COLUMNS, F64, OUTPUT_COLUMNS
 if TYPE_CHECKING:
     import pyarrow as pa
 
-    from ..pipeline import ReplayResult
+    from ..result import ReplayResult
 
 __all__ = ["METADATA_KEY", "ROW_GROUP_ROWS", "build_table", "read_output", "write_parquet"]
 

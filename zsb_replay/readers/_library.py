@@ -400,11 +400,9 @@ class _McapCollector:
         return merge_channels(out)
 
     def definitions(self) -> dict[str, list[rm.TypeDefinition]]:
-        from .mcap_reader import mcap_definitions
-
         schemas = {sid: (s.name, s.encoding, bytes(s.data)) for sid, s in self.schemas.items()}
         used = {sid: enc for (_t, _m, enc, sid) in self.chans.values()}
-        return mcap_definitions(schemas, used)
+        return rm.mcap_definitions(schemas, used)
 
     def decoder(self) -> FullDecoder:
         by_key: dict[tuple[str, str, str], Schema] = {}

@@ -60,6 +60,7 @@ __all__ = [
     "field_listing",
     "flatten",
     "has_header",
+    "mcap_definitions",
     "ros1_name",
     "ros2_name",
 ]
@@ -865,3 +866,33 @@ def ns_array(values: Any) -> NDArray[np.int64]:
     except OverflowError:
         wide = np.asarray(values, dtype=np.uint64)
         return np.minimum(wide, np.uint64(2**63 - 1)).astype(np.int64)
+
+
+def mcap_definitions(
+    schemas: dict[int, tuple[str, str, bytes]], used: dict[int, str]
+) -> dict[str, list[TypeDefinition]]:
+    """An MCAP file's schemas as type definitions by message encoding (``cdr`` / ``ros1``).
+
+    Args:
+        schemas: Schema id -> (name, schema encoding, data).
+        used: Schema id -> message encoding of a channel that uses it.
+
+    Returns:
+        The ``ros2msg`` / ``ros2idl`` / ``ros1msg`` schemas with text, by message encoding.
+    """
+    defs: dict[str, list[TypeDefinition]] = {}
+    for sid, (name, enc, data) in schemas.items():
+        if enc in ("ros2msg", "ros1msg"):
+            fmt = "msg"
+        elif enc == "ros2idl":
+            fmt = "idl"
+        else:
+            continue
+        text = data.decode("utf-8", errors="replace")
+        if not text.strip():
+            continue
+        family = "ros1" if enc == "ros1msg" else "cdr"
+        if sid in used and used[sid] in SUPPORTED_ENCODINGS:
+            family = used[sid]
+        defs.setdefault(family, []).append(TypeDefinition(name, fmt, text))  # type: ignore[arg-type]
+    return defs

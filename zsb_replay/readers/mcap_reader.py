@@ -65,7 +65,7 @@ from ._roslog import (
 )
 from .base import register_reader
 
-__all__ = ["MCAP_MAGIC", "McapReader", "mcap_definitions", "scan_mcap"]
+__all__ = ["MCAP_MAGIC", "McapReader", "scan_mcap"]
 
 logger = logging.getLogger(__name__)
 
@@ -389,37 +389,7 @@ class _McapWalker:
     def definitions(self) -> dict[str, list[rm.TypeDefinition]]:
         """The schemas, as type definitions by message encoding."""
         used = {ch.schema_id: ch.encoding for ch in self.chans.values()}
-        return mcap_definitions(self.schemas, used)
-
-
-def mcap_definitions(
-    schemas: dict[int, tuple[str, str, bytes]], used: dict[int, str]
-) -> dict[str, list[rm.TypeDefinition]]:
-    """An MCAP file's schemas as type definitions by message encoding (``cdr`` / ``ros1``).
-
-    Args:
-        schemas: Schema id -> (name, schema encoding, data).
-        used: Schema id -> message encoding of a channel that uses it.
-
-    Returns:
-        The ``ros2msg`` / ``ros2idl`` / ``ros1msg`` schemas with text, by message encoding.
-    """
-    defs: dict[str, list[rm.TypeDefinition]] = {}
-    for sid, (name, enc, data) in schemas.items():
-        if enc in ("ros2msg", "ros1msg"):
-            fmt = "msg"
-        elif enc == "ros2idl":
-            fmt = "idl"
-        else:
-            continue
-        text = data.decode("utf-8", errors="replace")
-        if not text.strip():
-            continue
-        family = "ros1" if enc == "ros1msg" else "cdr"
-        if sid in used and used[sid] in rm.SUPPORTED_ENCODINGS:
-            family = used[sid]
-        defs.setdefault(family, []).append(rm.TypeDefinition(name, fmt, text))  # type: ignore[arg-type]
-    return defs
+        return rm.mcap_definitions(self.schemas, used)
 
 
 def scan_mcap(path: Path, wanted: Wanted, *, collect: bool = True, fmt: str = "mcap") -> Scan:
