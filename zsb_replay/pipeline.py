@@ -27,6 +27,8 @@ from .config import Config
 from .errors import ConfigError, LogError
 from .filter import (
     FixInputs,
+    ImmOutput,
+    Kf2Output,
     RowEstimates,
     SmootherOutput,
     ZsbOutput,
@@ -44,15 +46,18 @@ from .filter import (
 )
 from .readers import ReadOptions, open_log
 from .result import ReplayResult
+from .schema import F64, I64
 
 __all__ = [
     "COMPARATORS",
     "Estimates",
+    "FlightRows",
     "ReplayResult",
     "choose_gps_model",
     "estimate",
     "estimate_segments",
     "file_sha256",
+    "fix_inputs",
     "make_params",
     "parse_compare",
     "replay",
@@ -150,26 +155,84 @@ def parse_compare(text: str | None) -> tuple[str, ...]:
 
 @dataclass
 class Estimates:
-    """What the estimators produced for one aligned flight (or one segment of it).
+    """What the estimators produced for one aligned flight (or one segment of it), per fix.
+
+    Only per-fix arrays: the per-row estimates are computed from them one row group at a
+    time (:meth:`rows`), so a replay's memory follows the fixes, not the rows.
 
     Attributes:
         zsb: The ZSB filter's per-fix outputs.
-        rows: The ZSB's per-row estimates.
         smoother: The smoother's per-fix output (``smooth=True``), else None.
-        estimators: Per-row estimates of the other estimators, by name.
+        kf2: The KF2 comparator's per-fix output (``"kf2"`` compared), else None.
+        kf2_smooth: Its RTS smoother's output (``"kf2"`` and ``smooth``), else None.
+        imm: The IMM comparator's per-fix output (``"imm"`` compared), else None.
         kernel: The form of the ZSB loop that ran: ``"compiled"`` or ``"numpy"``.
     """
 
     zsb: ZsbOutput
-    rows: RowEstimates
     smoother: SmootherOutput | None
-    estimators: dict[str, RowEstimates]
+    kf2: Kf2Output | None
+    kf2_smooth: Kf2Output | None
+    imm: ImmOutput | None
     kernel: str
+
+    @property
+    def names(self) -> tuple[str, ...]:
+        """The per-row estimators beside the ZSB, in column order."""
+        have = {
+            "smooth": self.smoother,
+            "kf2": self.kf2,
+            "kf2_smooth": self.kf2_smooth,
+            "imm": self.imm,
+        }
+        return tuple(name for name, out in have.items() if out is not None)
+
+    def rows(
+        self, params: ZsbParams, grid: RowGrid
+    ) -> tuple[RowEstimates, dict[str, RowEstimates]]:
+        """The per-row estimates of the rows ``grid`` describes (any contiguous slice).
+
+        Args:
+            params: The parameters the estimators ran with.
+            grid: The fixes (times, rows relative to the slice's first row, intervals) and
+                the slice's row times and baro altitudes.
+
+        Returns:
+            (the ZSB's rows, the other estimators' rows by name).
+        """
+        rows = compensate(params, self.zsb, *grid)
+        estimators: dict[str, RowEstimates] = {}
+        if self.smoother is not None:
+            estimators["smooth"] = smooth_rows(params, self.smoother, *grid)
+        if self.kf2 is not None:
+            estimators["kf2"] = kf2_rows(params, self.kf2, *grid, causal=True)
+        if self.kf2_smooth is not None:
+            estimators["kf2_smooth"] = kf2_rows(params, self.kf2_smooth, *grid, causal=False)
+        if self.imm is not None:
+            estimators["imm"] = imm_rows(params, self.imm, *grid)
+        return rows, estimators
+
+
+#: (fix_t_s, fix_row, fix_dt_s, fix_dl_m, row_t_s, row_baro_m): the arguments every
+#: per-row function of :mod:`zsb_replay.filter` takes after its estimates.
+RowGrid = tuple[F64, I64, F64, F64, F64, F64]
+
+
+def fix_inputs(flight: AlignedFlight, fixes: slice | None = None) -> FixInputs:
+    """The filter's inputs: the flight's fixes (or those of the slice ``fixes``)."""
+    sl = slice(None) if fixes is None else fixes
+    return FixInputs(
+        z_baro_m=flight.fix_baro_m[sl],
+        z_ref_m=flight.fix_gps_alt_m[sl],
+        r_ref_m2=flight.fix_var_m2[sl],
+        dt_s=flight.fix_dt_s[sl],
+        dl_m=flight.fix_dl_m[sl],
+    )
 
 
 def estimate(
     params: ZsbParams,
-    flight: AlignedFlight,
+    fixes: FixInputs,
     *,
     smooth: bool = False,
     compare: tuple[str, ...] = (),
@@ -177,11 +240,11 @@ def estimate(
     kernel_used: str = "numpy",
     timings_s: dict[str, float] | None = None,
 ) -> Estimates:
-    """Run the ZSB filter (and the smoother and comparators asked for) on an aligned flight.
+    """Run the ZSB filter (and the smoother and comparators asked for) on a flight's fixes.
 
     Args:
         params: Filter parameters.
-        flight: The aligned baro/GPS table.
+        fixes: The fixes of the flight (or of one segment of it).
         smooth: Also run the smoother (and KF2's RTS smoother).
         compare: Comparator names of :data:`COMPARATORS`.
         kernel: The kernel asked for (``"auto"``, ``"compiled"``, ``"numpy"``).
@@ -189,53 +252,31 @@ def estimate(
         timings_s: Where to add the stage times (s), if given.
 
     Returns:
-        The estimates.
+        The per-fix estimates.
     """
     timings = {} if timings_s is None else timings_s
     t = time.perf_counter()
-    fixes = FixInputs(
-        z_baro_m=flight.fix_baro_m,
-        z_ref_m=flight.fix_gps_alt_m,
-        r_ref_m2=flight.fix_var_m2,
-        dt_s=flight.fix_dt_s,
-        dl_m=flight.fix_dl_m,
-    )
     zsb = run_zsb_filter(params, fixes, "auto" if kernel == "auto" else kernel_used)
     if kernel_used == "compiled" and not compiled_status()[0]:  # it failed; numpy ran
         logger.debug("ZSB kernel: numpy (the compiled kernel failed: %s)", compiled_status()[1])
         kernel_used = "numpy"
-    grid = (
-        flight.fix_t_s,
-        flight.fix_row,
-        flight.fix_dt_s,
-        flight.fix_dl_m,
-        flight.t_s,
-        flight.filter_baro_m,
-    )
-    rows = compensate(params, zsb, *grid)
     timings["filter_s"] = timings.get("filter_s", 0.0) + time.perf_counter() - t
 
     t = time.perf_counter()
-    smoother: SmootherOutput | None = None
-    estimators: dict[str, RowEstimates] = {}
-    if smooth:
-        smoother = zsb_smooth(params, fixes, zsb, kernel=kernel_used)
-        estimators["smooth"] = smooth_rows(params, smoother, *grid)
+    smoother = zsb_smooth(params, fixes, zsb, kernel=kernel_used) if smooth else None
+    kf2 = kf2_smooth = imm = None
     if "kf2" in compare:
         kf2 = kf2_filter(params, fixes)
-        estimators["kf2"] = kf2_rows(params, kf2, *grid, causal=True)
         if smooth:
-            rts = kf2_rts(params, fixes, kf2)
-            estimators["kf2_smooth"] = kf2_rows(params, rts, *grid, causal=False)
+            kf2_smooth = kf2_rts(params, fixes, kf2)
     if "imm" in compare:
         from .kernel import select_kernel
 
         imm_kernel = select_kernel(kernel, "imm")
         imm = run_imm_filter(params, fixes, "auto" if kernel == "auto" else imm_kernel)
-        estimators["imm"] = imm_rows(params, imm, *grid)
     if smooth or compare:
         timings["estimators_s"] = timings.get("estimators_s", 0.0) + time.perf_counter() - t
-    return Estimates(zsb, rows, smoother, estimators, kernel_used)
+    return Estimates(zsb, smoother, kf2, kf2_smooth, imm, kernel_used)
 
 
 def choose_gps_model(
@@ -255,64 +296,143 @@ def choose_gps_model(
         return None
     from .filter.moving import choose_gps_share
 
-    fixes = FixInputs(
-        z_baro_m=flight.fix_baro_m,
-        z_ref_m=flight.fix_gps_alt_m,
-        r_ref_m2=flight.fix_var_m2,
-        dt_s=flight.fix_dt_s,
-        dl_m=flight.fix_dl_m,
-    )
-    return choose_gps_share(params, fixes)
+    return choose_gps_share(params, fix_inputs(flight))
 
 
-def estimate_segments(params: ZsbParams, flight: AlignedFlight, **kw: Any) -> Estimates:
+@dataclass
+class SegmentEstimates:
+    """One segment's place in the flight and its estimates.
+
+    Attributes:
+        rows: The segment's rows in the flight.
+        fixes: Its fixes in the flight.
+        estimates: Its per-fix estimates, or None for a segment without a fix.
+    """
+
+    rows: slice
+    fixes: slice
+    estimates: Estimates | None
+
+
+class FlightRows:
+    """The per-row estimates of a flight, computed on demand for any slice of rows.
+
+    Each segment's rows are compensated with that segment's estimates, its times counted
+    from its own first row (as when the segment is replayed alone); rows of a segment
+    without a fix are blank (NaN, ``fix_index`` -1). A slice's arrays hold only that slice:
+    :func:`zsb_replay.output.parquet.write_parquet` asks for one row group at a time.
+    """
+
+    def __init__(
+        self, params: ZsbParams, flight: AlignedFlight, parts: list[SegmentEstimates]
+    ) -> None:
+        self._params = params
+        self._flight = flight
+        self._parts = parts
+        done = [p.estimates for p in parts if p.estimates is not None]
+        self._names = done[0].names if done else ()
+
+    def __call__(self, start: int, stop: int) -> tuple[RowEstimates, dict[str, RowEstimates]]:
+        """The ZSB's and the other estimators' rows ``start:stop``."""
+        from .segments import blank_like, concat_parts
+
+        spans = [
+            (part, max(start, part.rows.start), min(stop, part.rows.stop)) for part in self._parts
+        ]
+        spans = [(part, lo, hi) for part, lo, hi in spans if hi > lo] or [
+            (self._parts[0], start, start)
+        ]
+        pieces = [
+            (self._part_rows(part, lo, hi), hi - lo, part.fixes.start) for part, lo, hi in spans
+        ]
+        # The shape of a blank part: a zero-row part of a segment with estimates.
+        first = next((p for p in self._parts if p.estimates is not None), None)
+        template = (
+            None if first is None else self._part_rows(first, first.rows.start, first.rows.start)
+        )
+        if template is None:  # pragma: no cover - estimate_segments estimates one at least
+            raise AssertionError("FlightRows: no segment has estimates")
+        lengths = [n for _, n, _ in pieces]
+        offsets = [int(off) for _, _, off in pieces]
+        joined = concat_parts(
+            [p[0] if p is not None else blank_like(template[0], 0, n) for p, n, _ in pieces],
+            lengths,
+            offsets,
+        )
+        estimators = {
+            name: concat_parts(
+                [
+                    p[1][name] if p is not None else blank_like(template[1][name], 0, n)
+                    for p, n, _ in pieces
+                ],
+                lengths,
+                offsets,
+            )
+            for name in self._names
+        }
+        return joined, estimators
+
+    def _part_rows(
+        self, part: SegmentEstimates, lo: int, hi: int
+    ) -> tuple[RowEstimates, dict[str, RowEstimates]] | None:
+        """Rows ``lo:hi`` (inside the segment) from its estimates; None without a fix."""
+        if part.estimates is None:
+            return None
+        f = self._flight
+        s0 = int(part.rows.start)
+        base_ns = f.t_ns[s0]
+        fx = part.fixes
+        grid: RowGrid = (
+            (f.fix_t_ns[fx] - base_ns).astype(np.float64) * 1e-9,
+            f.fix_row[fx] - lo,
+            f.fix_dt_s[fx],
+            f.fix_dl_m[fx],
+            (f.t_ns[lo:hi] - base_ns).astype(np.float64) * 1e-9,
+            f.baro_alt_m[lo:hi] + f.baro_datum_m,
+        )
+        return part.estimates.rows(self._params, grid)
+
+
+def estimate_segments(
+    params: ZsbParams, flight: AlignedFlight, **kw: Any
+) -> tuple[Estimates, FlightRows]:
     """:func:`estimate` once per segment of the flight (split at logger gaps), joined.
 
-    Each segment is estimated on its own slice (the filter restarts at its first fix);
-    the per-fix and per-row outputs are concatenated (:func:`zsb_replay.segments.concat_parts`);
-    a segment without a fix gets blank rows (NaN). Arguments as :func:`estimate`.
+    Each segment is estimated on its own fixes (the filter restarts at its first fix);
+    the per-fix outputs are concatenated (:func:`zsb_replay.segments.concat_parts`). The
+    per-row estimates are left to the returned :class:`FlightRows`, which computes them for
+    any slice of rows. Arguments as :func:`estimate`.
+
+    Returns:
+        (the joined per-fix estimates, the flight's rows on demand).
     """
-    from .segments import blank_like, concat_parts
+    from .segments import concat_parts
 
     bounds = flight.segment_bounds()
-    if len(bounds) == 1:
-        return estimate(params, flight, **kw)
-    parts: list[Estimates | None] = []
-    for rows, fixes in bounds:
-        has_fix = fixes.stop > fixes.start
-        parts.append(estimate(params, flight.segment(rows, fixes), **kw) if has_fix else None)
-    done = [p for p in parts if p is not None]
-    template = done[0]
-    n_template = len(template.rows.a)
-    row_parts: list[RowEstimates] = []
-    row_lengths = [rows.stop - rows.start for rows, _ in bounds]
-    fix_offsets = [fixes.start for _, fixes in bounds]
-    for part, n in zip(parts, row_lengths, strict=True):
-        row_parts.append(
-            part.rows if part is not None else blank_like(template.rows, n_template, n)
-        )
-    with_fix = [i for i, p in enumerate(parts) if p is not None]
-    fix_lengths = [bounds[i][1].stop - bounds[i][1].start for i in with_fix]
-    fix_starts = [fix_offsets[i] for i in with_fix]
-    estimators: dict[str, RowEstimates] = {}
-    for name in template.estimators:
-        est_parts = [
-            p.estimators[name] if p is not None else blank_like(template.rows, n_template, n)
-            for p, n in zip(parts, row_lengths, strict=True)
-        ]
-        estimators[name] = concat_parts(est_parts, row_lengths, fix_offsets)
-    smoother = None
-    if template.smoother is not None:
-        smoother = concat_parts(
-            [p.smoother for p in done if p.smoother is not None], fix_lengths, fix_starts
-        )
-    return Estimates(
-        zsb=concat_parts([p.zsb for p in done], fix_lengths, fix_starts),
-        rows=concat_parts(row_parts, row_lengths, fix_offsets),
-        smoother=smoother,
-        estimators=estimators,
-        kernel=template.kernel,
+    parts = [
+        SegmentEstimates(rows, fixes, None)
+        if fixes.stop <= fixes.start and len(bounds) > 1
+        else SegmentEstimates(rows, fixes, estimate(params, fix_inputs(flight, fixes), **kw))
+        for rows, fixes in bounds
+    ]
+    done = [p for p in parts if p.estimates is not None]
+    lengths = [p.fixes.stop - p.fixes.start for p in done]
+    starts = [int(p.fixes.start) for p in done]
+    ests = [p.estimates for p in done if p.estimates is not None]
+
+    def joined(name: str) -> Any:
+        values = [getattr(e, name) for e in ests]
+        return None if values[0] is None else concat_parts(values, lengths, starts)
+
+    whole = Estimates(
+        zsb=joined("zsb"),
+        smoother=joined("smoother"),
+        kf2=joined("kf2"),
+        kf2_smooth=joined("kf2_smooth"),
+        imm=joined("imm"),
+        kernel=ests[0].kernel,
     )
+    return whole, FlightRows(params, flight, parts)
 
 
 def replay(
@@ -380,7 +500,7 @@ def replay(
             ", ".join(f"{k:g}: {v:.1f}" for k, v in model_choice[1].items()),
         )
     kernel_used = select_kernel(wanted)
-    est = estimate_segments(
+    est, flight_rows = estimate_segments(
         params,
         flight,
         smooth=smooth,
@@ -407,9 +527,9 @@ def replay(
         config=config,
         params=params,
         zsb=zsb,
-        rows=est.rows,
+        row_source=flight_rows,
         smoother=est.smoother,
-        estimators=est.estimators,
+        estimator_names=est.names,
         warnings=warnings,
         timings_s=timings,
         kernel=kernel_used,

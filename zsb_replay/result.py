@@ -6,7 +6,9 @@ so those layers never import the pipeline (docs/architecture.md).
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, field
+from functools import cached_property
 from typing import Any
 
 import numpy as np
@@ -17,7 +19,11 @@ from .config import Config
 from .filter import RowEstimates, SmootherOutput, ZsbOutput, ZsbParams
 from .schema import I64, SourceInfo
 
-__all__ = ["ReplayResult"]
+__all__ = ["ReplayResult", "RowSource"]
+
+#: The per-row estimates of rows ``start:stop``: ``(start, stop) -> (the ZSB's rows, the
+#: other estimators' rows by name)``. Made by the pipeline from the per-fix estimates.
+RowSource = Callable[[int, int], tuple[RowEstimates, dict[str, RowEstimates]]]
 
 
 @dataclass
@@ -30,10 +36,13 @@ class ReplayResult:
         config: The effective configuration.
         params: The filter parameters derived from it.
         zsb: The filter's per-fix outputs.
-        rows: The per-baro-sample estimates (compensated height and its 1-sigma).
+        row_source: Computes the per-row estimates of any slice of rows from the per-fix
+            ones (:meth:`rows_between`); the result holds no per-row estimate itself, so
+            its memory follows the fixes (the Parquet writer asks for one row group at a
+            time).
         smoother: The forward-backward smoother's per-fix output (``smooth=True``).
-        estimators: Per-row estimates of the other estimators, by name: ``smooth``,
-            ``kf2``, ``kf2_smooth``, ``imm`` (those that were run).
+        estimator_names: The per-row estimators beside the ZSB, in column order:
+            ``smooth``, ``kf2``, ``kf2_smooth``, ``imm`` (those that were run).
         warnings: Every warning of the run (reader, alignment, filter), one line each.
         timings_s: Wall time of each stage (s).
         kernel: The form of the ZSB loop that ran: ``"compiled"`` or ``"numpy"``.
@@ -46,13 +55,43 @@ class ReplayResult:
     config: Config
     params: ZsbParams
     zsb: ZsbOutput
-    rows: RowEstimates
+    row_source: RowSource
     smoother: SmootherOutput | None = None
-    estimators: dict[str, RowEstimates] = field(default_factory=dict)
+    estimator_names: tuple[str, ...] = ()
     warnings: list[str] = field(default_factory=list)
     timings_s: dict[str, float] = field(default_factory=dict)
     kernel: str = "numpy"
     gps_share_loglik: dict[float, float] = field(default_factory=dict)
+
+    def rows_between(self, start: int, stop: int) -> tuple[RowEstimates, dict[str, RowEstimates]]:
+        """The per-row estimates of rows ``start:stop`` (the ZSB's, the others' by name)."""
+        return self.row_source(start, stop)
+
+    @cached_property
+    def rows(self) -> RowEstimates:
+        """The ZSB's per-row estimates of every row (computed on first use, then kept)."""
+        return self._all_rows[0]
+
+    @cached_property
+    def estimators(self) -> dict[str, RowEstimates]:
+        """Every row's estimates of the other estimators, by name (on first use, then kept)."""
+        return self._all_rows[1]
+
+    @cached_property
+    def _all_rows(self) -> tuple[RowEstimates, dict[str, RowEstimates]]:
+        return self.row_source(0, self.flight.n_rows)
+
+    def row_fix_between(self, start: int, stop: int) -> I64:
+        """For rows ``start:stop``, the index of the last fix attached to each, or -1."""
+        f = self.flight
+        lo, hi = (int(i) for i in np.searchsorted(f.fix_row, [start, stop]))
+        out = np.full(stop - start, -1, dtype=np.int64)
+        attached = f.fix_row[lo:hi]
+        if attached.size:
+            last = np.ones(attached.size, dtype=bool)
+            last[:-1] = attached[1:] != attached[:-1]
+            out[attached[last] - start] = lo + np.flatnonzero(last)
+        return out
 
     @property
     def row_fix(self) -> I64:
@@ -94,7 +133,7 @@ class ReplayResult:
             "source": self.source.to_dict(),
             "counts": self.counts(),
             "final": self.final_estimates(),
-            "estimators": ["zsb", *self.estimators],
+            "estimators": ["zsb", *self.estimator_names],
             "kernel": self.kernel,
             "filter": {
                 "form": self.params.form,

@@ -92,7 +92,7 @@ def build_table(
         result: A replay result.
         start: First row.
         stop: End row (exclusive); None for all.
-        row_fix: ``result.row_fix`` if already computed.
+        row_fix: ``result.row_fix`` if already computed (else the slice's is computed).
         meta: The encoded metadata JSON if already computed.
 
     Returns:
@@ -100,10 +100,12 @@ def build_table(
     """
     import pyarrow as pa
 
-    flight, rows, zsb = result.flight, result.rows, result.zsb
+    flight, zsb = result.flight, result.zsb
     sl = slice(start, flight.n_rows if stop is None else stop)
-    row_fix = (result.row_fix if row_fix is None else row_fix)[sl]
+    begin, end = (int(i) for i in sl.indices(flight.n_rows)[:2])
+    row_fix = result.row_fix_between(begin, end) if row_fix is None else row_fix[sl]
     n = int(row_fix.shape[0])
+    rows, est = result.rows_between(begin, end)
 
     pressure = (
         flight.baro_pressure_pa[sl] if flight.baro_pressure_pa is not None else np.full(n, np.nan)
@@ -112,20 +114,20 @@ def build_table(
     timestamp = from_numpy(t_ns, pa.timestamp("ns", tz="UTC"))
     columns: dict[str, pa.Array] = {
         "timestamp": timestamp,
-        "t_s": _f64(flight.t_s[sl], nullable=False),
+        "t_s": _f64((t_ns - flight.t0_ns).astype(np.float64) * 1e-9, nullable=False),
         "baro_alt_m": _f64(flight.baro_alt_m[sl], nullable=False),
         "baro_pressure_pa": _f64(pressure, nullable=True),
         "gps_alt_m": _f64(flight.row_gps_alt_m[sl], nullable=True),
         "gps_var_m2": _f64(flight.row_gps_var_m2[sl], nullable=True),
-        "a_zsb": _f64(rows.a[sl], nullable=True),
-        "a_var_zsb": _f64(rows.a_var[sl], nullable=True),
-        "b_zsb_m": _f64(rows.b_m[sl], nullable=True),
-        "b_var_zsb_m2": _f64(rows.b_var_m2[sl], nullable=True),
+        "a_zsb": _f64(rows.a, nullable=True),
+        "a_var_zsb": _f64(rows.a_var, nullable=True),
+        "b_zsb_m": _f64(rows.b_m, nullable=True),
+        "b_var_zsb_m2": _f64(rows.b_var_m2, nullable=True),
         "cov_ab_zsb_m": _f64(
-            np.full(n, np.nan) if rows.cov_ab_m is None else rows.cov_ab_m[sl], nullable=True
+            np.full(n, np.nan) if rows.cov_ab_m is None else rows.cov_ab_m, nullable=True
         ),
-        "h_zsb_m": _f64(rows.h_m[sl], nullable=True),
-        "h_std_zsb_m": _f64(rows.h_std_m[sl], nullable=True),
+        "h_zsb_m": _f64(rows.h_m, nullable=True),
+        "h_std_zsb_m": _f64(rows.h_std_m, nullable=True),
         "innovation_m": _f64(_per_row(zsb.innovation_m, row_fix), nullable=True),
         "innovation_var_m2": _f64(_per_row(zsb.innovation_var_m2, row_fix), nullable=True),
         "nis": _f64(_per_row(zsb.nis, row_fix), nullable=True),
@@ -133,13 +135,15 @@ def build_table(
         "alpha": _alpha_column(result, row_fix),
         "alpha_a": _alpha_column(result, row_fix, nodes=True),
         "segment": from_numpy(
-            np.ascontiguousarray(flight.segments[sl], dtype=np.int32), pa.int32()
+            np.zeros(n, dtype=np.int32)
+            if flight.row_segment is None
+            else np.ascontiguousarray(flight.row_segment[sl], dtype=np.int32),
+            pa.int32(),
         ),
     }
     assert list(columns) == [c.name for c in OUTPUT_COLUMNS]
     known = [c.name for c in (*AUX_COLUMNS, *ESTIMATOR_COLUMNS)]
-    extra: dict[str, F64] = dict(flight.aux)
-    est = result.estimators
+    extra: dict[str, F64] = {name: values[sl] for name, values in flight.aux.items()}
     if "smooth" in est:
         sm = est["smooth"]
         extra.update(
@@ -157,7 +161,7 @@ def build_table(
     if "imm" in est:
         extra.update(a_imm=est["imm"].a, b_imm_m=est["imm"].b_m, h_imm_m=est["imm"].h_m)
     for name in sorted(extra, key=lambda x: (known.index(x) if x in known else len(known), x)):
-        columns[name] = _f64(extra[name][sl], nullable=True)
+        columns[name] = _f64(extra[name], nullable=True)
     if meta is None:
         meta = _metadata_json(result)
     table = pa.Table.from_arrays(list(columns.values()), names=list(columns))
@@ -189,13 +193,13 @@ def write_parquet(result: ReplayResult, path: Path, *, force: bool = False) -> N
     import pyarrow.parquet as pq
 
     n = result.flight.n_rows
-    row_fix = result.row_fix
     meta = _metadata_json(result)
-    # One row group per ROW_GROUP_ROWS rows, each built just before it is written: the
-    # memory the output needs stays that of one row group (a 10-hour flight at 50 Hz has
-    # 1.8 M rows; its alpha column alone is 0.3 GB as one table).
+    # One row group per ROW_GROUP_ROWS rows, each built just before it is written, its
+    # per-row estimates computed from the per-fix ones just in time: the memory the output
+    # needs stays that of one row group (a 10-hour flight at 50 Hz has 1.8 M rows; its
+    # alpha column alone is 0.3 GB as one table).
     bounds = list(range(0, n, ROW_GROUP_ROWS)) or [0]
-    first = build_table(result, 0, min(n, ROW_GROUP_ROWS), row_fix=row_fix, meta=meta)
+    first = build_table(result, 0, min(n, ROW_GROUP_ROWS), meta=meta)
     floats = [f.name for f in first.schema if str(f.type) in ("double", "float")]
     with (
         atomic_output(path, force=force, inputs=(Path(result.source.path),)) as tmp,
@@ -212,7 +216,7 @@ def write_parquet(result: ReplayResult, path: Path, *, force: bool = False) -> N
         del first
         for start in bounds[1:]:
             stop = min(n, start + ROW_GROUP_ROWS)
-            part = build_table(result, start, stop, row_fix=row_fix, meta=meta)
+            part = build_table(result, start, stop, meta=meta)
             writer.write_table(part, row_group_size=ROW_GROUP_ROWS)
 
 

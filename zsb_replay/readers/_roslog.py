@@ -89,6 +89,34 @@ def map_file(path: Path) -> Iterator[mmap.mmap]:
             buf.close()
 
 
+#: Bytes a walker reads past the last released page before it releases again (16 MiB).
+RELEASE_STEP = 1 << 24
+
+
+def release_pages(buf: mmap.mmap, start: int, end: int) -> int:
+    """Drop the mapped pages of ``buf[start:end]`` that a walk is done with from the RSS.
+
+    A read-only file mapping's pages stay resident while it is mapped, so walking a 400 MB
+    log would hold 400 MB; after this the kernel drops them from the process (they stay in
+    the page cache, and a later access reads them again). Only whole pages inside the range
+    are released.
+
+    Returns:
+        Where the released range ends (``start`` when nothing was released): pass it as
+        the next call's ``start``.
+    """
+    page = mmap.PAGESIZE
+    lo = -(-start // page) * page
+    hi = (end // page) * page
+    if hi - lo < RELEASE_STEP or not hasattr(mmap, "MADV_DONTNEED"):
+        return start
+    try:
+        buf.madvise(mmap.MADV_DONTNEED, lo, hi - lo)
+    except (OSError, ValueError):  # pragma: no cover - the release is only an economy
+        return start
+    return hi
+
+
 class UnsupportedLayoutError(Exception):
     """Internal: a fast walker cannot handle this file (not damage: a layout it does not parse).
 
@@ -345,7 +373,14 @@ class Collector:
         elif len(self._blocks) == 1:
             self._data = self._blocks[0]
         else:
-            self._data = np.concatenate(self._blocks)
+            # Copied in one block at a time, each dropped once copied: the peak is the joined
+            # buffer plus one block, not twice every payload (a 100-hour log: 0.4 GB less).
+            data = np.empty(int(sum(sizes)), dtype=np.uint8)
+            for i in range(len(self._blocks) - 1, -1, -1):
+                block_bytes = self._blocks.pop()
+                data[base[i] : base[i] + sizes[i]] = block_bytes
+                del block_bytes
+            self._data = data
         self._blocks.clear()
         self._base = base
 

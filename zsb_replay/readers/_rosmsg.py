@@ -23,6 +23,7 @@ little or big endian) and ``"ros1"`` (packed little endian).
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 import weakref
 from collections.abc import Iterable, Mapping, Sequence
@@ -669,6 +670,11 @@ def _get_path(msg: object, dotted: str) -> Any:
     return value
 
 
+#: Messages decoded at a time by :func:`decode_fields` (its temporaries are a few dozen
+#: bytes per message: one slice at a time keeps them off a long log's peak memory).
+DECODE_SLICE = 1 << 18
+
+
 def decode_fields(
     raw: RawMessages,
     store: Typestore,
@@ -677,6 +683,8 @@ def decode_fields(
     fields: Sequence[str],
 ) -> Decoded:
     """Decode numeric fields of every message of a channel.
+
+    The messages are decoded :data:`DECODE_SLICE` at a time and the columns joined.
 
     Args:
         raw: The channel's payloads.
@@ -688,6 +696,33 @@ def decode_fields(
     Returns:
         The decoded columns; messages that fail to decode are dropped and counted.
     """
+    n = len(raw)
+    if n <= DECODE_SLICE:
+        return _decode_slice(raw, store, msgtype, encoding, fields)
+    parts: list[Decoded] = []
+    for start in range(0, n, DECODE_SLICE):
+        sl = slice(start, min(n, start + DECODE_SLICE))
+        part = RawMessages(raw.data, raw.starts[sl], raw.lengths[sl], raw.log_t_ns[sl])
+        dec = _decode_slice(part, store, msgtype, encoding, fields)
+        parts.append(dataclasses.replace(dec, keep=dec.keep + start))
+    return Decoded(
+        values={f: np.concatenate([p.values[f] for p in parts]) for f in fields},
+        log_t_ns=np.concatenate([p.log_t_ns for p in parts]),
+        keep=np.concatenate([p.keep for p in parts]),
+        errors=sum(p.errors for p in parts),
+        fast=sum(p.fast for p in parts),
+        first_error=next((p.first_error for p in parts if p.first_error is not None), None),
+    )
+
+
+def _decode_slice(
+    raw: RawMessages,
+    store: Typestore,
+    msgtype: str,
+    encoding: Encoding,
+    fields: Sequence[str],
+) -> Decoded:
+    """:func:`decode_fields` of one slice of a channel's messages."""
     name = ros2_name(msgtype)
     items = flatten(store, name)
     targets: dict[str, tuple[Prim, int]] = {}

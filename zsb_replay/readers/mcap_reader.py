@@ -61,6 +61,7 @@ from ._roslog import (
     map_file,
     merge_channels,
     percent,
+    release_pages,
     wanted_channel,
 )
 from .base import register_reader
@@ -427,11 +428,13 @@ def _scan(path: Path, buf: mmap.mmap, wanted: Wanted, collect: bool, fmt: str) -
     declared = size  # where the file should end, as far as a cut record's length says
     pending: tuple[int, int] | None = None
     pending_idx: dict[int, tuple[int, int]] = {}
+    released = 0  # the walk is done with the pages before this offset (release_pages)
 
     def flush(complete_indexes: bool) -> None:
-        nonlocal pending
+        nonlocal pending, released
         if pending is not None:
             w.chunk(buf, pending[0], pending[1], pending_idx if complete_indexes else None, True)
+            released = release_pages(buf, released, pending[1])
             pending = None
             pending_idx.clear()
 
