@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -405,6 +406,35 @@ def test_likelihood_chooses_the_matching_gps_model() -> None:
 
 
 # --------------------------------------------------------------------------- robustness
+
+
+def test_smoother_equals_the_forward_filter_at_the_last_fix() -> None:
+    params = _params(gps_share=0.6, gps_tau_s=20.0)
+    fixes, *_ = _flight(11, params, n=200)
+    fwd = moving_filter(params, fixes)
+    sm = zsb_smooth(params, fixes, fwd)
+    assert fwd.state_cov is not None and fwd.gps_err_m is not None
+    assert sm.a[-1] == fwd.a[-1] and sm.b_m[-1] == fwd.b_m[-1]
+    assert sm.gps_err_m[-1] == fwd.gps_err_m[-1]
+    np.testing.assert_array_equal(sm.state_cov[-1], fwd.state_cov[-1])
+    assert float(np.max(np.abs(sm.b_m[:-1] - fwd.b_m[:-1]))) > 0.1  # it does smooth
+
+
+def test_pipeline_counts_reacquisitions(tmp_path: Path) -> None:
+    from zsb_replay.pipeline import replay
+    from zsb_replay.simulate import SimulationParams, simulate_flight
+    from zsb_replay.writers import write_flight
+
+    sim = simulate_flight(SimulationParams(duration_s=300.0), seed=3)
+    streams = sim.streams
+    gps = streams.gps_alt_m.copy()
+    gps[len(gps) // 2 :] -= 80.0  # the GPS datum steps by 80 m half-way
+    log = tmp_path / "step.csv"
+    write_flight(log, dataclasses.replace(streams, gps_alt_m=gps), "csv")
+    result = replay(log, kernel="numpy")
+    assert result.counts()["bias_reacquired"] == 1
+    assert result.counts()["fixes_gated"] >= 4
+    assert any("re-acquired" in w for w in result.warnings)
 
 
 def test_gate_rejects_a_fix_kilometres_off_and_the_output_stays_put() -> None:

@@ -400,6 +400,8 @@ def replay(
         flight.counts["fixes_used"] = flight.n_fixes - n_gated
         rejected = flight.counts.setdefault("fixes_rejected", {})
         rejected["innovation_gate"] = n_gated
+    if zsb.reacquired is not None and zsb.reacquired.any():
+        flight.counts["bias_reacquired"] = int(np.count_nonzero(zsb.reacquired))
     warnings = [*source.warnings, *flight.warnings, *zsb.warnings]
     return ReplayResult(
         flight=flight,
