@@ -18,6 +18,9 @@ from typing import TYPE_CHECKING, Any
 
 import click
 
+from ..errors import EXIT_INTERRUPTED
+from ..safety import escape_text
+
 if TYPE_CHECKING:
     from .results import LogRow
 
@@ -91,9 +94,10 @@ class _Progress:
         self.failed += not row.passed
         width = len(str(self.total))
         status = row.status if row.status != "skipped" else f"skipped/{row.result}"
-        line = f"zsb-replay: [{self.done:>{width}}/{self.total}] {status:<9} {row.path}"
+        line = f"zsb-replay: [{self.done:>{width}}/{self.total}] {status:<9} "
+        line += escape_text(row.path)
         if row.message:
-            line += f": {row.message}"
+            line += f": {escape_text(row.message)}"
         else:
             count = row.figures.get("warning_count") or 0
             line += f" ({row.wall_s:.1f} s" + (f", {count} warning(s))" if count else ")")
@@ -116,20 +120,37 @@ class _Progress:
 
 
 @contextlib.contextmanager
-def _sigterm_as_interrupt() -> Iterator[None]:
-    """Treat SIGTERM (a cancelled CI job) like Ctrl-C while the batch runs."""
+def _sigterm_as_interrupt() -> Iterator[list[int]]:
+    """Treat SIGTERM (a cancelled CI job) like Ctrl-C while the batch runs.
+
+    The first SIGINT or SIGTERM raises :class:`KeyboardInterrupt`; every later one (CI
+    runners and ``timeout`` send a second) is only counted, so the shutdown always gets
+    to write the summaries and the index of what finished.
+
+    Yields:
+        The signals received (numbers), for the caller to report.
+    """
+    received: list[int] = []
     if threading.current_thread() is not threading.main_thread():
-        yield
+        yield received
         return
 
-    def _raise(signum: int, frame: object) -> None:
+    def _later(signum: int, frame: object) -> None:
+        received.append(signum)
+
+    def _first(signum: int, frame: object) -> None:
+        received.append(signum)
+        signal.signal(signal.SIGTERM, _later)
+        signal.signal(signal.SIGINT, _later)
         raise KeyboardInterrupt
 
-    old = signal.signal(signal.SIGTERM, _raise)
+    old_term = signal.signal(signal.SIGTERM, _first)
+    old_int = signal.signal(signal.SIGINT, _first)
     try:
-        yield
+        yield received
     finally:
-        signal.signal(signal.SIGTERM, old)
+        signal.signal(signal.SIGTERM, old_term)
+        signal.signal(signal.SIGINT, old_int)
 
 
 def _run(
@@ -181,12 +202,12 @@ def _run(
             result = run_batch(archive, outdir, options, progress=progress)
     except BatchInterrupted as exc:
         progress.close()
-        click.echo(f"zsb-replay: {exc.result.summary_line()}", err=True)
-        raise KeyboardInterrupt from None
+        click.echo(f"zsb-replay: {escape_text(exc.result.summary_line())}", err=True)
+        ctx.exit(EXIT_INTERRUPTED)
     finally:
         progress.close()
     if not quiet:
-        click.echo(f"zsb-replay: {result.summary_line()}", err=True)
+        click.echo(f"zsb-replay: {escape_text(result.summary_line())}", err=True)
     if result.found == 0 and not allow_empty:
         click.echo(
             f"zsb-replay: error: no logs found under {result.archive}"

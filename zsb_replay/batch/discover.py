@@ -21,6 +21,7 @@ include pattern is given or one matches, and no exclude pattern matches.
 
 from __future__ import annotations
 
+import errno
 import fnmatch
 import os
 from collections.abc import Sequence
@@ -147,11 +148,20 @@ def discover(
             rel = "/".join(rel_parts)
             path = Path(entry.path)
             try:
-                real = path.resolve() if entry.is_symlink() else None
+                real = path.resolve(strict=True) if entry.is_symlink() else None
                 is_dir = entry.is_dir()
                 is_file = entry.is_file()
-            except OSError as exc:
-                found.notes.append(f"skipped {rel}: cannot read it ({exc.strerror or exc})")
+            except FileNotFoundError:
+                found.notes.append(f"skipped {rel}: broken symbolic link")
+                continue
+            except (OSError, RuntimeError) as exc:  # RuntimeError: a symlink loop (3.11)
+                why = getattr(exc, "strerror", None) or str(exc) or type(exc).__name__
+                if isinstance(exc, RuntimeError) or getattr(exc, "errno", None) == errno.ELOOP:
+                    why = "symbolic link loop"
+                found.notes.append(f"skipped {rel}: cannot read it ({why})")
+                continue
+            if (is_file or is_dir) and not os.access(path, os.R_OK):
+                found.notes.append(f"skipped {rel}: cannot read it (permission denied)")
                 continue
             if real is not None:
                 if not (is_dir or is_file):
@@ -163,7 +173,11 @@ def discover(
                     )
                     continue
             if is_dir:
-                real_dir = real if real is not None else path.resolve()
+                try:
+                    real_dir = real if real is not None else path.resolve(strict=True)
+                except (OSError, RuntimeError):
+                    found.notes.append(f"skipped {rel}: cannot read it (symbolic link loop)")
+                    continue
                 if out_root is not None and real_dir == out_root:
                     found.notes.append(f"skipped {rel}: it is the output directory")
                     continue

@@ -173,6 +173,9 @@ class BatchResult:
         allow_empty: An archive without logs passes.
         wall_s: Wall time of the whole batch (s).
         thresholds: The thresholds the rows were checked against.
+        stopped: Logs that were being processed when the batch was interrupted: their
+            uncommitted outputs (a Parquet or report without its sidecar) were removed, and
+            the next run replays them.
     """
 
     archive: Path
@@ -185,6 +188,7 @@ class BatchResult:
     allow_empty: bool = False
     wall_s: float = 0.0
     thresholds: Thresholds = field(default_factory=Thresholds)
+    stopped: list[str] = field(default_factory=list)
 
     def counts(self) -> dict[str, int]:
         """Logs per status (every status present, zeros included) and ``failed``."""
@@ -219,6 +223,12 @@ class BatchResult:
         done = f"{len(self.rows)} of {self.found}" if self.interrupted else f"{self.found}"
         where = self.files.get("index")
         tail = f"; summary in {where}" if where else ""
+        if self.interrupted:
+            left = self.found - len(self.rows) - len(self.stopped)
+            tail += (
+                f"; {len(self.stopped)} log(s) stopped mid-way (their unfinished outputs were "
+                f"removed) and {max(left, 0)} not started: the next run does them"
+            )
         return f"{head}{done} log(s): {parts} ({c['failed']} failed, {self.wall_s:.1f} s){tail}"
 
 

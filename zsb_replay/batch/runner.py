@@ -40,6 +40,7 @@ from .worker import (
     LogTask,
     process_log,
     remove_temporaries,
+    remove_uncommitted,
     run_key,
     worker_signals,
 )
@@ -213,6 +214,11 @@ class ProcessPool:
             )
         self._workers: list[_Worker] = []
         self._started = 0
+        #: Outcomes that arrived while the pool was being stopped (an interrupt): the
+        #: batch still counts them.
+        self.late_outcomes: list[LogOutcome] = []
+        #: Logs that were in flight and stopped; their uncommitted outputs were removed.
+        self.stopped: list[str] = []
 
     def __enter__(self) -> ProcessPool:
         return self
@@ -299,6 +305,8 @@ class ProcessPool:
         Terminated workers get SIGTERM, then SIGKILL after :data:`TERMINATE_GRACE_S`; the
         temporary files of the tasks they held are removed.
         """
+        if terminate:
+            self._collect_finished()
         held = self.in_flight()
         for worker in self._workers:
             if terminate or worker.task is not None:
@@ -313,10 +321,33 @@ class ProcessPool:
             if worker.proc.is_alive():
                 worker.proc.kill()
                 worker.proc.join(5.0)
+        if terminate:
+            self._collect_finished()  # a worker may have finished during the grace period
+        for worker in self._workers:
             worker.conn.close()
         self._workers.clear()
+        finished = {o.rel for o in self.late_outcomes}
         for task in held:
             remove_temporaries([task.output, task.report_path, task.sidecar])
+            if terminate and task.rel not in finished:
+                self.stopped.append(task.rel)
+                remove_uncommitted(task)
+
+    def _collect_finished(self) -> None:
+        """Receive the outcomes already sent by workers (they finished before the stop)."""
+        for worker in self._workers:
+            if worker.task is None:
+                continue
+            try:
+                if worker.conn.poll():
+                    outcome = worker.conn.recv()
+                else:
+                    continue
+            except (EOFError, OSError):
+                continue
+            if isinstance(outcome, LogOutcome):
+                self.late_outcomes.append(outcome)
+                worker.task = None
 
 
 # --- planning ----------------------------------------------------------------------------
@@ -593,6 +624,8 @@ def run_batch(
     by_rel = {t.rel: t for t in tasks}
     rows: list[LogRow] = []
     interrupted = False
+    executor: Executor | None = None
+    stopped: list[str] = []
     if progress is not None:
         progress.start(len(found.logs))
     try:
@@ -603,7 +636,8 @@ def run_batch(
         if tasks:
             jobs = options.jobs or default_jobs()
             seen: dict[str, str] = {}
-            with _make_executor(options, jobs) as executor:
+            executor = _make_executor(options, jobs)
+            with executor:
                 for outcome in executor.run(tasks):
                     _emit(outcome, seen)
                     row = _row(outcome, options.thresholds, outdir_abs, by_rel.get(outcome.rel))
@@ -612,6 +646,12 @@ def run_batch(
                         progress.advance(row)
     except KeyboardInterrupt:
         interrupted = True
+    if executor is not None:
+        done = {r.path for r in rows}
+        for outcome in getattr(executor, "late_outcomes", []):
+            if outcome.rel not in done:
+                rows.append(_row(outcome, options.thresholds, outdir_abs, by_rel.get(outcome.rel)))
+        stopped = list(getattr(executor, "stopped", []))
     rows.sort(key=lambda r: r.path)
     result = BatchResult(
         archive=archive_abs,
@@ -622,6 +662,7 @@ def run_batch(
         interrupted=interrupted,
         allow_empty=options.allow_empty,
         thresholds=options.thresholds,
+        stopped=sorted(stopped),
     )
     result.wall_s = time.perf_counter() - t0
     _write_outputs(result, junit)

@@ -535,6 +535,10 @@ def _process(task: LogTask, t0: float) -> LogOutcome:
         size: int | None = log_size(path)
     except OSError:
         size = None
+    # The sidecar is the commit: it goes first and comes back last, so an interruption
+    # anywhere in between leaves a Parquet (or report) without a sidecar, which the next
+    # run redoes (and the interrupted batch removes).
+    _remove(sidecar)
     try:
         out = _replay(task, path, t0)
     except ZsbError as exc:
@@ -616,6 +620,25 @@ def worker_signals() -> None:
 
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     signal.signal(signal.SIGTERM, _terminate)
+
+
+def remove_uncommitted(task: LogTask) -> list[str]:
+    """Remove a stopped log's Parquet and report when its sidecar (the commit) is missing.
+
+    A log's Parquet, report and sidecar appear together or not at all: the worker removes
+    the old sidecar before it writes anything and writes the new one last.
+
+    Returns:
+        The files removed.
+    """
+    if Path(task.sidecar).exists():
+        return []
+    removed = []
+    for p in (task.output, task.report_path):
+        if p is not None and Path(p).is_file():
+            _remove(Path(p))
+            removed.append(p)
+    return removed
 
 
 def remove_temporaries(paths: list[str | None]) -> int:

@@ -1,0 +1,154 @@
+"""Batch safety (issue 11): symlink loops and unreadable entries are skipped with a note; a
+log's Parquet, report and sidecar appear together or not at all; any number of
+SIGINT/SIGTERM still write the summaries of what finished, and say what was left."""
+
+from __future__ import annotations
+
+import os
+import signal
+from pathlib import Path
+from typing import Any
+
+import pyarrow.parquet as pq
+import pytest
+from conftest import make_streams
+
+from zsb_replay.batch import runner, worker
+from zsb_replay.batch.command import _sigterm_as_interrupt
+from zsb_replay.batch.results import BatchInterrupted
+from zsb_replay.batch.runner import BatchOptions, run_batch
+from zsb_replay.writers import write_flight
+
+
+@pytest.fixture(scope="module")
+def archive(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    root = tmp_path_factory.mktemp("arch")
+    for i in range(6):
+        write_flight(root / f"f{i}.mcap", make_streams(seed=i), "mcap")
+    return root
+
+
+def test_symlink_loops_are_skipped_with_a_note(archive: Path, tmp_path: Path) -> None:
+    loops = tmp_path / "loops"
+    loops.mkdir()
+    write_flight(loops / "ok.mcap", make_streams(), "mcap")
+    (loops / "a.mcap").symlink_to("b.mcap")
+    (loops / "b.mcap").symlink_to("a.mcap")
+    (loops / "d1").symlink_to("d2")
+    (loops / "d2").symlink_to("d1")
+    result = run_batch(loops, tmp_path / "out", BatchOptions(jobs=1))
+    assert [r.path for r in result.rows] == ["ok.mcap"] and result.exit_code == 0
+    assert sum("symbolic link loop" in n for n in result.notes) == 4, result.notes
+
+
+def test_unreadable_entry_is_skipped_with_a_note(tmp_path: Path, monkeypatch) -> None:
+    arch = tmp_path / "a"
+    arch.mkdir()
+    write_flight(arch / "ok.mcap", make_streams(), "mcap")
+    write_flight(arch / "locked.mcap", make_streams(), "mcap")
+    real_access = os.access
+
+    def access(path: Any, mode: int, *args: Any, **kw: Any) -> bool:
+        return False if Path(path).name == "locked.mcap" else real_access(path, mode, *args, **kw)
+
+    monkeypatch.setattr("zsb_replay.batch.discover.os.access", access)
+    result = run_batch(arch, tmp_path / "out", BatchOptions(jobs=1))
+    assert [r.path for r in result.rows] == ["ok.mcap"]
+    assert any("locked.mcap: cannot read it" in n for n in result.notes)
+
+
+def test_sidecar_is_removed_first_and_written_last(archive: Path, tmp_path: Path, monkeypatch):
+    out = tmp_path / "out"
+    run_batch(archive, out, BatchOptions(jobs=1, include=("f0.mcap",)))
+    sidecar = out / "f0.mcap.json"
+    assert sidecar.is_file()
+    seen = tmp_path / "seen.txt"  # the worker is another (forked) process
+    real = worker._replay
+
+    def replay(task: Any, path: Path, t0: float) -> Any:
+        with seen.open("a") as fh:  # was the old sidecar there while the Parquet is written?
+            fh.write(f"{sidecar.exists()}\n")
+        return real(task, path, t0)
+
+    monkeypatch.setattr(worker, "_replay", replay)
+    options = BatchOptions(jobs=1, include=("f0.mcap",), force=True, start_method="fork")
+    run_batch(archive, out, options)
+    assert seen.read_text().split() == ["False"] and sidecar.is_file()
+
+
+def test_stopped_log_leaves_no_parquet_without_its_sidecar(tmp_path: Path) -> None:
+    task = worker.LogTask(
+        rel="x.mcap",
+        log_path=str(tmp_path / "x.mcap"),
+        output=str(tmp_path / "x.mcap.parquet"),
+        sidecar=str(tmp_path / "x.mcap.json"),
+        report_path=str(tmp_path / "x.mcap.html"),
+        outdir=str(tmp_path),
+        config=BatchOptions().config,
+        read_options=BatchOptions().read_options,
+        smooth=False,
+        compare=(),
+        report="html",
+        force=False,
+        key="k",
+        log_level=None,
+    )
+    Path(task.output).write_bytes(b"new parquet")
+    Path(task.report_path or "").write_text("report")
+    assert sorted(worker.remove_uncommitted(task)) == sorted([task.output, task.report_path])
+    assert not Path(task.output).exists()
+    Path(task.output).write_bytes(b"committed")
+    Path(task.sidecar).write_text("{}")
+    assert worker.remove_uncommitted(task) == [] and Path(task.output).exists()
+
+
+def test_repeated_sigterm_still_writes_the_summaries(archive: Path, tmp_path: Path, monkeypatch):
+    """A SIGTERM after the first log, another while the pool stops, a third while the
+    summaries are written (as `timeout` and CI runners do): the summaries of what finished
+    are written and every Parquet has its sidecar."""
+    out = tmp_path / "out"
+    me = os.getpid()
+
+    class Progress:
+        n = 0
+
+        def start(self, total: int) -> None:
+            pass
+
+        def advance(self, row: Any) -> None:
+            self.n += 1
+            if self.n == 1:
+                os.kill(me, signal.SIGTERM)
+
+    real_remove = runner.remove_uncommitted
+
+    def remove_uncommitted(task: Any) -> list[str]:
+        os.kill(me, signal.SIGTERM)  # during the shutdown
+        return real_remove(task)
+
+    from zsb_replay.batch import outputs
+
+    real_csv = outputs.write_summary_csv
+
+    def write_summary_csv(result: Any, path: Path) -> None:
+        os.kill(me, signal.SIGINT)  # while the summaries are written
+        real_csv(result, path)
+
+    monkeypatch.setattr(runner, "remove_uncommitted", remove_uncommitted)
+    monkeypatch.setattr(outputs, "write_summary_csv", write_summary_csv)
+    with _sigterm_as_interrupt() as received, pytest.raises(BatchInterrupted) as info:
+        run_batch(archive, out, BatchOptions(jobs=2), progress=Progress())
+    result = info.value.result
+    assert received[0] == signal.SIGTERM and len(received) >= 3
+    for name in ("summary.csv", "summary.parquet", "index.html"):
+        assert (out / name).is_file(), name
+    parquets = sorted(p.name for p in out.glob("f*.mcap.parquet"))
+    sidecars = sorted(p.name for p in out.glob("f*.mcap.json"))
+    assert [p.replace(".parquet", ".json") for p in parquets] == sidecars
+    summary = pq.read_table(out / "summary.parquet").column("path").to_pylist()
+    assert sorted(summary) == sorted(p.replace(".parquet", "") for p in parquets)
+    assert len(summary) >= 1 and result.interrupted
+    assert len(summary) + len(result.stopped) <= 6
+    line = result.summary_line()
+    assert f"{len(result.stopped)} log(s) stopped mid-way" in line and "not started" in line
+    assert not list(out.glob(".*.tmp"))
