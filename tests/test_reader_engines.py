@@ -716,8 +716,11 @@ def test_truncated_mcap_through_the_library(comp: str, tmp_path: Path) -> None:
             # the complete records before the cut chunk, over the size the chunk says
             assert src.completeness == chunks[3][0] / chunks[3][1]
             note = src.warnings[0]
-            assert note.startswith(f"log is truncated at byte {chunks[3][0]} ")
-            assert f"read {percent(src.completeness)} of the file" in note
+            assert note.startswith(
+                f"log is truncated: the file ends at byte {cut}, inside a Chunk record that "
+                f"starts at byte {chunks[3][0]} and should end at byte {chunks[3][1]} "
+            )
+            assert f"read {percent(src.completeness)} of the file (by bytes)" in note
             assert "complete chunks only" in note
             if comp == "none":
                 assert k < len(fast.baro)
@@ -727,9 +730,12 @@ def test_truncated_mcap_through_the_library(comp: str, tmp_path: Path) -> None:
         if cut == len(data) - 3:
             assert k == 600 and src.completeness == 1.0
             assert src.warnings == ["the file ends without MCAP's closing magic"]
+        elif cut == in_summary:  # the data section is whole: every message was read
+            assert src.completeness == 1.0 and k == 600
+            assert "every message was read" in src.warnings[0]
         else:
             assert 0 < src.completeness < 1.0
-            assert src.warnings[0].startswith("log is truncated at byte")
+            assert src.warnings[0].startswith(f"log is truncated: the file ends at byte {cut}")
     for cut in (12, 40):
         p = tmp_path / f"c{cut}.mcap"
         p.write_bytes(data[:cut])
@@ -793,7 +799,7 @@ def test_truncated_ros2_bags_through_the_library(tmp_path: Path) -> None:
     assert np.array_equal(lib.baro.t_ns, s.baro_t_ns[:k])
     assert lib.source.format == "ros2"
     assert lib.source.warnings[0].startswith("rosbags cannot read the bag")
-    assert lib.source.warnings[1].startswith("log is truncated at byte")
+    assert lib.source.warnings[1].startswith("log is truncated: the file ends at byte")
     assert "rosbags" in reader_line(lib) and "refused the bag" in reader_line(lib)
     assert 0 < lib.source.completeness <= fast.source.completeness
 

@@ -680,7 +680,11 @@ def test_truncated_mcap_reads_every_complete_chunk(comp: str, tmp_path: Path) ->
         assert src.completeness >= last_end / cut - 1e-9
         note = [w for w in src.warnings if w.startswith("log is truncated")]
         assert note
-        assert f"read {percent(src.completeness)} of the file" in note[0]
+        assert note[0].startswith(f"log is truncated: the file ends at byte {cut}")
+        if cut == cuts[2]:  # in the summary: the data section is whole
+            assert src.completeness == 1.0 and "every message was read" in note[0]
+        else:
+            assert f"read {percent(src.completeness)} of the file (by bytes)" in note[0]
         if comp == "none" and cut == cuts[0]:
             assert k > complete  # complete messages at the start of the cut chunk too
             assert "recovered" in note[0]

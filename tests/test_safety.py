@@ -372,3 +372,40 @@ def test_csv_cr_inside_a_quoted_header_is_fine(tmp_path):
     res = invoke(path, "-o", tmp_path / "o.parquet", "--csv-column", "baro_alt=2")
     assert res.exit_code == 0, res.output
     assert pq.read_table(tmp_path / "o.parquet").num_rows == 200
+
+
+# ------------------------------------------------------------------- MCAP truncation
+
+
+def test_cut_zstd_chunk_completeness_follows_what_was_recovered(tmp_path):
+    streams = make_streams(n_baro=3000, n_gps=300)
+    full = tmp_path / "one-chunk.mcap"
+    from zsb_replay.writers.ros import write_mcap
+
+    write_mcap(full, streams, compression="zstd", chunk_size=1 << 30)  # one big chunk
+    data = full.read_bytes()
+    cut = tmp_path / "cut.mcap"
+    cut.write_bytes(data[: int(0.6 * len(data))])
+    from zsb_replay.readers import read_log
+
+    log = read_log(cut)
+    rows = len(log.baro) / 3000
+    assert 0 < rows < 1
+    assert abs(log.source.completeness - rows) < 0.05, (log.source.completeness, rows)
+    note = log.source.warnings[0]
+    assert note.startswith(f"log is truncated: the file ends at byte {int(0.6 * len(data))},")
+    assert "inside a Chunk record" in note and "(by bytes)" in note
+
+
+def test_cut_bag_storage_completeness_is_by_messages(tmp_path):
+    bag = tmp_path / "bag"
+    write_flight(bag, make_streams(n_baro=3000, n_gps=300), "ros2-mcap")
+    store = next(bag.glob("*.mcap"))
+    store.write_bytes(store.read_bytes()[: store.stat().st_size // 2])
+    from zsb_replay.readers import read_log
+
+    log = read_log(bag)
+    total = 3000 + 300 + 3000  # baro, GPS, truth messages in metadata.yaml
+    assert f"of the {total} messages listed" in log.source.warnings[0]
+    read = int(log.source.warnings[0].split("read ")[1].split(" of")[0])
+    assert log.source.completeness == pytest.approx(read / total)

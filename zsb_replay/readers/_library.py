@@ -416,7 +416,12 @@ class _McapCollector:
 
 
 def scan_mcap_library(
-    path: Path, wanted: Wanted, *, collect: bool = True, fmt: str = "mcap"
+    path: Path,
+    wanted: Wanted,
+    *,
+    collect: bool = True,
+    fmt: str = "mcap",
+    expected_messages: int | None = None,
 ) -> Scan:
     """Read an MCAP file's channels (and the wanted payloads) with the ``mcap`` library.
 
@@ -425,6 +430,8 @@ def scan_mcap_library(
         wanted: ``(topic, msgtype, encoding) -> bool``: keep this channel's payloads.
         collect: Keep payloads (False: counts and time spans only, for listings).
         fmt: Format name for the scan (``mcap``, or ``ros2`` for a bag's storage file).
+        expected_messages: The file's message count where a bag's metadata.yaml lists it
+            (a cut file's completeness is then by messages).
 
     Returns:
         The scan; ``truncated`` when the file was cut off.
@@ -470,7 +477,7 @@ def scan_mcap_library(
                     return _mcap_scan(
                         path, fmt, acc, f"mcap {version} (library engine, indexed read)"
                     )
-            return _read_stream(path, fh, size, wanted, collect, fmt, version)
+            return _read_stream(path, fh, size, wanted, collect, fmt, version, expected_messages)
         except OSError as exc:
             raise LogError(path, f"cannot read the file: {exc.strerror or exc}") from None
 
@@ -537,6 +544,49 @@ def _checked_stream_reader(source: _StrictSource) -> Any:
     return _Checked(cast(IO[bytes], source), emit_chunks=True)
 
 
+#: MCAP record names by opcode (the spec's), for messages.
+MCAP_RECORD_NAMES = {
+    0x01: "Header",
+    0x02: "Footer",
+    0x03: "Schema",
+    0x04: "Channel",
+    0x05: "Message",
+    0x06: "Chunk",
+    0x07: "MessageIndex",
+    0x08: "ChunkIndex",
+    0x09: "Attachment",
+    0x0A: "AttachmentIndex",
+    0x0B: "Statistics",
+    0x0C: "Metadata",
+    0x0D: "MetadataIndex",
+    0x0E: "SummaryOffset",
+    0x0F: "DataEnd",
+}
+
+
+def mcap_truncation_warning(
+    size: int, record_at: int, op: int | None, chunk_end: int | None
+) -> str:
+    """The start of the warning for a cut MCAP file, naming where it ends and in what.
+
+    Args:
+        size: The file's size (bytes): where it ends.
+        record_at: The first byte of the record the cut falls in.
+        op: That record's opcode, if its header is there.
+        chunk_end: For a cut chunk, the byte it should end at.
+    """
+    where = f"the file ends at byte {size}"
+    if op is not None:
+        kind = MCAP_RECORD_NAMES.get(op, f"0x{op:02x}")
+        where += f", inside a {kind} record that starts at byte {record_at}"
+        if chunk_end is not None:
+            where += f" and should end at byte {chunk_end}"
+    return (
+        f"log is truncated: {where} (no footer: the recording was cut off, e.g. by a power "
+        "loss or a full disk)"
+    )
+
+
 def _read_stream(
     path: Path,
     fh: IO[bytes],
@@ -545,10 +595,11 @@ def _read_stream(
     collect: bool,
     fmt: str,
     version: str,
+    expected_messages: int | None = None,
 ) -> Scan:
     """The file front to back with the library's stream reader, up to a cut."""
     from mcap.exceptions import McapError, RecordLengthLimitExceeded, UnsupportedCompressionError
-    from mcap.records import Channel, Chunk, Footer, Message, Schema
+    from mcap.records import Channel, Chunk, DataEnd, Footer, Message, Schema
     from mcap.stream_reader import breakup_chunk
 
     fh.seek(0)
@@ -557,6 +608,7 @@ def _read_stream(
     acc = _McapCollector(wanted, collect)
     good = len(_MCAP_MAGIC)  # end of the last complete record
     footer = False
+    data_end = False  # the data section is complete (a DataEnd record was read)
     cut = False
     warnings: list[str] = []
 
@@ -597,6 +649,8 @@ def _read_stream(
                     take(rec)
             elif isinstance(record, Footer):
                 footer = True
+            elif isinstance(record, DataEnd):
+                data_end = True
             else:
                 take(record)
             good = source.pos
@@ -638,17 +692,27 @@ def _read_stream(
         if len(head) == 9:
             op, length = struct.unpack("<BQ", head)
             declared = good + 9 + length
-        completeness = min(1.0, good / max(size, declared))
+        if data_end:
+            completeness = 1.0
+        elif expected_messages:
+            completeness = min(1.0, acc.messages / expected_messages)
+        else:
+            completeness = min(1.0, good / max(size, declared))
         extra = (
             "; the cut chunk is not read (the mcap library reads complete chunks only)"
             if op == _CHUNK_OPCODE
             else ""
         )
+        if data_end:
+            read = "every message was read (only the summary section is cut)"
+        elif expected_messages:
+            read = f"read {acc.messages} of the {expected_messages} messages listed"
+        else:
+            read = f"read {percent(completeness)} of the file (by bytes)"
         warnings.insert(
             0,
-            f"log is truncated at byte {good} (no footer: the recording was cut off, e.g. "
-            f"by a power loss or a full disk); read {percent(completeness)} of the file"
-            f"{extra}",
+            mcap_truncation_warning(size, good, op, declared if op == _CHUNK_OPCODE else None)
+            + f"; {read}{extra}",
         )
     label = f"mcap {version} (library engine, stream read)"
     scan = _mcap_scan(

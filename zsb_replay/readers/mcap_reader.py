@@ -19,9 +19,13 @@ dominate.
 Damage handling:
 
 * A file cut anywhere (power loss, full disk) is read up to the cut: every message of every
-  complete chunk, plus the complete messages at the start of the cut chunk where its codec
-  can decompress a prefix. The scan is flagged truncated; ``completeness`` is the share of
-  the file's bytes in complete records.
+  complete chunk, plus the complete messages at the start of the cut chunk, stream-
+  decompressed up to its last complete compression block (zstd and lz4 decode whole
+  blocks only: a zstd block holds up to 128 KiB of messages). The scan is flagged
+  truncated; ``completeness`` is by messages where a total is known (a ROS 2 bag's
+  metadata.yaml; 1.0 when only the summary after the data section is cut), else by bytes:
+  the share of the file's bytes in records read, a cut chunk counted by the share of its
+  uncompressed content recovered.
 * Bad magic, a record with an invalid opcode, a complete chunk that does not decompress or
   fails its CRC: :class:`~zsb_replay.errors.CorruptLogError`.
 
@@ -50,7 +54,7 @@ from numpy.typing import NDArray
 
 from ..errors import CorruptLogError
 from . import _rosmsg as rm
-from ._library import run_engine, scan_mcap_library
+from ._library import mcap_truncation_warning, run_engine, scan_mcap_library
 from ._roslog import (
     Collector,
     Found,
@@ -227,9 +231,11 @@ class _McapWalker:
             before = self.messages
             walked = self._walk(data, complete=False)
             self.partial_recovered += self.messages - before
-            # compressed bytes behind the walked records (exact without compression)
-            consumed = walked if comp == "" else round(len(avail) * walked / len(data))
-            self.partial_bytes = (p - pos) + consumed
+            # The chunk's bytes those records stand for: its compressed length scaled by
+            # the share of its uncompressed content walked (a codec decodes whole blocks
+            # only, so the compressed bytes present overstate what was recovered).
+            share = walked / usize if usize else 0.0
+            self.partial_bytes = (p - pos) + round(clen * min(1.0, share))
 
     @staticmethod
     def _read_index(
@@ -422,7 +428,14 @@ def mcap_definitions(
     return defs
 
 
-def scan_mcap(path: Path, wanted: Wanted, *, collect: bool = True, fmt: str = "mcap") -> Scan:
+def scan_mcap(
+    path: Path,
+    wanted: Wanted,
+    *,
+    collect: bool = True,
+    fmt: str = "mcap",
+    expected_messages: int | None = None,
+) -> Scan:
     """Read an MCAP file's channels (and the payloads of the wanted ones).
 
     Args:
@@ -430,9 +443,15 @@ def scan_mcap(path: Path, wanted: Wanted, *, collect: bool = True, fmt: str = "m
         wanted: ``(topic, msgtype, encoding) -> bool``: keep this channel's payloads.
         collect: Keep payloads (False: counts and time spans only, for listings).
         fmt: Format name for the scan (``mcap``, or ``ros2`` for a bag's storage file).
+        expected_messages: The file's message count where something else lists it (a ROS
+            2 bag's metadata.yaml): a cut file's completeness is then by messages.
 
     Returns:
-        The scan; ``truncated`` when the file was cut off.
+        The scan; ``truncated`` when the file was cut off. Its ``completeness`` is by
+        messages where ``expected_messages`` gives the total, 1.0 when only the summary
+        section after the data is cut (every message was read), else by bytes: the share
+        of the file's bytes, as far as the cut record says, in records read, a cut chunk
+        counted by the share of its uncompressed content recovered.
 
     Raises:
         CorruptLogError: Bad magic, garbage records, a damaged chunk.
@@ -442,10 +461,17 @@ def scan_mcap(path: Path, wanted: Wanted, *, collect: bool = True, fmt: str = "m
             with the library engine).
     """
     with map_file(path) as buf:
-        return _scan(path, buf, wanted, collect, fmt)
+        return _scan(path, buf, wanted, collect, fmt, expected_messages)
 
 
-def _scan(path: Path, buf: mmap.mmap, wanted: Wanted, collect: bool, fmt: str) -> Scan:
+def _scan(
+    path: Path,
+    buf: mmap.mmap,
+    wanted: Wanted,
+    collect: bool,
+    fmt: str,
+    expected_messages: int | None = None,
+) -> Scan:
     size = len(buf)
     if size < len(MCAP_MAGIC) or buf[: len(MCAP_MAGIC)] != MCAP_MAGIC:
         raise CorruptLogError(path, "not an MCAP file (bad magic); is it the right file?")
@@ -455,6 +481,8 @@ def _scan(path: Path, buf: mmap.mmap, wanted: Wanted, collect: bool, fmt: str) -
     footer = False
     cut_at: int | None = None
     declared = size  # where the file should end, as far as a cut record's length says
+    cut_op: int | None = None
+    data_end = False  # the data section is complete (a DataEnd record was read)
     pending: tuple[int, int] | None = None
     pending_idx: dict[int, tuple[int, int]] = {}
 
@@ -478,6 +506,7 @@ def _scan(path: Path, buf: mmap.mmap, wanted: Wanted, collect: bool, fmt: str) -
             end = body + length
             if end > size:
                 cut_at = pos
+                cut_op = op
                 declared = end
                 flush(False)
                 if op == _CHUNK:
@@ -508,7 +537,7 @@ def _scan(path: Path, buf: mmap.mmap, wanted: Wanted, collect: bool, fmt: str) -
                     good = end + len(MCAP_MAGIC)
                 break
             elif op == _DATA_END:
-                pass
+                data_end = True
             good = end
             pos = end
         flush(cut_at is None)
@@ -532,23 +561,36 @@ def _scan(path: Path, buf: mmap.mmap, wanted: Wanted, collect: bool, fmt: str) -
         )
     truncated = cut_at is not None
     completeness = 1.0
-    if truncated:
+    basis = "bytes"
+    if truncated and data_end:
+        basis = "messages"  # only the summary is cut: every message was read
+    elif truncated and expected_messages:
+        basis = "messages"
+        completeness = min(1.0, w.messages / expected_messages)
+    elif truncated:
         # share of the bytes the file should have (as far as the cut record says) that
-        # were read: complete records plus the recovered start of a cut chunk
+        # were read: complete records plus what the recovered start of a cut chunk
+        # stands for
         used = good + (9 + w.partial_bytes if w.partial_bytes else 0)
         completeness = min(1.0, used / max(size, declared))
     warnings = list(w.warnings)
     if truncated:
         extra = (
-            f"; recovered {w.partial_recovered} messages from the cut chunk"
+            f"; recovered {w.partial_recovered} messages from the cut chunk (up to its last "
+            "complete compression block)"
             if w.partial_recovered
             else ""
         )
+        if data_end:
+            read = "every message was read (only the summary section is cut)"
+        elif basis == "messages":
+            read = f"read {w.messages} of the {expected_messages} messages listed"
+        else:
+            read = f"read {percent(completeness)} of the file (by bytes)"
+        assert cut_at is not None
+        chunk_end = declared if cut_op == _CHUNK else None
         warnings.insert(
-            0,
-            f"log is truncated at byte {cut_at} (no footer: the recording was cut off, e.g. "
-            f"by a power loss or a full disk); read {percent(completeness)} of the file"
-            f"{extra}",
+            0, mcap_truncation_warning(size, cut_at, cut_op, chunk_end) + f"; {read}{extra}"
         )
     if w.orphans:
         warnings.append(f"{w.orphans} messages refer to channels the file never defines")

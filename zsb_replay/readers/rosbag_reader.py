@@ -364,12 +364,14 @@ class Ros2BagReader(RosbagReader):
                 per_file[Path(str(entry["path"])).name] = int(entry.get("message_count", 0))
         scans: list[Scan] = []
         for f in files:
+            expected = per_file.get(f.name)
+            if expected is None and len(files) == 1 and isinstance(expected_total, int):
+                expected = expected_total
             if _storage_kind(f) == "mcap":
-                scans.append(mcap_scan(f, wanted, collect=collect, fmt="ros2"))
+                scans.append(
+                    mcap_scan(f, wanted, collect=collect, fmt="ros2", expected_messages=expected)
+                )
             else:
-                expected = per_file.get(f.name)
-                if expected is None and len(files) == 1 and isinstance(expected_total, int):
-                    expected = expected_total
                 scans.append(scan_db3(f, wanted, collect=collect, expected_messages=expected))
         sizes = [max(f.stat().st_size, 1) for f in files]
         completeness = sum(s.completeness * z for s, z in zip(scans, sizes, strict=True)) / sum(
