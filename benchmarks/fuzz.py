@@ -66,6 +66,7 @@ SAMPLES: tuple[tuple[str, Path, str | None], ...] = (
     ("px4-small", REAL / "px4" / "sample_log_small.ulg", None),
     ("ardupilot", REAL / "ardupilot" / "log171.bin", None),
     ("balloon-csv", REAL / "balloon_csv" / "normalwesths-2023-04-21_arduino_DATALOG.TXT", None),
+    ("igc", REAL / "igc" / "skydrop-2019-04-15.igc", None),
 )
 
 MUTATIONS = ("truncate", "bytes1", "bytes8", "bytes64", "zero4k", "append")

@@ -409,3 +409,20 @@ def test_cut_bag_storage_completeness_is_by_messages(tmp_path):
     assert f"of the {total} messages listed" in log.source.warnings[0]
     read = int(log.source.warnings[0].split("read ")[1].split(" of")[0])
     assert log.source.completeness == pytest.approx(read / total)
+
+
+def test_one_corrupt_igc_time_of_day_is_no_midnight_wrap(tmp_path):
+    src = REAL / "igc" / "skydrop-2019-04-15.igc"
+    if not src.exists():
+        pytest.skip(f"real logs absent: {src}")
+    lines = src.read_bytes().split(b"\n")
+    b_rows = [i for i, ln in enumerate(lines) if ln.startswith(b"B")]
+    k = b_rows[len(b_rows) // 2]
+    hh = int(lines[k][1:3])
+    lines[k] = lines[k][:1] + b"%02d" % ((hh + 12) % 24) + lines[k][3:]  # 12 h off
+    bad = tmp_path / "bad.igc"
+    bad.write_bytes(b"\n".join(lines))
+    clean, result = replay(src), replay(bad)
+    assert result.flight.n_segments == 1
+    assert result.flight.t_s[-1] == pytest.approx(clean.flight.t_s[-1])
+    assert result.counts()["baro_rejected"]["time_outlier"] == 1

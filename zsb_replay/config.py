@@ -385,6 +385,14 @@ def load_config(path: Path | None = None, overrides: Mapping[str, Any] | None = 
     """
     config = Config()
     if path is not None:
+        import stat
+
+        try:
+            mode = path.stat().st_mode
+        except OSError:
+            mode = stat.S_IFREG  # reported below, by the read
+        if not stat.S_ISREG(mode):  # a FIFO would block, a device never end
+            raise ConfigError("config file is not a regular file", source=path)
         try:
             text = path.read_text(encoding="utf-8")
         except FileNotFoundError:

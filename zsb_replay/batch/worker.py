@@ -44,6 +44,7 @@ from .. import __version__
 from ..config import Config
 from ..errors import OutputError, ZsbError
 from ..readers.base import ReadOptions
+from ..safety import check_not_input
 
 __all__ = [
     "FIGURE_COLUMNS",
@@ -525,6 +526,7 @@ def _process(task: LogTask, t0: float) -> LogOutcome:
     try:
         for p in (output, sidecar, report):
             if p is not None:
+                check_not_input(p, (path,))  # outputs never touch inputs, in batch too
                 _prepare_parent(p, outdir)
     except OutputError as exc:
         return LogOutcome(task.rel, "error", "error", message=str(exc), wall_s=0.0)

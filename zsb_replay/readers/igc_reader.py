@@ -25,7 +25,10 @@ What is read, and how
   datetime per fix. Here the fields are cut at their byte positions from the raw line.
 * Time: the ``HFDTE`` date plus the B record's UTC time of day; a step back of more than
   12 hours is the midnight wrap-around (the next day); a smaller step back is an
-  out-of-order record, left to the alignment to sort and count. Times are UTC.
+  out-of-order record, left to the alignment to sort and count. A record whose time of day
+  is more than an hour from both neighbours while they agree (a corrupt one) takes no part
+  in the wrap count: it stays alone, for the alignment's time sanity to reject. Times are
+  UTC.
 * Baro: the pressure altitude of every B record (already the ISA pressure altitude, so
   h0 = 0). With ``HFALPALTPRESSURE:MSL`` the logger has referred it to the day's sea
   level pressure: a constant offset, which the bias b absorbs like any datum offset.
@@ -287,6 +290,46 @@ def _position(
     return out
 
 
+def midnight_wraps(tod_s: I64) -> I64:
+    """Per B record, how many midnights lie before it (the day offset of its time of day).
+
+    A step back of more than 12 hours between consecutive records is a midnight. A record
+    more than an hour (on the clock face) from both its neighbours while they are within an
+    hour of each other is a corrupt one: it is skipped when the steps are taken and keeps
+    the count of the record before it.
+
+    Args:
+        tod_s: UTC time of day of each record (s).
+
+    Returns:
+        The count per record (int64).
+    """
+    n = int(tod_s.shape[0])
+    wraps = np.zeros(n, dtype=np.int64)
+    if n < 2:
+        return wraps
+
+    def face(a: I64, b: I64) -> I64:
+        d = np.abs(a - b) % 86_400
+        out: I64 = np.minimum(d, 86_400 - d)
+        return out
+
+    lone = np.zeros(n, dtype=bool)
+    if n > 2:
+        lone[1:-1] = (
+            (face(tod_s[1:-1], tod_s[:-2]) > 3600)
+            & (face(tod_s[1:-1], tod_s[2:]) > 3600)
+            & (face(tod_s[:-2], tod_s[2:]) <= 3600)
+        )
+    keep = np.flatnonzero(~lone)
+    good = np.zeros(keep.shape[0], dtype=np.int64)
+    good[1:] = np.cumsum(np.diff(tod_s[keep]) < -_HALF_DAY_S)
+    wraps[keep] = good
+    lone_idx = np.flatnonzero(lone)
+    wraps[lone_idx] = wraps[lone_idx - 1]  # never the first record
+    return wraps
+
+
 @register_reader
 class IgcReader(LogReader):
     """IGC flight-recorder files; see the module documentation."""
@@ -326,9 +369,7 @@ class IgcReader(LogReader):
                 "carry only the time of day",
             )
         tod = parsed.tod_s
-        wraps = np.zeros(tod.shape[0], dtype=np.int64)
-        if tod.shape[0] > 1:
-            wraps[1:] = np.cumsum(np.diff(tod) < -_HALF_DAY_S)
+        wraps = midnight_wraps(tod)
         day0 = datetime(
             parsed.flight_date.year, parsed.flight_date.month, parsed.flight_date.day, tzinfo=UTC
         )
@@ -431,7 +472,7 @@ class IgcReader(LogReader):
         if parsed.bad_records:
             counts["bad_b_records"] = parsed.bad_records
             warnings.append(f"{parsed.bad_records} malformed B record(s) skipped")
-        wraps = int(np.count_nonzero(np.diff(parsed.tod_s) < -_HALF_DAY_S)) if n > 1 else 0
+        wraps = int(midnight_wraps(parsed.tod_s)[-1]) if n else 0
         if wraps:
             counts["midnight_wraps"] = wraps
             reasons.append(f"time: the flight crosses midnight UTC ({wraps} time(s))")
