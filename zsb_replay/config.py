@@ -348,6 +348,11 @@ BOUNDS: dict[str, tuple[float | None, float | None]] = {
     # Faster than any balloon burst (50-80 m/s) or hobby rocket this tool is meant for;
     # below 1 m/s a hovering vehicle's baro noise would be rejected.
     "alignment.max_vertical_speed_m_s": (1.0, 1000.0),
+    # The estimator's keys: nodes within +-20 sigma of a; re-acquisition after up to 1000
+    # gated fixes; a GPS error time constant from 10 ms to a day.
+    "filter.node_span": (0.5, 20.0),
+    "measurement.reacquire_fixes": (0, 1000),
+    "measurement.gps_tau_s": (0.01, 86400.0),
     # A logger gap: from a hundredth of a second to a year.
     "alignment.max_gap_s": (0.01, 3.2e7),
     # The ISA constants of Earth, with room for a deliberately odd reference.
