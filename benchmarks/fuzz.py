@@ -198,10 +198,12 @@ def run_cli(args: list[str], timeout_s: float = 30.0) -> tuple[str, int | None, 
     return "exit", os.WEXITSTATUS(status), text
 
 
-def reference(name: str, log: Path, work: Path, timeout_s: float = 60.0) -> Reference:
+def reference(
+    name: str, log: Path, work: Path, timeout_s: float = 60.0, extra: tuple[str, ...] = ()
+) -> Reference:
     """Replay the clean log and measure its span and height range."""
     out = work / "clean.parquet"
-    args = [str(log), "-o", str(out), "--force", *extra_args(name)]
+    args = [str(log), "-o", str(out), "--force", *extra_args(name), *extra]
     how, code, text = run_cli(args, timeout_s)
     if how != "exit" or code != 0:
         raise RuntimeError(f"clean run of {log} failed ({how} {code}): {text[-2000:]}")
@@ -281,8 +283,10 @@ def run_case(
     ref: Reference,
     work: Path,
     timeout_s: float,
+    extra: tuple[str, ...] = (),
 ) -> Outcome:
-    """Damage one copy of a log, replay it and classify the result."""
+    """Damage one copy of a log, replay it and classify the result (``extra``: more
+    options, the same as the reference's)."""
     rng = np.random.default_rng(case_seed)
     case_dir = work / f"case-{case_seed}"
     if case_dir.exists():
@@ -298,7 +302,7 @@ def run_case(
         damaged = log / inner
         damaged.write_bytes(mutate((path / inner).read_bytes(), mutation, rng))
     out = case_dir / "out.parquet"
-    how, code, text = run_cli([str(log), "-o", str(out), *extra_args(name)], timeout_s)
+    how, code, text = run_cli([str(log), "-o", str(out), *extra_args(name), *extra], timeout_s)
     kind, detail = classify(how, code, text, out, ref)
     shutil.rmtree(case_dir, ignore_errors=True)
     return Outcome(name, mutation, case_seed, kind, code, detail)

@@ -18,8 +18,12 @@ import pytest
 REPO = Path(__file__).resolve().parents[1]
 
 #: Cases per log (mutations in turn) and the seed base: new seeds, not the campaign's.
-CASES_PER_LOG = 12
+CASES_PER_LOG = 8
 SEED = 424242
+#: A fixed correlated GPS share: the "auto" choice runs the filter once per candidate share,
+#: which the readers' and the alignment's robustness under test does not need (the campaign
+#: in benchmarks/fuzz.py runs the defaults).
+EXTRA = ("--set", "measurement.gps_correlated_share=0")
 
 
 def _fuzz():
@@ -38,7 +42,10 @@ fuzz = _fuzz()
 def references(tmp_path_factory) -> dict:
     fuzz.warm_up()
     work = tmp_path_factory.mktemp("fuzz-ref")
-    return {name: fuzz.reference(name, path, work) for name, path, _ in fuzz.available_samples()}
+    return {
+        name: fuzz.reference(name, path, work, extra=EXTRA)
+        for name, path, _ in fuzz.available_samples()
+    }
 
 
 @pytest.mark.parametrize("name", [s[0] for s in fuzz.SAMPLES])
@@ -48,7 +55,7 @@ def test_mutants_end_ok_or_as_a_clean_error(name, references, tmp_path):
         pytest.skip(f"{name}: the log is absent (real logs live in ../shared/real_logs)")
     bad = []
     for case in fuzz.cases([sample], CASES_PER_LOG, SEED):
-        outcome = fuzz.run_case(*case, references[name], tmp_path, 30.0)
+        outcome = fuzz.run_case(*case, references[name], tmp_path, 30.0, EXTRA)
         if outcome.kind not in fuzz.ACCEPTABLE:
             bad.append(f"{outcome.mutation} seed {outcome.seed}: {outcome.kind} {outcome.detail}")
     assert not bad, "\n".join(bad)

@@ -170,7 +170,9 @@ def test_truncated_log_is_replayed_up_to_the_cut(logs, tmp_path: Path):
     out = tmp_path / "cut.parquet"
     res = run(cut, out)
     meta = json.loads(pq.read_schema(out).metadata[METADATA_KEY])
-    # The share of the (cut) file's bytes that could be used: all but the cut record.
-    assert 0.9 < meta["completeness"] < 1.0
+    # By bytes, a cut chunk counted by the share of its content recovered: close to the
+    # share of the rows recovered (it was 0.98 here when the bytes present were counted).
+    whole = replay(logs["mcap"]).flight.n_rows
+    assert 0 < res.flight.n_rows < whole
+    assert abs(meta["completeness"] - res.flight.n_rows / whole) < 0.05
     assert any("truncated" in w for w in meta["warnings"])
-    assert 0 < res.flight.n_rows < replay(logs["mcap"]).flight.n_rows
