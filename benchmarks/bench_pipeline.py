@@ -27,8 +27,13 @@ one run, prints every figure beside the target the performance issue sets for it
 The exit code is 1 when a target is missed. Run it on a quiet machine; the figures are
 best-of ``--repeat``.
 
+3b. Memory bounded by the fixes: a 100-hour flight at 10 Hz baro / 1 Hz GPS (3.6 M rows,
+   0.36 M fixes) and the 10-hour flight at the same rates, end to end, one run each: the
+   100 hours at most 11x the 10 hours, peak RSS under 500 MB.
+
 Usage: ``python benchmarks/bench_pipeline.py [--duration-s 3600] [--scale-hours 10]
-[--cache DIR] [--repeat 3]`` (``--scale-hours 0`` skips the ten-hour flight).
+[--long-hours 100] [--only-long] [--cache DIR] [--repeat 3]`` (``--scale-hours 0`` skips
+the ten-hour flight, ``--long-hours 0`` the long ones; ``--only-long`` runs 3b alone).
 """
 
 from __future__ import annotations
@@ -91,7 +96,13 @@ def spread(times: list[float]) -> str:
     return f"({min(times):.3f}-{max(times):.3f})" if len(times) > 1 else ""
 
 
-def write_forms(cache: Path, duration_s: float, forms: dict[str, Path]) -> None:
+def write_forms(
+    cache: Path,
+    duration_s: float,
+    forms: dict[str, Path],
+    baro_rate_hz: float = 50.0,
+    gps_rate_hz: float = 10.0,
+) -> None:
     """Write (once) the flight of ``duration_s`` in the forms whose path does not exist."""
     from zsb_replay.simulate import SimulationParams, simulate_flight
     from zsb_replay.writers import write_flight
@@ -100,7 +111,9 @@ def write_forms(cache: Path, duration_s: float, forms: dict[str, Path]) -> None:
         return
     cache.mkdir(parents=True, exist_ok=True)
     t = time.perf_counter()
-    params = SimulationParams(duration_s=duration_s, baro_rate_hz=50.0, gps_rate_hz=10.0)
+    params = SimulationParams(
+        duration_s=duration_s, baro_rate_hz=baro_rate_hz, gps_rate_hz=gps_rate_hz
+    )
     streams = simulate_flight(params, seed=42).streams
     # The benchmark flight carries only the two sensors (no truth channel).
     streams = dataclasses.replace(
@@ -458,6 +471,46 @@ def scale_figure(rep: Report, cache: Path, hours: float, one_hour_s: float, repe
     )
 
 
+def long_flight_figures(
+    rep: Report, cache: Path, hours: float, baro_rate_hz: float, gps_rate_hz: float
+) -> None:
+    """Memory bounded by the fixes: a long flight and one a tenth as long, same rates.
+
+    Both end to end (one run each: the long one takes minutes), the time ratio against
+    11x and the long flight's peak RSS against 500 MB.
+    """
+    paths = {}
+    for h in (hours / 10.0, hours):
+        tag = f"flight_{int(h * 3600)}s_{baro_rate_hz:g}hz_{gps_rate_hz:g}hz"
+        paths[h] = cache / f"{tag}_ros2_mcap"
+        write_forms(cache, h * 3600.0, {"ros2-mcap": paths[h]}, baro_rate_hz, gps_rate_hz)
+    short, long = hours / 10.0, hours
+    rows = int(long * 3600 * baro_rate_hz)
+    fixes = int(long * 3600 * gps_rate_hz)
+    rep.section(
+        f"3b. Long flight ({long:g} h, baro {baro_rate_hz:g} Hz / GPS {gps_rate_hz:g} Hz: "
+        f"{rows / 1e6:.2f} M rows, {fixes / 1e6:.2f} M fixes, "
+        f"{size_mb(paths[long]):.0f} MB MCAP; 1 run each)"
+    )
+    walls_short, rss_short = zsb_replay_process(mcap_file(paths[short]), 1)
+    walls_long, rss_long = zsb_replay_process(mcap_file(paths[long]), 1)
+    rep.line(f"zsb-replay end to end, {short:g} h .mcap", f"{walls_short[0]:.1f} s")
+    rep.line(f"  peak RSS of the {short:g} h process", f"{rss_short:.0f} MB")
+    ratio = walls_long[0] / walls_short[0]
+    rep.line(
+        f"zsb-replay end to end, {long:g} h .mcap",
+        f"{walls_long[0]:.1f} s {ratio:5.2f}x",
+        f"<= 11x {short:g} h",
+        ratio <= 11.0,
+    )
+    rep.line(
+        f"  peak RSS of the {long:g} h process (launcher's RUSAGE_CHILDREN)",
+        f"{rss_long:.0f} MB",
+        "< 500 MB",
+        rss_long < 500.0,
+    )
+
+
 PROBE = """
 import json, sys
 sys.argv = ["zsb-replay", *json.loads(sys.argv[1])]
@@ -531,19 +584,32 @@ def main() -> int:
     ap.add_argument("--scale-hours", type=float, default=10.0)
     ap.add_argument("--cache", type=Path, default=Path(tempfile.gettempdir()) / "zsb-bench")
     ap.add_argument("--repeat", type=int, default=3)
+    ap.add_argument("--long-hours", type=float, default=100.0, help="0 skips the long flight")
+    ap.add_argument("--long-baro-hz", type=float, default=10.0)
+    ap.add_argument("--long-gps-hz", type=float, default=1.0)
+    ap.add_argument(
+        "--only-long", action="store_true", help="only the long-flight figures (section 3b)"
+    )
     args = ap.parse_args()
     # The in-process parts replay the flight too: its grid-pinning warning is expected.
     logging.getLogger("zsb_replay").setLevel(logging.ERROR)
 
     print(f"machine: {machine()}")
     print(f"flight: {args.duration_s:g} s at 50 Hz baro / 10 Hz GPS (cache {args.cache})")
-    logs = make_logs(args.cache, args.duration_s)
     rep = Report()
+    if args.only_long:
+        long_flight_figures(rep, args.cache, args.long_hours, args.long_baro_hz, args.long_gps_hz)
+        print()
+        print("all targets met" if not rep.missed else f"{rep.missed} target(s) missed")
+        return 1 if rep.missed else 0
+    logs = make_logs(args.cache, args.duration_s)
     one_hour = end_to_end(rep, logs, args.repeat)
     stage_profile(rep, mcap_file(logs["ros2-mcap"]))
     kernel_figures(rep, mcap_file(logs["ros2-mcap"]), args.repeat)
     if args.scale_hours > 0:
         scale_figure(rep, args.cache, args.scale_hours, one_hour, args.repeat)
+    if args.long_hours > 0:
+        long_flight_figures(rep, args.cache, args.long_hours, args.long_baro_hz, args.long_gps_hz)
     startup_figures(rep, mcap_file(logs["ros2-mcap"]), args.repeat)
     print()
     print("all targets met" if not rep.missed else f"{rep.missed} target(s) missed")

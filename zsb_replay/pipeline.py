@@ -77,12 +77,18 @@ def file_sha256(path: Path) -> str:
     """SHA-256 of a log's bytes (for a directory: of its files, in sorted path order)."""
     digest = hashlib.sha256()
     files = sorted(p for p in path.rglob("*") if p.is_file()) if path.is_dir() else [path]
+    # One buffer read into again and again: a new 1 MiB bytes per read (freed at once) makes
+    # glibc raise its mmap threshold, and the replay's arrays, allocated meanwhile in the
+    # other thread, then come from a heap that does not shrink (0.2 GB more peak RSS on a
+    # 100-hour log).
+    buf = bytearray(1 << 20)
+    view = memoryview(buf)
     for p in files:
         if path.is_dir():
             digest.update(p.relative_to(path).as_posix().encode())
         with p.open("rb") as fh:
-            while chunk := fh.read(1 << 20):
-                digest.update(chunk)
+            while n := fh.readinto(buf):
+                digest.update(view[:n])
     return digest.hexdigest()
 
 
