@@ -595,13 +595,13 @@ def main() -> int:
     logging.getLogger("zsb_replay").setLevel(logging.ERROR)
 
     print(f"machine: {machine()}")
-    print(f"flight: {args.duration_s:g} s at 50 Hz baro / 10 Hz GPS (cache {args.cache})")
     rep = Report()
     if args.only_long:
         long_flight_figures(rep, args.cache, args.long_hours, args.long_baro_hz, args.long_gps_hz)
         print()
         print("all targets met" if not rep.missed else f"{rep.missed} target(s) missed")
         return 1 if rep.missed else 0
+    print(f"flight: {args.duration_s:g} s at 50 Hz baro / 10 Hz GPS (cache {args.cache})")
     logs = make_logs(args.cache, args.duration_s)
     one_hour = end_to_end(rep, logs, args.repeat)
     stage_profile(rep, mcap_file(logs["ros2-mcap"]))

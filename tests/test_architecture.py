@@ -63,16 +63,7 @@ LAYERS: dict[str, int] = {
 #: Import circles that remain (issue 14), as sorted module tuples. Each must go; when one is
 #: broken, its ``xfail(strict=True)`` test below passes and fails the suite until the entry
 #: is removed here.
-KNOWN_CYCLES: set[tuple[str, ...]] = {
-    (
-        "zsb_replay.batch.dask_runner",
-        "zsb_replay.batch.outputs",
-        "zsb_replay.batch.results",
-        "zsb_replay.batch.runner",
-        "zsb_replay.batch.worker",
-    ),
-    ("zsb_replay.batch.command", "zsb_replay.cli"),
-}
+KNOWN_CYCLES: set[tuple[str, ...]] = {("zsb_replay.batch.command", "zsb_replay.cli")}
 
 #: Imports against the layer order that remain (importer, imported), with the cycle above.
 KNOWN_UPWARD: set[tuple[str, str]] = {("zsb_replay.batch.command", "zsb_replay.cli")}

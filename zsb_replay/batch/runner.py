@@ -15,13 +15,12 @@ parent to fork from, preloaded with the pipeline), else ``spawn``.
 from __future__ import annotations
 
 import contextlib
-import importlib
 import logging
 import multiprocessing
 import os
 import time
 from collections import deque
-from collections.abc import Callable, Iterator, Sequence
+from collections.abc import Iterator, Sequence
 from dataclasses import dataclass, field
 from multiprocessing.connection import Connection, wait
 from pathlib import Path
@@ -41,6 +40,7 @@ from .worker import (
     process_log,
     remove_temporaries,
     remove_uncommitted,
+    report_builder,
     run_key,
     worker_signals,
 )
@@ -74,24 +74,6 @@ def default_jobs() -> int:
         return max(1, len(os.sched_getaffinity(0)))
     except (AttributeError, OSError):  # pragma: no cover - not Linux
         return max(1, os.cpu_count() or 1)
-
-
-def report_builder() -> Callable[..., None]:
-    """``zsb_replay.report.build_report(parquet, output, *, force=False)``.
-
-    Raises:
-        ConfigError: The report module (or a dependency of it) is not installed.
-    """
-    try:
-        module = importlib.import_module("zsb_replay.report")
-        build: Callable[..., None] = module.build_report
-    except (ImportError, AttributeError) as exc:
-        raise ConfigError(
-            f"reports need zsb_replay.report.build_report, which this installation cannot "
-            f"load ({exc}); use --report none",
-            key="--report",
-        ) from None
-    return build
 
 
 @dataclass(frozen=True)

@@ -28,6 +28,7 @@ from __future__ import annotations
 import contextlib
 import datetime as dt
 import hashlib
+import importlib
 import json
 import logging
 import math
@@ -35,14 +36,14 @@ import os
 import threading
 import time
 import traceback
-from collections.abc import Iterator, Mapping
+from collections.abc import Callable, Iterator, Mapping
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import Any, Literal
 
 from .. import __version__
 from ..config import Config
-from ..errors import OutputError, ZsbError
+from ..errors import ConfigError, OutputError, ZsbError
 from ..readers.base import ReadOptions
 from ..safety import check_not_input
 
@@ -54,6 +55,7 @@ __all__ = [
     "figures_from_summary",
     "log_size",
     "process_log",
+    "report_builder",
     "run_key",
 ]
 
@@ -230,6 +232,24 @@ def _nan_to_none(value: Any) -> Any:
     if isinstance(value, float) and not math.isfinite(value):
         return None
     return value
+
+
+def report_builder() -> Callable[..., None]:
+    """``zsb_replay.report.build_report(parquet, output, *, force=False)``.
+
+    Raises:
+        ConfigError: The report module (or a dependency of it) is not installed.
+    """
+    try:
+        module = importlib.import_module("zsb_replay.report")
+        build: Callable[..., None] = module.build_report
+    except (ImportError, AttributeError) as exc:
+        raise ConfigError(
+            f"reports need zsb_replay.report.build_report, which this installation cannot "
+            f"load ({exc}); use --report none",
+            key="--report",
+        ) from None
+    return build
 
 
 def figures_from_summary(summary: Any) -> dict[str, Any]:
@@ -416,7 +436,6 @@ def _unchanged(prev: Mapping[str, Any], task: LogTask, path: Path) -> bool:
 
 
 def _build_report(task: LogTask) -> None:
-    from .runner import report_builder
 
     assert task.report_path is not None
     report_builder()(Path(task.output), Path(task.report_path), force=True)
