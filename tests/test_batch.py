@@ -668,7 +668,7 @@ def test_cli_report_unavailable_fails_clearly(
 ) -> None:
     import importlib
 
-    from zsb_replay.batch import runner
+    from zsb_replay.batch import worker
 
     real = importlib.import_module
 
@@ -677,7 +677,7 @@ def test_cli_report_unavailable_fails_clearly(
             raise ImportError("No module named 'matplotlib'")
         return real(name, package)
 
-    monkeypatch.setattr(runner.importlib, "import_module", no_report)
+    monkeypatch.setattr(worker.importlib, "import_module", no_report)
     res = _cli("batch", str(archive), "-o", str(tmp_path / "out"), "--report", "pdf")
     assert res.exit_code == 2
     assert "zsb_replay.report.build_report" in res.stderr and "--report none" in res.stderr
