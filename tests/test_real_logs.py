@@ -293,15 +293,17 @@ def test_glider_flight_replays_with_every_fix(tmp_path: Path) -> None:
     assert f.n_rows == len(records) == 2804  # rows equal B records
     valid = sum(ln[24:25] == b"A" for ln in records)
     assert valid == 2802
-    assert f.n_fixes >= 0.95 * valid  # measured: all 2802
+    used = f.n_fixes - int(result.counts().get("fixes_gated", 0))
+    assert used >= 0.95 * valid  # measured: 2782 (20 gated)
     # First timestamp: HFDTE 14 April 2018 plus the first B time 10:12:31.
     assert datetime.fromtimestamp(f.t_ns[0] / 1e9, tz=UTC) == datetime(
         2018, 4, 14, 10, 12, 31, tzinfo=UTC
     )
     err, info = _parquet_height_errors(out)
     assert info["rows"] == 2804
-    # Measured 2.07 m RMS over the 188-minute flight (raw pressure altitude minus GNSS:
-    # a mean of -81 m, spread 5.1 m); FXA (3 m on most fixes) sets R_ref = 5.06 m^2.
+    # Measured 1.79 m RMS at all 2802 fixes, 1.38 m at the used ones, over the 188-minute
+    # flight (raw pressure altitude minus GNSS: a mean of -85 m, spread 5.1 m); FXA (3 m
+    # on most fixes) sets R_ref = 5.06 m^2.
     assert _rms(err) <= 6.0
     assert float(np.median(f.fix_var_m2)) == pytest.approx((0.75 * 3) ** 2)
     assert result.source.header["glider_type"] == "Duo Discus (PAS)"
@@ -315,7 +317,7 @@ def test_paraglider_flights_replay(name: str) -> None:
     assert f.n_rows == len(_b_records(path))
     assert f.n_fixes == f.n_rows  # every fix valid in these files
     err = result.rows.h_m[f.fix_row] - f.fix_gps_alt_m
-    # Measured 7.5 m (skydrop), 0.41 m (skytraxx), 6.3 m (xctrack 2020).
+    # Measured 10.2 m (skydrop), 0.57 m (skytraxx), 8.6 m (xctrack 2020).
     assert _rms(err) < 12.0
 
 
@@ -347,7 +349,8 @@ def test_balloon_two_flights_are_two_segments() -> None:
     assert result.zsb.gated is not None
     used = ~result.zsb.gated
     err = result.rows.h_m[f.fix_row] - f.fix_gps_alt_m
-    # Measured 1.33 m RMS at the used fixes over two 12 km climbs with the default (moving)
-    # filter and gate; the 8 fixes stuck at 12.1 km while the baro is far above are gated.
+    # Measured 1.54 m RMS at the 409 used fixes over two 12 km climbs with the default
+    # (moving) filter and gate; the gate takes 52, among them the fixes stuck at 12.1 km
+    # while the baro is far above.
     assert _rms(err[used]) < 2.0
     assert float(np.max(f.baro_alt_m)) > 33_000.0  # 677 Pa: 33.7 km (troposphere: 27.2)

@@ -65,9 +65,9 @@ def test_balloon_to_32_km_baro_is_the_standard_pressure_altitude(tmp_path: Path)
     flight = simulate_flight(p, seed=0)
     path = tmp_path / "balloon.csv"
     write_csv(path, flight.streams)
-    # A finer hypothesis grid lets the scale factor follow a 32 km climb (the default
-    # grid, 0.25 % apart, pins it: 12-14 m RMS above 11 km with this estimator).
-    result = replay(path, Config().with_overrides({"hypotheses.count": 401}))
+    # The default (moving) filter follows the scale factor up the 32 km climb: measured
+    # 3.5 m RMS above 11 km (the paper's fixed, pinned grid gave 12-14 m).
+    result = replay(path, Config())
     f = result.flight
     model = (1.0 + f.aux["a_true"]) * f.aux["h_true_m"] + f.aux["b_true_m"]
     assert float(np.max(np.abs(f.baro_alt_m - model))) < 1.0  # the troposphere: 5.7 km
