@@ -81,6 +81,8 @@ def test_relative_baro_on_the_gps_datum_and_gated_fixes_excluded():
         }
     )
     s = summarize(table, {"baro_datum_m": 590.0})
-    assert s.rms_vs_gps_m["baro_alt_m"] == pytest_approx(np.sqrt((0 + 0 + 48**2) / 3))
+    # The accuracy figures count the used fixes only (the gated fix 48 m off is left out).
+    assert s.rms_vs_gps_m["baro_alt_m"] == pytest_approx(0.0)
+    assert s.rms_vs_gps_m["h_zsb_m"] == pytest_approx(0.0)
     assert s.nis_mean == pytest_approx(1.5)
     assert s.nis_inside_95 == pytest_approx(1.0)

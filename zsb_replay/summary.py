@@ -87,7 +87,8 @@ class Summary:
         final_a_std: Its 1-sigma.
         final_b_m: Bias after the last fix (m).
         final_b_std_m: Its 1-sigma (m).
-        rms_vs_gps_m: RMS of (h - GPS) at the fixes, by height column.
+        rms_vs_gps_m: RMS of (h - GPS) at the fixes the filter used (gated ones excluded),
+            by height column.
         rms_vs_truth_m: RMS of (h - truth) over all rows, by height column (if truth).
         nis_mean: Mean NIS over the fixes the filter used (gated fixes excluded).
         nis_inside_95: Share of those fixes with NIS inside the 95 % chi-square(1) bound.
@@ -229,9 +230,6 @@ def summarize(table: pa.Table, meta: dict[str, Any]) -> Summary:
         values = _col(table, col)
         return values + datum if col == "baro_alt_m" else values
 
-    rms_gps = {
-        col: _rms(height(col)[at_fix] - gps[at_fix]) for col in HEIGHT_COLUMNS if col in names
-    }
     rms_truth: dict[str, float] = {}
     if "h_true_m" in names:
         truth = _col(table, "h_true_m")
@@ -244,6 +242,10 @@ def summarize(table: pa.Table, meta: dict[str, Any]) -> Summary:
         gated = at_fix & np.asarray(alpha_null, dtype=bool)
     nis = _col(table, "nis")
     nis = nis[np.isfinite(nis) & ~gated]
+    # Accuracy at the fixes the filter used: a gated fix is one the filter judged an outlier
+    # (its count is in the summary beside it).
+    used = at_fix & ~gated
+    rms_gps = {col: _rms(height(col)[used] - gps[used]) for col in HEIGHT_COLUMNS if col in names}
     source = meta.get("source", {})
     counts = meta.get("counts", {})
     final = meta.get("final", {})
