@@ -8,11 +8,10 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from test_align import make_log
 
 from zsb_replay.align import BARO_GAP_PERIODS, MIN_BARO_GAP_S, align
 from zsb_replay.config import Config
-
-from test_align import make_log
 
 
 def _gapped(period_s: float, gap_s: float) -> tuple[np.ndarray, float]:

@@ -96,7 +96,7 @@ def reference_rts(
         top = max(p_pred[i][i] for i in range(3))
         active = [i for i in range(3) if p_pred[i][i] > 1e-13 * top]
         p_inv = _inverse_on(p_pred, active)
-        g = [[sum(s_k[i][l] * f[l] * p_inv[l][j] for l in range(3)) for j in range(3)]
+        g = [[sum(s_k[i][c] * f[c] * p_inv[c][j] for c in range(3)) for j in range(3)]
              for i in range(3)]  # fmt: skip
         d = [x_s[k + 1][i] - f[i] * x_k[i] for i in range(3)]
         x_s[k] = [x_k[i] + sum(g[i][j] * d[j] for j in range(3)) for i in range(3)]
@@ -105,9 +105,9 @@ def reference_rts(
         for i in range(3):
             for j in range(3):
                 acc = 0.0
-                for l in range(3):
+                for c in range(3):
                     for r in range(3):
-                        acc += g[i][l] * dm[l][r] * g[j][r]
+                        acc += g[i][c] * dm[c][r] * g[j][r]
                 new[i][j] = s_k[i][j] + acc
         for i in range(3):
             for j in range(i + 1, 3):
