@@ -61,11 +61,38 @@ def test_main_job_and_run_alias(mcap_log, tmp_path):
     assert pq.read_schema(out2).field("alpha").type.list_size == 11
 
 
-def test_verbosity(mcap_log, tmp_path):
-    quiet = invoke("-q", mcap_log, "-o", tmp_path / "q.parquet")
-    assert quiet.exit_code == 0 and quiet.output == ""
-    verbose = invoke("-v", mcap_log, "-o", tmp_path / "v.parquet")
-    assert verbose.exit_code == 0
+def test_verbosity(mcap_log, tmp_path, monkeypatch):
+    import logging
+
+    import zsb_replay.pipeline as pipeline
+
+    real = pipeline.replay
+
+    def replay(*args, **kwargs):  # one record at each level, from the library's logger
+        probe = logging.getLogger("zsb_replay.pipeline")
+        probe.debug("probe at debug")
+        probe.info("probe at info")
+        probe.warning("probe at warning")
+        return real(*args, **kwargs)
+
+    monkeypatch.setattr(pipeline, "replay", replay)
+    runs = {}
+    for flags in ((), ("-v",), ("-vv",), ("-q",)):
+        res = invoke(*flags, mcap_log, "-o", tmp_path / f"o{len(runs)}.parquet")
+        assert res.exit_code == 0, res.output
+        runs[flags] = res.output
+    shown = {
+        flags: [lvl for lvl in ("debug", "info", "warning") if f"{lvl}: probe at {lvl}" in out]
+        for flags, out in runs.items()
+    }
+    assert shown == {
+        (): ["warning"],
+        ("-v",): ["info", "warning"],
+        ("-vv",): ["debug", "info", "warning"],
+        ("-q",): [],
+    }
+    assert "zsb-replay: wrote" in runs[()] and "zsb-replay: wrote" in runs[("-v",)]
+    assert runs[("-q",)] == ""
 
 
 @pytest.mark.parametrize("cmd", [[], ["run"], ["inspect"], ["config"], ["simulate"]])
@@ -233,15 +260,25 @@ def test_existing_output(mcap_log, tmp_path):
     assert out.read_bytes() == b"keep me"
 
 
-def test_unwritable_output(mcap_log, tmp_path):
+def test_missing_output_folder(mcap_log, tmp_path):
     assert_clean_error(
         invoke(mcap_log, "-o", tmp_path / "no_dir" / "o.parquet"), EXIT_OUTPUT, "does not exist"
     )
-    if os.geteuid() != 0:
-        ro = tmp_path / "ro"
-        ro.mkdir()
-        ro.chmod(0o500)
+
+
+@pytest.mark.skipif(
+    hasattr(os, "geteuid") and os.geteuid() == 0,
+    reason="runs as root, who may write into a read-only folder; run the suite unprivileged",
+)
+def test_read_only_output_folder(mcap_log, tmp_path):
+    ro = tmp_path / "ro"
+    ro.mkdir()
+    ro.chmod(0o500)
+    try:
         assert_clean_error(invoke(mcap_log, "-o", ro / "o.parquet"), EXIT_OUTPUT, "not writable")
+        assert list(ro.iterdir()) == []
+    finally:
+        ro.chmod(0o700)
 
 
 def test_bad_config(mcap_log, tmp_path):

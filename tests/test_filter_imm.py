@@ -11,9 +11,9 @@ from collections.abc import Callable
 
 import numpy as np
 import pytest
+from row_reference import held_rows
 
 from zsb_replay.filter import FixInputs, ImmOutput, ZsbParams, imm_filter, imm_rows, zsb_filter
-from zsb_replay.filter.compensate import hold_rows
 from zsb_replay.filter.imm import cell_masses, prior_a_var, transition_matrix
 
 
@@ -347,10 +347,18 @@ def test_rows_and_errors(form: str) -> None:
     z = np.interp(row_t, fix_t, fixes.z_baro_m)
     args = (fix_t, fix_row, fixes.dt_s, fixes.dl_m, row_t, z)
     rows = imm_rows(params, out, *args)
-    est = (out.a, out.a_var, out.b_m, out.p_b_m2, out.cov_ab_m)
-    ref = hold_rows(params, est, *args, prior=(0.0, 0.0, 5.0, 100.0))
-    np.testing.assert_array_equal(rows.h_m, ref.h_m)
-    np.testing.assert_array_equal(rows.h_std_m, ref.h_std_m)
+    est = tuple(list(map(float, v)) for v in (out.a, out.a_var, out.b_m, out.p_b_m2, out.cov_ab_m))
+    plain = (list(fix_t), [int(r) for r in fix_row], list(fixes.dt_s), list(fixes.dl_m),
+             list(row_t), list(z))  # fmt: skip
+    ref = held_rows(params, est, *plain, prior=(0.0, 0.0, 5.0, 100.0))  # type: ignore[arg-type]
+    for attr, key in (("a", "a"), ("a_var", "av"), ("b_m", "b"), ("b_var_m2", "bv"),
+                      ("cov_ab_m", "c"), ("h_m", "h"), ("h_std_m", "hs")):  # fmt: skip
+        want = np.asarray(ref[key])
+        np.testing.assert_allclose(
+            getattr(rows, attr), want, rtol=1e-12, atol=1e-12 * np.max(np.abs(want)),
+            err_msg=attr,
+        )  # fmt: skip
+    assert fix_row[0] > 0  # rows before the first fix exist
     assert rows.b_m[0] == 5.0  # before the first fix: the prior
     assert rows.fix_index[-1] == 29
     empty = filt(params, FixInputs(*(np.empty(0),) * 5))

@@ -6,6 +6,7 @@ import math
 
 import numpy as np
 import pytest
+from row_reference import held_rows, interpolated_rows
 
 from zsb_replay.filter import (
     FixInputs,
@@ -16,9 +17,7 @@ from zsb_replay.filter import (
     kf2_rts,
     zsb_filter,
 )
-from zsb_replay.filter.compensate import hold_rows
 from zsb_replay.filter.kf2 import kf2_prior
-from zsb_replay.filter.smoother import interpolate_rows
 
 FIELDS = ("a", "b_m", "p_aa", "p_ab", "p_bb", "innovation_m", "innovation_var_m2")
 
@@ -193,32 +192,46 @@ def test_rows_causal_and_smoothed() -> None:
     params = _params(b_init_m=10.0)
     fixes = _random_fixes(rng, 50)
     fix_t = np.cumsum(fixes.dt_s) + 1.0
-    row_t = np.arange(0.0, fix_t[-1] + 3.0, 0.25)
+    # A 0.25 s row grid, plus a row exactly at fix 20's time.
+    row_t = np.union1d(np.arange(0.0, fix_t[-1] + 3.0, 0.25), [fix_t[20]])
     fix_row = np.searchsorted(row_t, fix_t).astype(np.int64)
-    z = np.interp(row_t, fix_t, fixes.z_baro_m)
+    z = np.interp(row_t, fix_t, fixes.z_baro_m) + np.cos(row_t)
     args = (fix_t, fix_row, fixes.dt_s, fixes.dl_m, row_t, z)
     out = kf2_filter(params, fixes)
     sm = kf2_rts(params, fixes, out)
+    plain = (list(fix_t), [int(r) for r in fix_row], list(fixes.dt_s), list(fixes.dl_m),
+             list(row_t), list(z))  # fmt: skip
+    # Causal rows against the plain loop, with the prior the contract gives KF2 before
+    # the first fix: a_init, the uniform grid's variance, b_init, p_b_init.
     causal = kf2_rows(params, out, *args, causal=True)
-    est = (out.a, out.p_aa, out.b_m, out.p_bb, out.p_ab)
+    est = tuple(list(map(float, v)) for v in (out.a, out.p_aa, out.b_m, out.p_bb, out.p_ab))
     prior = (0.0, 0.1**2 / 12, 10.0, 100.0)
-    ref = hold_rows(params, est, *args, prior=prior)
-    np.testing.assert_allclose(causal.h_m, ref.h_m, rtol=1e-15)
-    np.testing.assert_allclose(causal.a_var[0], prior[1], rtol=1e-12)  # before the first fix
-    assert causal.b_m[0] == 10.0
+    ref = held_rows(params, est, *plain, prior=prior)  # type: ignore[arg-type]
+    assert_rows_match(causal, ref)
+    assert causal.b_m[0] == 10.0 and fix_row[0] > 0
+    # Smoothed rows: interpolated with the bridge term.
     smooth = kf2_rows(params, sm, *args, causal=False)
-    est_s = (sm.a, sm.p_aa, sm.b_m, sm.p_bb, sm.p_ab)
-    ref_s = interpolate_rows(params, est_s, *args)
-    np.testing.assert_array_equal(smooth.h_std_m, ref_s.h_std_m)
-    # At a row on a fix's time both carry that fix's estimate.
+    est_s = tuple(list(map(float, v)) for v in (sm.a, sm.p_aa, sm.b_m, sm.p_bb, sm.p_ab))
+    assert_rows_match(smooth, interpolated_rows(params, est_s, *plain))  # type: ignore[arg-type]
+    # At the row on fix 20's time both carry that fix's estimate.
     j = int(fix_row[20])
-    if row_t[j] == fix_t[20]:
-        assert causal.b_m[j] == out.b_m[20]
-        assert smooth.b_m[j] == sm.b_m[20]
+    assert row_t[j] == fix_t[20]
+    assert causal.b_m[j] == out.b_m[20]
+    assert smooth.b_m[j] == sm.b_m[20]
     # Between fixes the smoothed row varies, the causal one holds.
     inner = (row_t > fix_t[20]) & (row_t < fix_t[21])
     assert np.ptp(causal.b_m[inner]) == 0.0
-    assert np.all(np.isfinite(smooth.h_std_m[fix_row[0] :]))
+    assert np.ptp(smooth.b_m[inner]) > 0.0
+
+
+def assert_rows_match(rows: object, ref: dict[str, list[float]]) -> None:
+    for attr, key in (("a", "a"), ("a_var", "av"), ("b_m", "b"), ("b_var_m2", "bv"),
+                      ("cov_ab_m", "c"), ("h_m", "h"), ("h_std_m", "hs")):  # fmt: skip
+        want = np.asarray(ref[key])
+        np.testing.assert_allclose(
+            getattr(rows, attr), want, rtol=1e-12, atol=1e-12 * np.nanmax(np.abs(want)),
+            err_msg=attr,
+        )  # fmt: skip
 
 
 # --------------------------------------------------------------------------- errors in variables

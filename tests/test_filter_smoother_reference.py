@@ -4,7 +4,8 @@ The reference below is written from the contract alone, in scalar Python: lists 
 3 x 3 matrices, a Gauss-Jordan inverse over the states whose one-step variance is not zero
 (the contract's pseudo-inverse, so e without a correlated share passes through), the process
 noise and the Gauss-Markov factor from their formulas, and the rows walked one at a time.
-It shares no code with :mod:`zsb_replay.filter.smoother` beyond the forward pass it smooths.
+It shares no code with :mod:`zsb_replay.filter.smoother` beyond the forward pass it smooths
+(the rows' plain loop is in ``row_reference.py``, shared with the KF2 and IMM tests).
 """
 
 from __future__ import annotations
@@ -13,6 +14,7 @@ import math
 
 import numpy as np
 import pytest
+from row_reference import interpolated_rows
 
 from zsb_replay.filter import FixInputs, ZsbParams, run_zsb_filter, smooth_rows, zsb_smooth
 
@@ -117,56 +119,6 @@ def reference_rts(
     return x_s, s_s
 
 
-def reference_rows(
-    params: ZsbParams,
-    est: tuple[list[float], list[float], list[float], list[float], list[float]],
-    fix_t: list[float],
-    fix_row: list[int],
-    dt: list[float],
-    dl: list[float],
-    row_t: list[float],
-    z: list[float],
-) -> dict[str, list[float]]:
-    """Per-row smoothed a, a_var, b, b_var, cov, h and h_std, one row at a time."""
-    a_f, av_f, b_f, bv_f, c_f = est
-    n = len(fix_t)
-    speeds = [dl[k] / dt[k] for k in range(n) if dt[k] > 0.0]
-    first_speed = speeds[0] if speeds else 0.0
-    last_speed = speeds[-1] if speeds else 0.0
-    out: dict[str, list[float]] = {key: [] for key in ("a", "av", "b", "bv", "c", "h", "hs")}
-    for j, t in enumerate(row_t):
-        k = -1
-        for i in range(n):
-            if fix_row[i] <= j:
-                k = i
-        if 0 <= k < n - 1:
-            span = fix_t[k + 1] - fix_t[k]
-            lam = min(max((t - fix_t[k]) / span, 0.0), 1.0) if span > 0.0 else 0.0
-            qa = params.q_a_per_s * dt[k + 1] + params.q_a_per_m * dl[k + 1]
-            qb = params.q_b_per_s * dt[k + 1] + params.q_b_per_m * dl[k + 1]
-            a = (1.0 - lam) * a_f[k] + lam * a_f[k + 1]
-            b = (1.0 - lam) * b_f[k] + lam * b_f[k + 1]
-            c = (1.0 - lam) * c_f[k] + lam * c_f[k + 1]
-            av = (1.0 - lam) * av_f[k] + lam * av_f[k + 1] + lam * (1.0 - lam) * qa
-            bv = (1.0 - lam) * bv_f[k] + lam * bv_f[k + 1] + lam * (1.0 - lam) * qb
-        else:
-            end, speed = (0, first_speed) if k < 0 else (n - 1, last_speed)
-            el = abs(t - fix_t[end])
-            a, b, c = a_f[end], b_f[end], c_f[end]
-            av = av_f[end] + params.q_a_per_m * speed * el + params.q_a_per_s * el
-            bv = bv_f[end] + params.q_b_per_m * speed * el + params.q_b_per_s * el
-        u = z[j] - params.h0_m - b
-        g = 1.0 + a
-        var_h = (bv + params.r_o_m2) / g**2 + av * u * u / g**4 + 2.0 * c * u / g**3
-        for key, v in zip(
-            ("a", "av", "b", "bv", "c", "h", "hs"),
-            (a, av, b, bv, c, params.h0_m + u / g, math.sqrt(max(var_h, 0.0))),
-            strict=True,
-        ):
-            out[key].append(v)
-    return out
-
-
 # --------------------------------------------------------------------------- fixtures
 
 
@@ -265,7 +217,7 @@ def test_smoothed_rows_equal_plain_loop_at_every_row(case: str) -> None:
     z = np.interp(row_t, fix_t, fixes.z_baro_m) + np.sin(row_t)
     rows = smooth_rows(params, sm, fix_t, fix_row, fixes.dt_s, fixes.dl_m, row_t, z)
     est = tuple(list(map(float, v)) for v in (sm.a, sm.a_var, sm.b_m, sm.b_var_m2, sm.cov_ab_m))
-    ref = reference_rows(
+    ref = interpolated_rows(
         params, est, list(fix_t), [int(r) for r in fix_row], list(fixes.dt_s),  # type: ignore[arg-type]
         list(fixes.dl_m), list(row_t), list(z),
     )  # fmt: skip

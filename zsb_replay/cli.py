@@ -95,7 +95,14 @@ def _setup_logging(verbose: int, quiet: int) -> None:
     level = logging.WARNING - 10 * verbose + 10 * quiet
     root = logging.getLogger("zsb_replay")
     root.setLevel(max(logging.DEBUG, min(level, logging.CRITICAL)))
-    if not any(getattr(h, "_zsb", False) for h in root.handlers):
+    ours = [h for h in root.handlers if getattr(h, "_zsb", False)]
+    if ours:
+        # A later call in the same process (from Python, a test runner) writes to the
+        # sys.stderr of now, not to the one of the first call.
+        for h in ours:
+            if isinstance(h, logging.StreamHandler):
+                h.setStream(sys.stderr)
+    else:
         handler = logging.StreamHandler(sys.stderr)
         handler.setFormatter(_LevelFormatter())
         handler._zsb = True  # type: ignore[attr-defined]
