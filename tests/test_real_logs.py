@@ -3,7 +3,8 @@
 The logs live in ``../shared/real_logs`` beside the checkout (or where ``ZSB_REAL_LOGS``
 points); each test skips with the reason when its file is absent. What each file holds is
 in that folder's README.md. The figures quoted in the comments were measured with the
-default configuration.
+default configuration (``python`` on each test's own computation, main at 00e7ec1); the bounds
+sit at about 1.5 times them, so a regression of the estimator shows here.
 """
 
 from __future__ import annotations
@@ -79,13 +80,13 @@ def test_log171_replays_end_to_end(tmp_path: Path) -> None:
     assert float(np.min(result.flight.fix_gps_alt_m)) > 580.0
     assert result.flight.n_fixes > 1000
 
-    # The ZSB height follows the GPS over the flight: measured RMS 0.50 m, max 3.77 m
+    # The ZSB height follows the GPS over the flight: measured RMS 0.46 m, max 2.93 m
     # (raw baro on the GPS datum: RMS 0.74 m, max 4.32 m).
     err, info = _parquet_height_errors(out)
     assert info["rows"] == result.flight.n_rows == 2383
     assert err.size > 1000
-    assert _rms(err) < 1.5
-    assert float(np.max(np.abs(err))) < 6.0
+    assert _rms(err) < 0.70
+    assert float(np.max(np.abs(err))) < 4.4
     # The datum: the GPS altitude where the relative baro reads about 0 (590.37 m).
     assert 589.0 < result.flight.baro_datum_m < 592.0
 
@@ -133,11 +134,11 @@ def test_sample_log_small_hpa_sensor_baro_and_replay(tmp_path: Path) -> None:
     assert result.source.time_is_utc  # time_utc_usec: 2021-04-21
     assert result.flight.n_fixes == 32
     # At rest for 6.5 s while the GPS converges from 66.8 to 62.9 m: the height sits
-    # within about a metre of the fixes (measured RMS 1.11 m, max 1.65 m).
+    # within about a metre and a half of the fixes (measured RMS 1.47 m, max 2.04 m).
     err, info = _parquet_height_errors(out)
     assert info["rows"] == 120
-    assert _rms(err) < 2.5
-    assert float(np.max(np.abs(err))) < 4.0
+    assert _rms(err) < 2.2
+    assert float(np.max(np.abs(err))) < 3.1
 
     # The hPa baro replays too (ISA altitude from the converted pressure).
     hpa = replay(path, read_options=ReadOptions(baro_topic="sensor_baro.1"))
@@ -156,7 +157,7 @@ def test_sample_px4_events_new_gps_fields_and_replay(tmp_path: Path) -> None:
 
     out = tmp_path / "events.parquet"
     result = run(path, out)
-    # A 2.2 m SITL hop: measured RMS 0.09 m, max 0.35 m.
+    # A 2.2 m SITL hop: measured RMS 0.16 m, max 0.53 m.
     err, info = _parquet_height_errors(out)
     assert "b_px4_m" in info["columns"]
     assert "b_var_px4_m2" in info["columns"]
@@ -166,11 +167,12 @@ def test_sample_px4_events_new_gps_fields_and_replay(tmp_path: Path) -> None:
     html = tmp_path / "events.html"
     build_report(out, html)
     assert "PX4 baro bias" in html.read_text(encoding="utf-8")
-    assert _rms(err) < 0.5
-    assert float(np.max(np.abs(err))) < 1.5
-    # PX4's own bias (put on the GPS datum: 488.05 m - ref_alt 487.96 m) agrees with ours.
+    assert _rms(err) < 0.24
+    assert float(np.max(np.abs(err))) < 0.8
+    # PX4's own bias (put on the GPS datum: 488.05 m - ref_alt 487.96 m) agrees with ours:
+    # measured 0.15 m apart (the README says within 0.2 m).
     b_px4 = result.flight.aux["b_px4_m"]
-    assert abs(float(np.nanmedian(b_px4)) - result.final_estimates()["b_m"]) < 0.5
+    assert abs(float(np.nanmedian(b_px4)) - result.final_estimates()["b_m"]) < 0.2
 
 
 # --------------------------------------------------------------------------- balloon CSV
@@ -202,9 +204,10 @@ def test_balloon_short_flight_replays() -> None:
     assert float(np.max(f.fix_gps_alt_m)) > 5500  # ascent to 5.7 km (feet -> m)
     rows = f.fix_row
     err = result.rows.h_m[rows] - f.fix_gps_alt_m
-    # Measured RMS 3.4 m, max 16.6 m on a 5.7 km ascent (BMP180, ISA pressure altitude).
-    assert _rms(err) < 8.0
-    assert float(np.max(np.abs(err))) < 40.0
+    # Measured RMS 7.7 m, max 33.9 m on a 5.7 km ascent (BMP180, ISA pressure altitude;
+    # 4 fixes gated, one re-acquisition).
+    assert _rms(err) < 11.5
+    assert float(np.max(np.abs(err))) < 51.0
 
 
 def test_balloon_two_flights_and_the_12_km_gps_ceiling() -> None:
@@ -300,11 +303,19 @@ def test_glider_flight_replays_with_every_fix(tmp_path: Path) -> None:
     )
     err, info = _parquet_height_errors(out)
     assert info["rows"] == 2804
-    # Measured 2.07 m RMS over the 188-minute flight (raw pressure altitude minus GNSS:
+    # Measured 1.79 m RMS over the 188-minute flight (raw pressure altitude minus GNSS:
     # a mean of -81 m, spread 5.1 m); FXA (3 m on most fixes) sets R_ref = 5.06 m^2.
-    assert _rms(err) <= 6.0
+    assert _rms(err) < 2.7
     assert float(np.median(f.fix_var_m2)) == pytest.approx((0.75 * 3) ** 2)
     assert result.source.header["glider_type"] == "Duo Discus (PAS)"
+
+
+#: Measured RMS (m) of h - GPS at the fixes: 10.2 (skydrop), 0.57 (skytraxx), 8.6 (xctrack).
+PARAGLIDER_RMS_M = {
+    "skydrop-2019-04-15.igc": 10.2,
+    "skytraxx21-2023-04-15.igc": 0.57,
+    "xctrack-2020-09-04.igc": 8.6,
+}
 
 
 @pytest.mark.parametrize("name", IGC_REPLAYS[1:])
@@ -315,8 +326,7 @@ def test_paraglider_flights_replay(name: str) -> None:
     assert f.n_rows == len(_b_records(path))
     assert f.n_fixes == f.n_rows  # every fix valid in these files
     err = result.rows.h_m[f.fix_row] - f.fix_gps_alt_m
-    # Measured 7.5 m (skydrop), 0.41 m (skytraxx), 6.3 m (xctrack 2020).
-    assert _rms(err) < 12.0
+    assert _rms(err) < 1.5 * PARAGLIDER_RMS_M[name]
 
 
 @pytest.mark.parametrize("name", IGC_NO_BARO)
@@ -347,7 +357,7 @@ def test_balloon_two_flights_are_two_segments() -> None:
     assert result.zsb.gated is not None
     used = ~result.zsb.gated
     err = result.rows.h_m[f.fix_row] - f.fix_gps_alt_m
-    # Measured 1.33 m RMS at the used fixes over two 12 km climbs with the default (moving)
+    # Measured 1.54 m RMS at the used fixes over two 12 km climbs with the default (moving)
     # filter and gate; the 8 fixes stuck at 12.1 km while the baro is far above are gated.
-    assert _rms(err[used]) < 2.0
+    assert _rms(err[used]) < 2.3
     assert float(np.max(f.baro_alt_m)) > 33_000.0  # 677 Pa: 33.7 km (troposphere: 27.2)
