@@ -162,6 +162,12 @@ CASES = {
     "paper-gated": (_params("paper", nis_gate=9.0), _fixes(2, 160, jump_at=120)),
     "moving-white": (_params("moving"), _fixes(3, 160)),
     "moving-correlated": (_params("moving", gps_share=0.8, gps_tau_s=20.0), _fixes(4, 160)),
+    # The paper form has no e: its GPS share and tau (set here) must not enter the smoother.
+    "paper-share-ignored": (
+        _params("paper", gps_share=0.6, gps_tau_s=0.8),
+        _fixes(6, 120),
+    ),
+    "moving-short-tau": (_params("moving", gps_share=0.6, gps_tau_s=0.8), _fixes(7, 120)),
     "moving-reacquired": (
         _params("moving", gps_share=0.5, gps_tau_s=30.0, nis_gate=25.0, reacquire_fixes=5),
         _fixes(5, 160, jump_at=90),
@@ -227,3 +233,37 @@ def test_smoothed_rows_equal_plain_loop_at_every_row(case: str) -> None:
     ):  # fmt: skip
         _close(got, ref[key], f"{case}: rows {key}")
     assert np.any(fix_row > 0) and row_t[-1] > fix_t[-1]
+    assert rows.fix_index.dtype == np.int64
+
+
+def test_rows_around_a_single_fix_grow_with_time_only() -> None:
+    # One fix, dt = 0: no interval has a speed, so the distance term is 0 on both sides.
+    params = _params("moving", q_b_per_m=0.5, q_a_per_m=1e-6)
+    fixes = FixInputs(*(np.array([v]) for v in (612.0, 600.0, 4.0, 0.0, 0.0)))
+    sm = zsb_smooth(params, fixes, run_zsb_filter(params, fixes, "numpy"))
+    row_t = np.array([0.0, 2.0, 5.0, 9.0])
+    fix_t = np.array([5.0])
+    rows = smooth_rows(
+        params, sm, fix_t, np.array([2], dtype=np.int64), fixes.dt_s, fixes.dl_m, row_t,
+        np.full(4, 612.0),
+    )  # fmt: skip
+    est = tuple([float(v[0])] for v in (sm.a, sm.a_var, sm.b_m, sm.b_var_m2, sm.cov_ab_m))
+    ref = interpolated_rows(params, est, [5.0], [2], [0.0], [0.0], list(row_t), [612.0] * 4)  # type: ignore[arg-type]
+    _close(rows.b_var_m2, ref["bv"], "b_var")
+    _close(rows.a_var, ref["av"], "a_var")
+    assert rows.b_var_m2[0] == pytest.approx(sm.b_var_m2[0] + params.q_b_per_s * 5.0, rel=1e-12)
+
+
+def test_rows_without_a_fix_are_nan_in_every_column() -> None:
+    params = _params("moving")
+    empty = FixInputs(*(np.empty(0),) * 5)
+    sm = zsb_smooth(params, empty)
+    rows = smooth_rows(
+        params, sm, np.empty(0), np.empty(0, dtype=np.int64), np.empty(0), np.empty(0),
+        np.arange(3.0), np.ones(3),
+    )  # fmt: skip
+    for name in ("a", "a_var", "b_m", "b_var_m2", "h_m", "h_std_m", "cov_ab_m"):
+        column = getattr(rows, name)
+        assert isinstance(column, np.ndarray) and column.shape == (3,), name
+        assert np.all(np.isnan(column)), name
+    np.testing.assert_array_equal(rows.fix_index, [-1, -1, -1])
