@@ -168,6 +168,7 @@ CASES = {
         _fixes(6, 120),
     ),
     "moving-short-tau": (_params("moving", gps_share=0.6, gps_tau_s=0.8), _fixes(7, 120)),
+    "moving-two-fixes": (_params("moving", gps_share=0.8, gps_tau_s=20.0), _fixes(8, 2)),
     "moving-reacquired": (
         _params("moving", gps_share=0.5, gps_tau_s=30.0, nis_gate=25.0, reacquire_fixes=5),
         _fixes(5, 160, jump_at=90),
