@@ -60,7 +60,9 @@ LAUNCHER = textwrap.dedent(
         if task.rel == os.environ["ZSB_TEST_HOLD"]:
             with atomic_output(Path(task.output), force=True) as tmp:
                 tmp.write_bytes(b"half a parquet file")
-                ready.write_text(str(os.getpid()))
+                part = ready.with_name(ready.name + ".part")
+                part.write_text(str(os.getpid()))
+                os.replace(part, ready)  # the test never reads a half-written pid
                 while True:
                     signal.pause()  # until SIGTERM (SystemExit) or SIGKILL
         return real(task, path, t0)
