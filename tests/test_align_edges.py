@@ -6,12 +6,15 @@ or a datum taken from the wrong fixes fails here (issue 15's survivors in ``alig
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
-from test_align import make_log
+from test_align import T0, S, make_log
 
 from zsb_replay.align import BARO_GAP_PERIODS, MIN_BARO_GAP_S, align
 from zsb_replay.config import Config
+from zsb_replay.schema import AuxSeries
 
 
 def _gapped(period_s: float, gap_s: float) -> tuple[np.ndarray, float]:
@@ -54,12 +57,13 @@ def test_baro_gap_threshold_never_exceeds_the_logger_gap() -> None:
 
 
 def test_relative_datum_comes_from_the_fixes_on_the_ground() -> None:
-    # On the ground (baro within 1 m of 0): GPS = 590 + baro. In the air the baro reads 2 %
-    # high and the GPS has a 10 m offset, so every other subset gives another datum.
+    # Exactly three fixes on the ground (|baro| < 1 m): GPS = 590 + baro. Four more at
+    # |baro| = 1.0 m (not < 1) and the flight say 600 m, so a datum from any other subset
+    # (all fixes, the first ten, |baro| <= 1 or < 2, four or more ground fixes needed)
+    # comes out near 600 m.
     bt = np.arange(0.0, 60.0, 1.0)
-    rel = np.r_[np.full(6, 0.2), np.linspace(5.0, 300.0, 54)]
-    rel[:6] += np.array([-0.5, 0.3, -0.1, 0.4, 0.0, -0.3])
-    gps_alt = np.where(rel < 1.0, 590.0 + rel, 600.0 + rel / 1.02)
+    rel = np.r_[-0.5, 0.3, 0.9, 1.0, -1.0, 1.0, 1.0, np.linspace(5.0, 300.0, 53)]
+    gps_alt = np.where(np.abs(rel) < 1.0, 590.0 + rel, 600.0 + rel)
     log = make_log(bt, alt=rel, gps_t_s=bt, gps_alt=gps_alt, relative=True)
     f = align(log, Config())
     assert f.baro_datum_m == pytest.approx(590.0, abs=1e-9)
@@ -69,14 +73,40 @@ def test_relative_datum_comes_from_the_fixes_on_the_ground() -> None:
 
 
 def test_relative_datum_without_three_ground_fixes_uses_the_first_ten() -> None:
-    # Only two fixes read near 0 (not enough): the median of gps - baro over the first
-    # ten fixes (700 m) is taken, not over all (later fixes say 720 m) nor the two (650 m).
+    # Only two fixes read near 0 (not enough): the median of gps - baro over the first ten
+    # fixes (650, 650, 700 x3, 720 x5: 710 m) is taken, not over the two (650), the first
+    # nine or the ten after the first (720), nor over all (the later fixes say 800).
     bt = np.arange(0.0, 40.0, 1.0)
     rel = np.r_[0.1, -0.2, np.linspace(5.0, 200.0, 38)]
-    offset = np.r_[650.0, 650.0, np.full(8, 700.0), np.full(30, 720.0)]
+    offset = np.r_[650.0, 650.0, np.full(3, 700.0), np.full(5, 720.0), np.full(30, 800.0)]
     log = make_log(bt, alt=rel, gps_t_s=bt, gps_alt=rel + offset, relative=True)
     f = align(log, Config())
-    assert f.baro_datum_m == pytest.approx(700.0, abs=1e-9)
+    assert f.baro_datum_m == pytest.approx(710.0, abs=1e-9)
+
+
+def test_aux_samples_outside_the_day_window_are_dropped_with_a_warning() -> None:
+    day_s = 86_400
+    t = T0 + np.array([-(day_s + 1) * S, -day_s * S, 0, 2 * S, (2 + day_s) * S], dtype=np.int64)
+    aux = {"h_true_m": AuxSeries(t, np.array([-100.0, 7.0, 0.0, 2.0, 9.0]), interpolate=False)}
+    log = make_log([0, 1, 2, 3], alt=np.zeros(4), gps_t_s=[1], gps_alt=[0], aux=aux)
+    f = align(log, Config())
+    assert any("auxiliary channels: samples far outside" in w for w in f.warnings)
+    assert f.aux["h_true_m"].tolist() == [0.0, 0.0, 2.0, 2.0]
+    # On the window's edges (a day before the first row, a day after the last): no warning.
+    edge = T0 + np.array([-day_s * S, 0, (3 + day_s) * S], dtype=np.int64)
+    aux = {"h_true_m": AuxSeries(edge, np.array([1.0, 2.0, 3.0]))}
+    log = make_log([0, 1, 2, 3], alt=np.zeros(4), gps_t_s=[1], gps_alt=[0], aux=aux)
+    f = align(log, Config())
+    assert not any("auxiliary" in w for w in f.warnings)
+
+
+def test_one_segment_bounds_cover_every_row_and_fix() -> None:
+    log = make_log(np.arange(0.0, 10.0, 0.5), alt=np.zeros(20), gps_t_s=[1, 2, 3], gps_alt=[0] * 3)
+    f = align(log, Config())
+    ((rows, fixes),) = f.segment_bounds()
+    assert (rows.start, rows.stop, fixes.start, fixes.stop) == (0, 20, 0, 3)
+    bare = dataclasses.replace(f, row_segment=None, fix_segment=None)
+    assert bare.segment_bounds() == [(slice(0, 20), slice(0, 3))]
 
 
 def test_non_positive_gps_variance_takes_the_default() -> None:
@@ -96,3 +126,13 @@ def test_non_positive_gps_variance_takes_the_default() -> None:
     assert f.counts["fixes_default_variance"] == 3
     assert any("2 fix(es) report a non-positive vertical variance" in w for w in f.warnings)
     np.testing.assert_array_equal(f.row_gps_var_m2[f.fix_row], f.fix_var_m2)
+
+
+def test_two_segment_bounds_with_and_without_fix_segments() -> None:
+    bt = np.r_[np.arange(0.0, 10.0), np.arange(700.0, 710.0)]  # a 690 s logger gap
+    log = make_log(bt, alt=np.zeros(20), gps_t_s=[1, 2, 3, 701, 702], gps_alt=[0] * 5)
+    f = align(log, Config())
+    assert f.n_segments == 2
+    want = [(slice(0, 10), slice(0, 3)), (slice(10, 20), slice(3, 5))]
+    assert f.segment_bounds() == want
+    assert dataclasses.replace(f, fix_segment=None).segment_bounds() == want
