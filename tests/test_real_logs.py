@@ -296,15 +296,17 @@ def test_glider_flight_replays_with_every_fix(tmp_path: Path) -> None:
     assert f.n_rows == len(records) == 2804  # rows equal B records
     valid = sum(ln[24:25] == b"A" for ln in records)
     assert valid == 2802
-    assert f.n_fixes >= 0.95 * valid  # measured: all 2802
+    used = f.n_fixes - int(result.counts().get("fixes_gated", 0))
+    assert used >= 0.95 * valid  # measured: 2782 (20 gated)
     # First timestamp: HFDTE 14 April 2018 plus the first B time 10:12:31.
     assert datetime.fromtimestamp(f.t_ns[0] / 1e9, tz=UTC) == datetime(
         2018, 4, 14, 10, 12, 31, tzinfo=UTC
     )
     err, info = _parquet_height_errors(out)
     assert info["rows"] == 2804
-    # Measured 1.79 m RMS over the 188-minute flight (raw pressure altitude minus GNSS:
-    # a mean of -81 m, spread 5.1 m); FXA (3 m on most fixes) sets R_ref = 5.06 m^2.
+    # Measured 1.79 m RMS at all 2802 fixes, 1.38 m at the used ones, over the 188-minute
+    # flight (raw pressure altitude minus GNSS: a mean of -85 m, spread 5.1 m); FXA (3 m
+    # on most fixes) sets R_ref = 5.06 m^2.
     assert _rms(err) < 2.7
     assert float(np.median(f.fix_var_m2)) == pytest.approx((0.75 * 3) ** 2)
     assert result.source.header["glider_type"] == "Duo Discus (PAS)"
@@ -357,7 +359,8 @@ def test_balloon_two_flights_are_two_segments() -> None:
     assert result.zsb.gated is not None
     used = ~result.zsb.gated
     err = result.rows.h_m[f.fix_row] - f.fix_gps_alt_m
-    # Measured 1.54 m RMS at the used fixes over two 12 km climbs with the default (moving)
-    # filter and gate; the 8 fixes stuck at 12.1 km while the baro is far above are gated.
+    # Measured 1.54 m RMS at the 409 used fixes over two 12 km climbs with the default
+    # (moving) filter and gate; the gate takes 52, among them the fixes stuck at 12.1 km
+    # while the baro is far above.
     assert _rms(err[used]) < 2.3
     assert float(np.max(f.baro_alt_m)) > 33_000.0  # 677 Pa: 33.7 km (troposphere: 27.2)
