@@ -564,3 +564,41 @@ def test_private_temp_folder_refuses_a_shared_one(
     folder.rmdir()
     folder.symlink_to(tmp_path)  # a link is not this user's private folder either
     assert kernel.private_temp_folder() is None
+
+
+BLAS_RUN = (
+    "import json, sys\n"
+    "import zsb_replay.kernel as K\n"
+    "K.SKIP_NUMBA_BLAS_CHECK = {skip}\n"
+    "from zsb_replay.pipeline import replay\n"
+    "r = replay({log!r})\n"
+    "loaded = 'scipy.linalg' in sys.modules\n"
+    "import scipy.linalg\n"
+    "print(json.dumps({{'kernel': r.kernel, 'loaded': loaded, 'b': float(r.zsb.b_m[-1]),\n"
+    "                  'linalg': scipy.linalg.__name__}}))\n"
+)
+
+
+def test_console_command_skips_numbas_blas_check(small_log: Path) -> None:
+    """numba's start-up imports scipy.linalg to look for a BLAS; the console command hides
+    it during the kernel's first call (the kernels use none): same kernel, same numbers,
+    and scipy.linalg still imports afterwards."""
+    pytest.importorskip("scipy")
+    default = _python(BLAS_RUN.format(skip=False, log=str(small_log)), {})
+    if not default["loaded"]:
+        pytest.skip("this numba does not import scipy.linalg at start-up")
+    skipped = _python(BLAS_RUN.format(skip=True, log=str(small_log)), {})
+    assert skipped["loaded"] is False
+    assert skipped["kernel"] == default["kernel"] == "compiled"
+    assert skipped["b"] == default["b"]
+    assert skipped["linalg"] == "scipy.linalg"
+
+
+def test_entry_sets_the_blas_skip(monkeypatch: pytest.MonkeyPatch) -> None:
+    from zsb_replay import cli, kernel
+
+    monkeypatch.setattr(kernel, "SKIP_NUMBA_BLAS_CHECK", False)
+    seen: list[bool] = []
+    monkeypatch.setattr(cli, "main", lambda **kw: seen.append(kernel.SKIP_NUMBA_BLAS_CHECK))
+    cli.entry()
+    assert seen == [True]

@@ -599,8 +599,12 @@ def entry() -> None:
     with ``os._exit`` once stdout, stderr and the log handlers are flushed, skipping the
     interpreter's teardown of numba, LLVM and the loaded modules (~0.1 s of a ~0.7 s
     replay). Every other command, and any error, exits normally. ``main`` itself (used by
-    tests and by programs that embed the CLI) never does this.
+    tests and by programs that embed the CLI) never does this, nor skip numba's BLAS check
+    (:data:`zsb_replay.kernel.SKIP_NUMBA_BLAS_CHECK`), which this process, only a replay, does.
     """
+    from . import kernel
+
+    kernel.SKIP_NUMBA_BLAS_CHECK = True
     try:
         main(prog_name="zsb-replay")
     except SystemExit as exc:

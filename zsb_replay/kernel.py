@@ -27,6 +27,7 @@ files only costs what it costs without the lock (each cold process compiles, onc
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import logging
 import os
@@ -35,7 +36,7 @@ import stat
 import sys
 import tempfile
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from pathlib import Path
 
 from .errors import ConfigError
@@ -43,6 +44,7 @@ from .errors import ConfigError
 __all__ = [
     "ENV_VAR",
     "LOCK_NAME",
+    "SKIP_NUMBA_BLAS_CHECK",
     "cache_folder",
     "compile_once",
     "kernel_from_env",
@@ -60,6 +62,10 @@ ENV_VAR = "ZSB_REPLAY_KERNEL"
 LOCK_NAME = "zsb-replay-compile.lock"
 
 _FILTER_DIR = Path(__file__).resolve().parent / "filter"
+
+#: Set by the console command (:func:`zsb_replay.cli.entry`), which owns its process: numba's
+#: start-up then skips its check for a BLAS (see :func:`_numba_start_up`).
+SKIP_NUMBA_BLAS_CHECK = False
 
 _CHOICES = ("auto", "compiled", "numpy")
 
@@ -235,6 +241,34 @@ def compile_once(estimator: str, first_call: Callable[[], None]) -> None:
             os.close(fd)  # releases the lock
 
 
+@contextlib.contextmanager
+def _numba_start_up() -> Iterator[None]:
+    """Around a kernel's first call: numba's start-up without its BLAS check, if allowed.
+
+    The first call loads numba's lowering registries; one of them checks for a BLAS by
+    importing ``scipy.linalg`` when SciPy is installed (with ``numpy.f2py``: 0.1-0.45 s on
+    the 2-core benchmark machine, a tenth of a one-hour replay). The kernels use no BLAS.
+    With :data:`SKIP_NUMBA_BLAS_CHECK` set and neither module loaded yet, ``scipy.linalg``
+    is hidden during that call: numba then runs without a BLAS in this process (numba code
+    calling ``np.dot`` or ``np.linalg`` would fail here, which is why only the console
+    command, whose process is only a replay, sets it), and ``scipy.linalg`` imports
+    normally afterwards.
+    """
+    hide = (
+        SKIP_NUMBA_BLAS_CHECK
+        and "scipy.linalg" not in sys.modules
+        and "numba.np.arraymath" not in sys.modules
+    )
+    if hide:
+        sys.modules["scipy.linalg"] = None  # type: ignore[assignment]  # import -> ImportError
+    try:
+        yield
+    finally:
+        placeholder: object = sys.modules.get("scipy.linalg", sys)
+        if hide and placeholder is None:
+            del sys.modules["scipy.linalg"]
+
+
 def select_kernel(kernel: str | None = None, estimator: str = "zsb") -> str:
     """Resolve the kernel an estimator will use, loading the compiled one if it is wanted.
 
@@ -255,7 +289,8 @@ def select_kernel(kernel: str | None = None, estimator: str = "zsb") -> str:
         raise ConfigError(f"unknown ZSB kernel {name!r}; choose from {', '.join(_CHOICES)}")
     if name != "numpy" and not dispatch.compiled_loaded(estimator):
         prepare_cache_dir()
-        dispatch.load_compiled(estimator, compile_once)
+        with _numba_start_up():
+            dispatch.load_compiled(estimator, compile_once)
     try:
         resolved = dispatch.resolve_kernel(name, estimator)
     except ValueError as exc:
