@@ -13,8 +13,10 @@ import dataclasses
 import json
 import math
 import os
+import re
 import subprocess
 import sys
+from collections import Counter
 from pathlib import Path
 from typing import Any
 
@@ -521,10 +523,15 @@ def test_cold_batch_compiles_once(tmp_path: Path) -> None:
     )  # fmt: skip
     assert res.returncode == 0, res.stderr
     assert len(list((tmp_path / "out").glob("f*.csv.parquet"))) == 3
-    saves = [x for x in res.stdout.splitlines() if "data saved" in x and "_zsb_loop" in x]
-    loads = [x for x in res.stdout.splitlines() if "data loaded" in x and "_zsb_loop" in x]
-    assert len(saves) == 1, res.stdout
-    assert len(loads) >= 1, res.stdout  # the other worker loaded what the first compiled
+    loop = re.compile(r"_compiled_\w+\.(\w+_loop)")
+    saves = Counter(
+        m.group(1) for x in res.stdout.splitlines() if "data saved" in x and (m := loop.search(x))
+    )
+    loads = Counter(
+        m.group(1) for x in res.stdout.splitlines() if "data loaded" in x and (m := loop.search(x))
+    )
+    assert saves and set(saves.values()) == {1}, res.stdout  # each kernel compiled once
+    assert sum(loads.values()) >= 1, res.stdout  # the other worker loaded what the first compiled
 
 
 def test_compile_once_without_a_cache_folder_just_calls(
