@@ -12,12 +12,12 @@ one run, prints every figure beside the target the performance issue sets for it
    ``--repeat``): at most 0.8x for the MCAP and the ROS 1 and ROS 2 sqlite3 bags. Also
    mcap + mcap-ros2-support and the raw readers for reference, and the CSV reader alone
    (>= 5 M rows/s).
-2. Filter kernels on the one-hour flight's 36,000 fixes: fixes/s of the compiled ZSB
-   kernel and of its numpy form at the default m (41) and at m = 21, with the default
-   process noise (the scale factor pinned to one candidate, as the filter warns) and with
-   a Q_a large enough for the weight to spread over many candidates: >= 1.5 M fixes/s,
-   >= 20x the numpy form, every output equal to 1e-12. The IMM comparator on the same
-   fixes at the default m: compiled <= 0.5 s per hour of flight, and its numpy form.
+2. Filter kernels on the one-hour flight's 36,000 fixes, compiled against their numpy
+   forms (>= 20x, every output equal to 1e-12): the moving ZSB (the default form) at the
+   default node count (>= 2 M fixes/s) and at m = 21, with white and with correlated GPS
+   error; the paper's form at m = 41 and 21 with the default process noise (the scale
+   factor pinned to one candidate) and with a Q_a that spreads the weight (>= 1.5 M
+   fixes/s); the IMM comparator at m = 41 and at the default m (<= 0.5 s per hour).
 3. Scale: the ten-hour flight end to end, at most 11x the one-hour time, peak RSS of the
    zsb-replay process under 1 GB (``ru_maxrss`` of the children of a small launcher
    process that starts only zsb-replay: the benchmark's own memory is not counted).
@@ -347,19 +347,20 @@ def worst_difference(got: object, ref: object, fields: tuple[str, ...]) -> float
 
 
 def kernel_figures(rep: Report, log: Path, repeat: int) -> None:
-    """Compiled and numpy kernels on the flight's fixes: the ZSB at the default m and at
-    m = 21, the IMM comparator at the default m."""
-    from zsb_replay.filter import FixInputs, ZsbParams, compiled_status, imm_filter, zsb_filter
+    """Compiled and numpy kernels on the flight's fixes: the moving ZSB (the default form) at
+    the default node count and at m = 21, the paper's form at m = 41 and 21, the IMM."""
+    from zsb_replay.filter import FixInputs, ZsbParams, imm_filter, zsb_filter
+    from zsb_replay.filter._compiled_imm import imm_filter_compiled
+    from zsb_replay.filter._compiled_moving import moving_filter_compiled
     from zsb_replay.filter._compiled_zsb import zsb_filter_compiled
+    from zsb_replay.filter.moving import moving_filter
     from zsb_replay.kernel import select_kernel
     from zsb_replay.pipeline import replay
 
-    select_kernel("auto", "zsb")  # load (or compile once) from the on-disk cache
-    select_kernel("auto", "imm")
-    ok, why = compiled_status()
-    if not ok:
-        rep.line("compiled kernel", f"unavailable: {why}", "", False)
-        return
+    for estimator in ("moving", "zsb", "imm"):  # load (or compile once) from the cache
+        if select_kernel("auto", estimator) != "compiled":
+            rep.line(f"compiled {estimator} kernel", "unavailable", "", False)
+            return
     result = replay(log, kernel="numpy")
     f = result.flight
     fixes = FixInputs(f.fix_baro_m, f.fix_gps_alt_m, f.fix_var_m2, f.fix_dt_s, f.fix_dl_m)
@@ -367,53 +368,91 @@ def kernel_figures(rep: Report, log: Path, repeat: int) -> None:
     base = result.params
     hours = float(f.t_s[-1] - f.t_s[0]) / 3600.0
     rep.section(f"2. Filter kernels ({n} fixes of the {f.n_rows}-row flight; best of {repeat})")
-    fields = (
+
+    def with_m(params: ZsbParams, m: int, **over: object) -> ZsbParams:
+        grid = ZsbParams.make_grid(float(base.a_grid[0]), float(base.a_grid[-1]), m)
+        return dataclasses.replace(params, a_grid=grid, **over)
+
+    def figure(
+        label: str,
+        fast_form: Callable[..., object],
+        slow_form: Callable[..., object],
+        params: ZsbParams,
+        fields: tuple[str, ...],
+        target: float | None,
+    ) -> None:
+        runs = times_of(repeat, functools.partial(fast_form, params, fixes))
+        t = time.perf_counter()
+        ref = slow_form(params, fixes)
+        slow = time.perf_counter() - t
+        rate = n / min(runs)
+        rep.line(
+            label,
+            f"{rate / 1e6:.2f} M fixes/s",
+            "" if target is None else f">= {target / 1e6:g} M fixes/s",
+            None if target is None else rate >= target,
+        )
+        print(f"    runs {n / max(runs) / 1e6:.2f}-{rate / 1e6:.2f} M fixes/s")
+        rep.line(
+            "  numpy form / ratio",
+            f"{n / slow / 1e3:.1f} k/s {slow * rate / n:5.0f}x",
+            ">= 20x",
+            slow * rate / n >= 20.0,
+        )
+        worst = worst_difference(fast_form(params, fixes), ref, fields)
+        rep.line(
+            "  largest |compiled - numpy| / (1 + |numpy|), all outputs",
+            f"{worst:.1e}",
+            "<= 1e-12",
+            worst <= 1e-12,
+        )
+
+    moving_fields = (
+        "a", "a_var", "b_m", "p_b_m2", "cov_ab_m", "innovation_m", "innovation_var_m2", "nis",
+        "n_eff", "alpha", "node_a", "gps_err_m", "state_cov", "loglik",
+    )  # fmt: skip
+    moving = dataclasses.replace(base, form="moving")
+    for m in dict.fromkeys((moving.m, 21)):
+        for regime, share in (("white GPS", 0.0), ("correlated GPS share 0.8", 0.8)):
+            figure(
+                f"moving ZSB compiled, m = {m}, {regime}",
+                moving_filter_compiled,
+                moving_filter,
+                with_m(moving, m, gps_share=share),
+                moving_fields,
+                2e6 if m == moving.m else None,
+            )
+    paper_fields = (
         "a", "a_var", "b_m", "p_b_m2", "cov_ab_m", "innovation_m", "innovation_var_m2", "nis",
         "n_eff", "alpha",
     )  # fmt: skip
-    target = 1.5e6
-    for m in dict.fromkeys((base.m, 21)):
+    paper = dataclasses.replace(base, form="paper", nis_gate=0.0)
+    for m in (41, 21):
         for regime, q_a_per_s in (("default Q_a (pinned)", None), ("Q_a_per_s = 1e-5", 1e-5)):
-            grid = ZsbParams.make_grid(float(base.a_grid[0]), float(base.a_grid[-1]), m)
-            params = dataclasses.replace(base, a_grid=grid)
+            params = with_m(paper, m)
             if q_a_per_s is not None:
                 params = dataclasses.replace(params, q_a_per_s=q_a_per_s)
-            runs = times_of(repeat, functools.partial(zsb_filter_compiled, params, fixes))
-            fast = min(runs)
-            t = time.perf_counter()
-            ref = zsb_filter(params, fixes)
-            slow = time.perf_counter() - t
-            label = f"m = {m:3d}, {regime}, n_eff median {np.median(ref.n_eff):.1f}"
-            rate = n / fast
-            rep.line(
-                f"ZSB compiled, {label}",
-                f"{rate / 1e6:.2f} M fixes/s",
-                f">= {target / 1e6:g} M fixes/s",
-                rate >= target,
+            figure(
+                f"paper ZSB compiled, m = {m}, {regime}",
+                zsb_filter_compiled,
+                zsb_filter,
+                params,
+                paper_fields,
+                1.5e6,
             )
-            print(f"    runs {n / max(runs) / 1e6:.2f}-{n / min(runs) / 1e6:.2f} M fixes/s")
-            rep.line(
-                "  numpy form / ratio",
-                f"{n / slow / 1e3:.1f} k/s {slow / fast:5.0f}x",
-                ">= 20x",
-                slow / fast >= 20.0,
-            )
-            worst = worst_difference(zsb_filter_compiled(params, fixes), ref, fields)
-            rep.line(
-                "  largest |compiled - numpy| / (1 + |numpy|), all outputs",
-                f"{worst:.1e}",
-                "<= 1e-12",
-                worst <= 1e-12,
-            )
-    from zsb_replay.filter._compiled_imm import imm_filter_compiled
-
     imm_fields = ("a", "a_var", "b_m", "p_b_m2", "cov_ab_m", "mu")
-    for regime, q_a_per_s in (("default Q_a", None), ("Q_a_per_s = 1e-5", 1e-5)):
-        params = base if q_a_per_s is None else dataclasses.replace(base, q_a_per_s=q_a_per_s)
+    for m, regime, q_a_per_s in (
+        (41, "default Q_a", None),
+        (moving.m, "default Q_a", None),
+        (41, "Q_a_per_s = 1e-5", 1e-5),
+    ):
+        params = with_m(base, m)
+        if q_a_per_s is not None:
+            params = dataclasses.replace(params, q_a_per_s=q_a_per_s)
         runs = times_of(repeat, functools.partial(imm_filter_compiled, params, fixes))
         per_hour = min(runs) / hours
         rep.line(
-            f"IMM compiled, m = {base.m}, {regime}, per hour of flight",
+            f"IMM compiled, m = {m}, {regime}, per hour of flight",
             f"{per_hour:.3f} s",
             "<= 0.5 s" if q_a_per_s is None else "",
             per_hour <= 0.5 if q_a_per_s is None else None,

@@ -34,6 +34,7 @@ from .filter import (
     ZsbParams,
     compensate,
     compiled_status,
+    estimator_of,
     imm_rows,
     kf2_filter,
     kf2_rows,
@@ -291,8 +292,9 @@ def estimate(
         dl_m=flight.fix_dl_m,
     )
     zsb = run_zsb_filter(params, fixes, "auto" if kernel == "auto" else kernel_used)
-    if kernel_used == "compiled" and not compiled_status()[0]:  # it failed; numpy ran
-        logger.debug("ZSB kernel: numpy (the compiled kernel failed: %s)", compiled_status()[1])
+    status = compiled_status(estimator_of(params)) if kernel_used == "compiled" else (True, "")
+    if not status[0]:  # the compiled kernel failed; numpy ran
+        logger.debug("ZSB kernel: numpy (the compiled kernel failed: %s)", status[1])
         kernel_used = "numpy"
     grid = (
         flight.fix_t_s,
@@ -329,9 +331,12 @@ def estimate(
 
 
 def choose_gps_model(
-    config: Config, params: ZsbParams, flight: AlignedFlight
+    config: Config, params: ZsbParams, flight: AlignedFlight, kernel: str = "auto"
 ) -> tuple[float, dict[float, float]] | None:
     """The correlated GPS share for ``gps_correlated_share = "auto"`` (moving form only).
+
+    Each candidate runs through :func:`~zsb_replay.filter.dispatch.run_zsb_filter` with
+    ``kernel`` (``"auto"``, ``"compiled"`` or ``"numpy"``).
 
     Returns:
         (share, {candidate share: log-likelihood}), or None when the share is fixed by the
@@ -352,7 +357,7 @@ def choose_gps_model(
         dt_s=flight.fix_dt_s,
         dl_m=flight.fix_dl_m,
     )
-    return choose_gps_share(params, fixes)
+    return choose_gps_share(params, fixes, run=lambda p, f: run_zsb_filter(p, f, kernel))
 
 
 def estimate_segments(params: ZsbParams, flight: AlignedFlight, **kw: Any) -> Estimates:
@@ -460,7 +465,10 @@ def replay(
     timings["align_s"] = time.perf_counter() - t
 
     params = make_params(config, flight.h0_m)
-    model_choice = choose_gps_model(config, params, flight)
+    kernel_used = select_kernel(wanted, estimator_of(params))
+    model_choice = choose_gps_model(
+        config, params, flight, "auto" if wanted == "auto" else kernel_used
+    )
     if model_choice is not None:
         params = dataclasses.replace(params, gps_share=model_choice[0])
         logger.info(
@@ -469,7 +477,6 @@ def replay(
             model_choice[0],
             ", ".join(f"{k:g}: {v:.1f}" for k, v in model_choice[1].items()),
         )
-    kernel_used = select_kernel(wanted)
     est = estimate_segments(
         params,
         flight,

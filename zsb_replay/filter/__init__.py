@@ -18,7 +18,14 @@ kernel is first used.
 from __future__ import annotations
 
 from .compensate import RowEstimates, compensate
-from .dispatch import KERNELS, compiled_status, resolve_kernel, run_imm_filter, run_zsb_filter
+from .dispatch import (
+    KERNELS,
+    compiled_status,
+    estimator_of,
+    resolve_kernel,
+    run_imm_filter,
+    run_zsb_filter,
+)
 from .imm import ImmOutput, imm_filter, imm_rows
 from .kf2 import Kf2Output, kf2_filter, kf2_rows, kf2_rts
 from .smoother import SmootherOutput, smooth_rows, zsb_smooth
@@ -54,6 +61,7 @@ __all__ = [
     "ZsbStep",
     "compensate",
     "compiled_status",
+    "estimator_of",
     "grid_pinning_warning",
     "imm_filter",
     "imm_rows",

@@ -6,8 +6,13 @@ This is the one place that decides it. Estimators with a compiled (numba) form, 
 * ``"zsb"``: the paper's ZSB recursion (algorithm.md §2),
   :func:`~zsb_replay.filter.zsb.zsb_filter` /
   :func:`~zsb_replay.filter._compiled_zsb.zsb_filter_compiled`;
+* ``"moving"``: the generalised ZSB with a moving node set (algorithm.md §6, §8, §11), the
+  default form, :func:`~zsb_replay.filter.moving.moving_filter` /
+  :func:`~zsb_replay.filter._compiled_moving.moving_filter_compiled`;
 * ``"imm"``: the IMM comparator (algorithm.md §5), :func:`~zsb_replay.filter.imm.imm_filter`
   / :func:`~zsb_replay.filter._compiled_imm.imm_filter_compiled`.
+
+:func:`run_zsb_filter` runs the form ``params.form`` names (:func:`estimator_of`).
 
 Kernel names (:data:`KERNELS`):
 
@@ -32,6 +37,7 @@ from collections.abc import Callable
 from typing import Any
 
 from .imm import ImmOutput, imm_filter
+from .moving import moving_filter
 from .zsb import FixInputs, ZsbOutput, ZsbParams, zsb_filter
 
 __all__ = [
@@ -41,6 +47,7 @@ __all__ = [
     "FirstCall",
     "compiled_loaded",
     "compiled_status",
+    "estimator_of",
     "load_compiled",
     "resolve_kernel",
     "run_imm_filter",
@@ -52,7 +59,7 @@ __all__ = [
 KERNELS = ("auto", "compiled", "numpy")
 
 #: Estimators with a compiled form -> the module of ``zsb_replay.filter`` that holds it.
-COMPILED = {"zsb": "_compiled_zsb", "imm": "_compiled_imm"}
+COMPILED = {"zsb": "_compiled_zsb", "moving": "_compiled_moving", "imm": "_compiled_imm"}
 
 #: The first call of a compiled form: compiles it, or loads it from numba's cache.
 FirstCall = Callable[[], None]
@@ -75,6 +82,10 @@ def _import(estimator: str) -> tuple[Callable[..., Any], FirstCall]:
         from . import _compiled_zsb
 
         return _compiled_zsb.zsb_filter_compiled, _compiled_zsb.first_call
+    if estimator == "moving":
+        from . import _compiled_moving
+
+        return _compiled_moving.moving_filter_compiled, _compiled_moving.first_call
     from . import _compiled_imm
 
     return _compiled_imm.imm_filter_compiled, _compiled_imm.first_call
@@ -107,6 +118,11 @@ def load_compiled(estimator: str = "zsb", guard: CompileGuard | None = None) -> 
             _loaded[estimator] = (compiled, "")
     func, reason = _loaded[estimator]
     return func is not None, reason
+
+
+def estimator_of(params: ZsbParams) -> str:
+    """The compiled estimator that runs ``params``' form: ``"moving"`` or ``"zsb"`` (paper)."""
+    return "moving" if params.form == "moving" else "zsb"
 
 
 def use_compiled(estimator: str, func: Callable[..., Any] | None, reason: str = "") -> None:
@@ -176,9 +192,10 @@ def _run(estimator: str, kernel: str, numpy_form: Callable[..., Any], *args: Any
 
 
 def run_zsb_filter(params: ZsbParams, fixes: FixInputs, kernel: str = "auto") -> ZsbOutput:
-    """Run the ZSB recursion (algorithm.md §2) over every epoch with the chosen kernel.
+    """Run the ZSB filter of ``params.form`` over every fix with the chosen kernel.
 
-    Both kernels give the same outputs to rounding (tested to 1e-12 at every epoch).
+    The moving form (algorithm.md §6) or the paper's recursion (§2); for either, both
+    kernels give the same outputs to rounding (tested to 1e-12 at every fix).
 
     Args:
         params: Filter parameters.
@@ -186,17 +203,16 @@ def run_zsb_filter(params: ZsbParams, fixes: FixInputs, kernel: str = "auto") ->
         kernel: One of :data:`KERNELS`.
 
     Returns:
-        The outputs at every epoch, as :func:`~zsb_replay.filter.zsb.zsb_filter`.
+        The outputs at every fix, as :func:`~zsb_replay.filter.moving.moving_filter` or
+        :func:`~zsb_replay.filter.zsb.zsb_filter`.
 
     Raises:
         ValueError: Malformed measurements (a caller bug), an unknown kernel name, or
             ``"compiled"`` when it cannot be loaded.
     """
     if params.form == "moving":
-        # The moving form (algorithm.md §6) runs its numpy reference form.
-        from .moving import moving_filter
-
-        return moving_filter(params, fixes)
+        moved: ZsbOutput = _run("moving", kernel, moving_filter, params, fixes)
+        return moved
     out: ZsbOutput = _run("zsb", kernel, zsb_filter, params, fixes)
     return out
 

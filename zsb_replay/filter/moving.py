@@ -45,6 +45,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -461,7 +462,10 @@ AUTO_GPS_SHARES = (0.0, 0.8)
 
 
 def choose_gps_share(
-    params: ZsbParams, fixes: FixInputs, shares: tuple[float, ...] = AUTO_GPS_SHARES
+    params: ZsbParams,
+    fixes: FixInputs,
+    shares: tuple[float, ...] = AUTO_GPS_SHARES,
+    run: Callable[[ZsbParams, FixInputs], ZsbOutput] | None = None,
 ) -> tuple[float, dict[float, float]]:
     """The correlated GPS share with the highest likelihood on this flight (algorithm.md §9).
 
@@ -475,13 +479,18 @@ def choose_gps_share(
         params: Filter parameters (``gps_share`` is replaced by each candidate).
         fixes: The measurements of every fix.
         shares: Candidate shares in [0, 1).
+        run: Runs the moving form (None: :func:`moving_filter`; the pipeline passes the
+            dispatcher, :func:`zsb_replay.filter.dispatch.run_zsb_filter`, so the compiled
+            kernel runs the candidates).
 
     Returns:
         (the chosen share, {share: log-likelihood}).
     """
     scores: dict[float, float] = {}
     for share in shares:
-        out = moving_filter(dataclasses.replace(params, gps_share=share, nis_gate=0.0), fixes)
+        out = (run or moving_filter)(
+            dataclasses.replace(params, gps_share=share, nis_gate=0.0), fixes
+        )
         scores[share] = float(np.nansum(out.loglik)) if out.loglik is not None else -math.inf
     best = max(scores, key=lambda s: scores[s])
     return best, scores
