@@ -604,6 +604,7 @@ def test_entry_sets_the_blas_skip(monkeypatch: pytest.MonkeyPatch) -> None:
     from zsb_replay import cli, kernel
 
     monkeypatch.setattr(kernel, "SKIP_NUMBA_BLAS_CHECK", False)
+    monkeypatch.setattr(cli, "_DONE", [])  # no replay finished: entry() returns normally
     seen: list[bool] = []
     monkeypatch.setattr(cli, "main", lambda **kw: seen.append(kernel.SKIP_NUMBA_BLAS_CHECK))
     cli.entry()
