@@ -13,8 +13,10 @@ import dataclasses
 import json
 import math
 import os
+import re
 import subprocess
 import sys
+from collections import Counter
 from pathlib import Path
 from typing import Any
 
@@ -520,10 +522,15 @@ def test_cold_batch_compiles_once(tmp_path: Path) -> None:
     )  # fmt: skip
     assert res.returncode == 0, res.stderr
     assert len(list((tmp_path / "out").glob("f*.csv.parquet"))) == 3
-    saves = [x for x in res.stdout.splitlines() if "data saved" in x and "_zsb_loop" in x]
-    loads = [x for x in res.stdout.splitlines() if "data loaded" in x and "_zsb_loop" in x]
-    assert len(saves) == 1, res.stdout
-    assert len(loads) >= 1, res.stdout  # the other worker loaded what the first compiled
+    loop = re.compile(r"_compiled_\w+\.(\w+_loop)")
+    saves = Counter(
+        m.group(1) for x in res.stdout.splitlines() if "data saved" in x and (m := loop.search(x))
+    )
+    loads = Counter(
+        m.group(1) for x in res.stdout.splitlines() if "data loaded" in x and (m := loop.search(x))
+    )
+    assert saves and set(saves.values()) == {1}, res.stdout  # each kernel compiled once
+    assert sum(loads.values()) >= 1, res.stdout  # the other worker loaded what the first compiled
 
 
 def test_compile_once_without_a_cache_folder_just_calls(
@@ -563,3 +570,42 @@ def test_private_temp_folder_refuses_a_shared_one(
     folder.rmdir()
     folder.symlink_to(tmp_path)  # a link is not this user's private folder either
     assert kernel.private_temp_folder() is None
+
+
+BLAS_RUN = (
+    "import json, sys\n"
+    "import zsb_replay.kernel as K\n"
+    "K.SKIP_NUMBA_BLAS_CHECK = {skip}\n"
+    "from zsb_replay.pipeline import replay\n"
+    "r = replay({log!r})\n"
+    "loaded = 'scipy.linalg' in sys.modules\n"
+    "import scipy.linalg\n"
+    "print(json.dumps({{'kernel': r.kernel, 'loaded': loaded, 'b': float(r.zsb.b_m[-1]),\n"
+    "                  'linalg': scipy.linalg.__name__}}))\n"
+)
+
+
+def test_console_command_skips_numbas_blas_check(small_log: Path) -> None:
+    """numba's start-up imports scipy.linalg to look for a BLAS; the console command hides
+    it during the kernel's first call (the kernels use none): same kernel, same numbers,
+    and scipy.linalg still imports afterwards."""
+    pytest.importorskip("scipy")
+    default = _python(BLAS_RUN.format(skip=False, log=str(small_log)), {})
+    if not default["loaded"]:
+        pytest.skip("this numba does not import scipy.linalg at start-up")
+    skipped = _python(BLAS_RUN.format(skip=True, log=str(small_log)), {})
+    assert skipped["loaded"] is False
+    assert skipped["kernel"] == default["kernel"] == "compiled"
+    assert skipped["b"] == default["b"]
+    assert skipped["linalg"] == "scipy.linalg"
+
+
+def test_entry_sets_the_blas_skip(monkeypatch: pytest.MonkeyPatch) -> None:
+    from zsb_replay import cli, kernel
+
+    monkeypatch.setattr(kernel, "SKIP_NUMBA_BLAS_CHECK", False)
+    monkeypatch.setattr(cli, "_DONE", [])  # no replay finished: entry() returns normally
+    seen: list[bool] = []
+    monkeypatch.setattr(cli, "main", lambda **kw: seen.append(kernel.SKIP_NUMBA_BLAS_CHECK))
+    cli.entry()
+    assert seen == [True]

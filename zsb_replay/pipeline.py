@@ -35,6 +35,7 @@ from .filter import (
     ZsbParams,
     compensate,
     compiled_status,
+    estimator_of,
     imm_rows,
     kf2_filter,
     kf2_rows,
@@ -263,8 +264,9 @@ def estimate(
     timings = {} if timings_s is None else timings_s
     t = time.perf_counter()
     zsb = run_zsb_filter(params, fixes, "auto" if kernel == "auto" else kernel_used)
-    if kernel_used == "compiled" and not compiled_status()[0]:  # it failed; numpy ran
-        logger.debug("ZSB kernel: numpy (the compiled kernel failed: %s)", compiled_status()[1])
+    status = compiled_status(estimator_of(params)) if kernel_used == "compiled" else (True, "")
+    if not status[0]:  # the compiled kernel failed; numpy ran
+        logger.debug("ZSB kernel: numpy (the compiled kernel failed: %s)", status[1])
         kernel_used = "numpy"
     timings["filter_s"] = timings.get("filter_s", 0.0) + time.perf_counter() - t
 
@@ -286,9 +288,12 @@ def estimate(
 
 
 def choose_gps_model(
-    config: Config, params: ZsbParams, flight: AlignedFlight
+    config: Config, params: ZsbParams, flight: AlignedFlight, kernel: str = "auto"
 ) -> tuple[float, dict[float, float]] | None:
     """The correlated GPS share for ``gps_correlated_share = "auto"`` (moving form only).
+
+    Each candidate runs through :func:`~zsb_replay.filter.dispatch.run_zsb_filter` with
+    ``kernel`` (``"auto"``, ``"compiled"`` or ``"numpy"``).
 
     Returns:
         (share, {candidate share: log-likelihood}), or None when the share is fixed by the
@@ -302,7 +307,9 @@ def choose_gps_model(
         return None
     from .filter.moving import choose_gps_share
 
-    return choose_gps_share(params, fix_inputs(flight))
+    return choose_gps_share(
+        params, fix_inputs(flight), run=lambda p, f: run_zsb_filter(p, f, kernel)
+    )
 
 
 @dataclass
@@ -496,7 +503,10 @@ def replay(
     timings["align_s"] = time.perf_counter() - t
 
     params = make_params(config, flight.h0_m)
-    model_choice = choose_gps_model(config, params, flight)
+    kernel_used = select_kernel(wanted, estimator_of(params))
+    model_choice = choose_gps_model(
+        config, params, flight, "auto" if wanted == "auto" else kernel_used
+    )
     if model_choice is not None:
         params = dataclasses.replace(params, gps_share=model_choice[0])
         logger.info(
@@ -505,7 +515,6 @@ def replay(
             model_choice[0],
             ", ".join(f"{k:g}: {v:.1f}" for k, v in model_choice[1].items()),
         )
-    kernel_used = select_kernel(wanted)
     est, flight_rows = estimate_segments(
         params,
         flight,
