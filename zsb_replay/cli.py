@@ -214,6 +214,16 @@ def _reading_options(func: F) -> F:
     return func
 
 
+def _tune_option(func: F) -> F:
+    return click.option(
+        "--tune/--no-tune",
+        "tune",
+        default=None,
+        help="Learn the noise levels and GPS delay from the log first (default: the "
+        "config's [tune] enabled).",
+    )(func)
+
+
 def _config_options(func: F) -> F:
     func = click.option(
         "--set",
@@ -270,6 +280,28 @@ def main(ctx: click.Context, verbose: int, quiet: int) -> None:
     metavar="FILE",
     help="Also build a report (.html or .pdf) from the written Parquet file.",
 )
+@_tune_option
+@click.option(
+    "--validate",
+    "validate_flag",
+    is_flag=True,
+    help="Also cut GPS outages into the log and store how every estimator bridged them "
+    "(the table of 'zsb-replay validate') in the metadata and the report.",
+)
+@click.option(
+    "--validate-windows",
+    type=click.IntRange(min=1),
+    default=5,
+    show_default=True,
+    help="With --validate: number of outages K.",
+)
+@click.option(
+    "--validate-window-s",
+    type=click.FloatRange(min=0.0, min_open=True),
+    default=600.0,
+    show_default=True,
+    help="With --validate: outage length W (s).",
+)
 @_config_options
 @_reading_options
 @_handle_errors
@@ -280,10 +312,14 @@ def run(
     smooth: bool,
     compare: str,
     report_path: Path | None,
+    tune: bool | None,
+    validate_flag: bool,
+    validate_windows: int,
+    validate_window_s: float,
     **kw: Any,
 ) -> None:
     """Replay LOG and write the compensated height to a Parquet file."""
-    from .pipeline import parse_compare
+    from .pipeline import ReplayResult, parse_compare
     from .pipeline import run as run_pipeline
 
     config = _config(kw)
@@ -293,7 +329,21 @@ def run(
         from .report import check_report_output
 
         check_report_output(report_path, force=force, option="--report")
-    result = run_pipeline(log, output, config, options, force=force, smooth=smooth, compare=names)
+
+    def add_validation(result: ReplayResult) -> None:
+        from .validate import validate_result
+
+        table = validate_result(
+            result, count=validate_windows, width_s=validate_window_s, tune=tune
+        )
+        result.validation = table.to_dict()
+        if not click.get_current_context().find_root().meta.get("quiet"):
+            click.echo(table.format(), err=True)
+
+    result = run_pipeline(
+        log, output, config, options, force=force, smooth=smooth, compare=names, tune=tune,
+        before_write=add_validation if validate_flag else None,
+    )  # fmt: skip
     if not click.get_current_context().find_root().meta.get("quiet"):
         counts = result.counts()
         rejected = sum(counts.get("fixes_rejected", {}).values())
@@ -303,7 +353,7 @@ def run(
             f"{result.flight.n_fixes} fixes used ({rejected} not used), "
             f"a = {fin['a']:.4f} +- {fin['a_std']:.4f}, "
             f"b = {fin['b_m']:.2f} +- {fin['b_std_m']:.2f} m, "
-            f"{len(result.warnings)} warning(s)",
+            f"{len(result.warnings)} warning(s)" + _tuning_text(result),
             err=True,
         )
     if report_path is not None:
@@ -313,6 +363,87 @@ def run(
         if not click.get_current_context().find_root().meta.get("quiet"):
             click.echo(f"zsb-replay: wrote {report_path}", err=True)
     _DONE.append(True)
+
+
+def _tuning_text(result: Any) -> str:
+    """``; tuned (ml-cv): ...`` for the success line, or "" without tuning."""
+    tuning = result.tuning
+    if tuning is None:
+        return ""
+    th = tuning.theta
+    return (
+        f"; tuned ({tuning.method}): q_b x{th.q_b_scale:.3g}, q_a x{th.q_a_scale:.3g}, "
+        f"GPS var x{th.gps_scale:.3g}, tau {th.gps_tau_s:.3g} s, share {th.gps_share:.2f}, "
+        f"delay {th.gps_delay_s:.2f} s, log L {tuning.loglik:.1f} "
+        f"(default {tuning.loglik_default:.1f})"
+    )
+
+
+@main.command("validate")
+@click.argument("log", type=click.Path(path_type=Path))
+@click.option(
+    "--windows",
+    type=click.IntRange(min=1),
+    default=5,
+    show_default=True,
+    help="Number of GPS outages K cut into the log.",
+)
+@click.option(
+    "--window-s",
+    type=click.FloatRange(min=0.0, min_open=True),
+    default=600.0,
+    show_default=True,
+    help="Length W of each outage (s).",
+)
+@click.option("--json", "as_json", is_flag=True, help="Print the result as JSON on stdout.")
+@click.option(
+    "-o",
+    "--output",
+    type=click.Path(path_type=Path),
+    default=None,
+    help="Write the result to OUT.json (everything) or OUT.csv (the table).",
+)
+@click.option("--force", is_flag=True, help="Replace an existing output.")
+@_tune_option
+@_config_options
+@_reading_options
+@_handle_errors
+def validate_cmd(
+    log: Path,
+    windows: int,
+    window_s: float,
+    as_json: bool,
+    output: Path | None,
+    force: bool,
+    tune: bool | None,
+    **kw: Any,
+) -> None:
+    """Cut K GPS outages of W s into LOG and measure how every estimator bridges them.
+
+    The outages are evenly placed over the middle 70 % of the GPS span; forward ZSB,
+    smoothed ZSB, KF2, KF2 RTS, IMM and the interpolated-offset baseline run on the same
+    aligned table. Prints RMS and worst error inside the outages and the share of
+    withheld fixes inside +-2 sigma, per estimator.
+    """
+    from .validate import validate_log, write_validation
+
+    config = _config(kw)
+    options = _read_options(kw)
+    if output is not None:
+        from .atomic import check_output_path
+
+        if output.suffix.lower() not in (".json", ".csv"):
+            raise ConfigError(f"write .json or .csv, got {output.name!r}", key="--output")
+        check_output_path(output, force=force)
+    result = validate_log(log, config, options, count=windows, width_s=window_s, tune=tune)
+    if as_json:
+        click.echo(json.dumps(result.to_dict(), indent=2))
+    else:
+        click.echo(f"{log}: {result.format()}")
+    if output is not None:
+        write_validation(result, output, force=force)
+        if not click.get_current_context().find_root().meta.get("quiet"):
+            click.echo(f"zsb-replay: wrote {output}", err=True)
 
 
 def _fmt_time(t_ns: int | None) -> str:

@@ -31,11 +31,13 @@ __all__ = [
     "IsaConfig",
     "MeasurementConfig",
     "ProcessNoiseConfig",
+    "TuneConfig",
     "load_config",
     "parse_override",
 ]
 
 TimeSource = Literal["header", "log"]
+TuneMethod = Literal["ml", "cv", "ml-cv"]
 FilterForm = Literal["moving", "paper"]
 
 
@@ -147,6 +149,34 @@ class AlignmentConfig:
 
 
 @dataclass(frozen=True)
+class TuneConfig:
+    """Learning the noise levels and GPS delay from the log (algorithm.md §9, §10).
+
+    Attributes:
+        enabled: Tune before the replay (``--tune`` / ``--no-tune``).
+        method: ``"ml"`` (maximum likelihood), ``"cv"`` (internal outage cross-validation)
+            or ``"ml-cv"`` (the cross-validated choice among the defaults, the ML fit and
+            their midpoint).
+        max_fixes: At most this many fixes are used for tuning (every k-th).
+        max_evals: Budget of filter runs of each search.
+        cv_windows: Internal cross-validation windows.
+        cv_window_s: Their length (s), shrunk to fit short flights.
+        fit_delay: Also fit the GPS delay (start value from the baro/GPS vertical rates).
+        min_span_s: Flights whose GPS span is shorter are not tuned (too short to hold
+            cross-validation outages); the configured values are used.
+    """
+
+    enabled: bool = True
+    method: TuneMethod = "cv"
+    max_fixes: int = 1200
+    max_evals: int = 30
+    cv_windows: int = 4
+    cv_window_s: float = 600.0
+    fit_delay: bool = True
+    min_span_s: float = 300.0
+
+
+@dataclass(frozen=True)
 class IsaConfig:
     """Reference values of the ISA pressure-altitude formula (algorithm.md §1).
 
@@ -175,6 +205,7 @@ class Config:
     measurement: MeasurementConfig = field(default_factory=MeasurementConfig)
     init: InitConfig = field(default_factory=InitConfig)
     alignment: AlignmentConfig = field(default_factory=AlignmentConfig)
+    tune: TuneConfig = field(default_factory=TuneConfig)
     isa: IsaConfig = field(default_factory=IsaConfig)
 
     def to_dict(self) -> dict[str, dict[str, Any]]:
@@ -282,6 +313,19 @@ class Config:
             fail("init.a", f"must be above -1 (1 + a > 0), got {self.init.a}")
         if self.alignment.time_source not in ("header", "log"):
             fail("alignment.time_source", "must be 'header' or 'log'")
+        tune = self.tune
+        if tune.method not in ("ml", "cv", "ml-cv"):
+            fail("tune.method", f"must be 'ml', 'cv' or 'ml-cv', got {tune.method!r}")
+        if tune.max_fixes < 10:
+            fail("tune.max_fixes", f"must be at least 10, got {tune.max_fixes}")
+        if tune.max_evals < 1:
+            fail("tune.max_evals", f"must be at least 1, got {tune.max_evals}")
+        if tune.cv_windows < 1:
+            fail("tune.cv_windows", f"must be at least 1, got {tune.cv_windows}")
+        if not tune.cv_window_s > 0:
+            fail("tune.cv_window_s", "must be positive (s)")
+        if tune.min_span_s < 0:
+            fail("tune.min_span_s", "cannot be negative (s)")
         isa = self.isa
         for name in ("p0_pa", "t0_k", "lapse_k_per_m", "r_j_per_kg_k", "g_m_per_s2"):
             if not getattr(isa, name) > 0:
@@ -300,6 +344,7 @@ _SECTION_TYPES: dict[str, type[Any]] = {
     "measurement": MeasurementConfig,
     "init": InitConfig,
     "alignment": AlignmentConfig,
+    "tune": TuneConfig,
     "isa": IsaConfig,
 }
 
@@ -467,6 +512,21 @@ p_a = "auto"
 [alignment]
 time_source = "header"  # "header": message header stamp; "log": receive (log) time
 gps_delay_s = 0.0       # s, GPS altitude latency: fix times are shifted back by it
+
+[tune]
+# Learn the noise levels (q_b, q_a, the GPS noise scale, tau, the correlated share) and the
+# GPS delay from the log before the replay (docs/algorithm.md §9, §10; README "Tuning").
+# "cv": the values that bridge GPS outages withheld inside the data best (the default,
+# chosen by measurement on the real flights: README "Tuning"); "ml": maximum likelihood;
+# "ml-cv": the cross-validated choice among the defaults, the ML fit and their midpoint.
+enabled = true
+method = "cv"
+max_fixes = 1200     # tuning runs on at most this many fixes (every k-th)
+max_evals = 30       # filter runs per search
+cv_windows = 4       # internal cross-validation outages ...
+cv_window_s = 600.0  # ... of this length (s), shrunk to fit short flights
+fit_delay = true     # also fit alignment.gps_delay_s, within [-1, 2] s
+min_span_s = 300.0   # flights with a shorter GPS span are not tuned
 
 [isa]
 # ISA troposphere: H = (t0 / L) * (1 - (P / p0) ** (R * L / g))

@@ -43,8 +43,9 @@ from .filter import (
     smooth_rows,
     zsb_smooth,
 )
+from .filter.tune import Theta, TuneData, TuneResult, apply_theta, tune
 from .readers import ReadOptions, open_log
-from .schema import I64, SourceInfo
+from .schema import F64, I64, SourceInfo
 
 __all__ = [
     "COMPARATORS",
@@ -56,6 +57,8 @@ __all__ = [
     "parse_compare",
     "replay",
     "run",
+    "tune_data",
+    "tune_flight",
 ]
 
 #: Comparator estimators for ``--compare``: name -> description.
@@ -84,6 +87,8 @@ class ReplayResult:
         warnings: Every warning of the run (reader, alignment, filter), one line each.
         timings_s: Wall time of each stage (s).
         kernel: The form of the ZSB loop that ran: ``"compiled"`` or ``"numpy"``.
+        tuning: What tuning found (``[tune] enabled``), else None.
+        validation: The outage validation table (``run --validate``), else None.
     """
 
     flight: AlignedFlight
@@ -97,6 +102,8 @@ class ReplayResult:
     warnings: list[str] = field(default_factory=list)
     timings_s: dict[str, float] = field(default_factory=dict)
     kernel: str = "numpy"
+    tuning: TuneResult | None = None
+    validation: dict[str, Any] | None = None
 
     @property
     def row_fix(self) -> I64:
@@ -142,6 +149,8 @@ class ReplayResult:
             "kernel": self.kernel,
             "warnings": list(self.warnings),
             "completeness": self.source.completeness,
+            "tuning": None if self.tuning is None else self.tuning.to_dict(),
+            "validation": self.validation,
         }
 
 
@@ -206,6 +215,107 @@ def make_params(config: Config, h0_m: float) -> ZsbParams:
         gps_share=meas.gps_correlated_share,
         node_span=config.filter.node_span,
         reacquire_fixes=meas.reacquire_fixes,
+    )
+
+
+def default_theta(config: Config) -> Theta:
+    """The configured theta: scales 1, the configured GPS tau, share and delay."""
+    meas = config.measurement
+    return Theta(
+        gps_tau_s=meas.gps_tau_s,
+        gps_share=meas.gps_correlated_share,
+        gps_delay_s=config.alignment.gps_delay_s,
+    )
+
+
+def tune_data(flight: AlignedFlight, config: Config) -> TuneData:
+    """The arrays tuning needs from an aligned flight."""
+    return TuneData(
+        row_t_s=flight.t_s,
+        row_baro_m=flight.filter_baro_m,
+        fix_t_s=flight.fix_t_s,
+        fix_gps_m=flight.fix_gps_alt_m,
+        fix_var_m2=flight.fix_var_m2,
+        fix_dl_m=flight.fix_dl_m,
+        base_delay_s=config.alignment.gps_delay_s,
+    )
+
+
+def tunable(fix_t_s: F64, config: Config) -> bool:
+    """Whether a flight is long enough to tune: 20 fixes and ``[tune] min_span_s``."""
+    span = float(fix_t_s[-1] - fix_t_s[0]) if fix_t_s.size else 0.0
+    if fix_t_s.size >= 20 and span >= config.tune.min_span_s:
+        return True
+    logger.info(
+        "not tuned: the GPS span (%.0f s, %d fixes) is shorter than tune.min_span_s = %g s",
+        span, fix_t_s.size, config.tune.min_span_s,
+    )  # fmt: skip
+    return False
+
+
+def tune_flight(
+    params: ZsbParams, data: TuneData, config: Config, kernel: str = "auto"
+) -> TuneResult:
+    """Learn theta for one flight with the ``[tune]`` settings (algorithm.md §9).
+
+    Args:
+        params: The configured filter parameters.
+        data: The flight's arrays (:func:`tune_data`), possibly with outages cut in.
+        config: The configuration (``[tune]``, the default theta).
+        kernel: Kernel of the ZSB loop.
+
+    Returns:
+        What tuning found; its warnings are logged here.
+    """
+    tc = config.tune
+    names = ["q_b_scale", "q_a_scale", "gps_scale", "gps_tau_s", "gps_share"]
+    if tc.fit_delay:
+        names.append("gps_delay_s")
+    result = tune(
+        dataclasses.replace(params, form="moving"),
+        data,
+        default_theta(config),
+        method=tc.method,
+        names=names,
+        max_fixes=tc.max_fixes,
+        max_evals=tc.max_evals,
+        cv_count=tc.cv_windows,
+        cv_width_s=tc.cv_window_s,
+        kernel=kernel,
+    )
+    for line in result.warnings:
+        logger.warning("%s", line)
+    return result
+
+
+def tuned_config(config: Config, theta: Theta) -> Config:
+    """The configuration with theta's values written into it (q values, GPS, delay)."""
+    pn, meas = config.process_noise, config.measurement
+    return dataclasses.replace(
+        config,
+        process_noise=dataclasses.replace(
+            pn,
+            q_b_per_s=pn.q_b_per_s * theta.q_b_scale,
+            q_b_per_m=pn.q_b_per_m * theta.q_b_scale,
+            q_a_per_s=pn.q_a_per_s * theta.q_a_scale,
+            q_a_per_m=pn.q_a_per_m * theta.q_a_scale,
+        ),
+        measurement=dataclasses.replace(
+            meas,
+            gps_tau_s=theta.gps_tau_s,
+            gps_correlated_share=min(theta.gps_share, 0.999),
+            gps_var=meas.gps_var * theta.gps_scale,
+        ),
+        alignment=dataclasses.replace(config.alignment, gps_delay_s=theta.gps_delay_s),
+    )
+
+
+def scale_gps_variance(flight: AlignedFlight, scale: float) -> AlignedFlight:
+    """The flight with every fix's R_ref multiplied by ``scale``."""
+    if scale == 1.0:
+        return flight
+    return dataclasses.replace(
+        flight, fix_var_m2=flight.fix_var_m2 * scale, row_gps_var_m2=flight.row_gps_var_m2 * scale
     )
 
 
@@ -319,6 +429,7 @@ def replay(
     smooth: bool = False,
     compare: tuple[str, ...] = (),
     kernel: str | None = None,
+    tune: bool | None = None,
 ) -> ReplayResult:
     """Replay one log through the ZSB filter, in memory.
 
@@ -332,6 +443,8 @@ def replay(
         kernel: ``"auto"``, ``"compiled"`` or ``"numpy"``: which form of the ZSB loop runs
             (same results to rounding); None reads ``ZSB_REPLAY_KERNEL`` (default auto:
             the compiled kernel when it loads). See :mod:`zsb_replay.kernel`.
+        tune: Learn the noise levels and GPS delay first (algorithm.md §9); None follows
+            ``[tune] enabled``. The replay then runs with the learnt values.
 
     Returns:
         The result.
@@ -362,11 +475,23 @@ def replay(
     t = time.perf_counter()
     flight = align(log, config, pressure_unit=options.pressure_unit)
     source = log.source
-    del log  # the aligned flight holds copies of everything the rest needs
     timings["align_s"] = time.perf_counter() - t
 
     params = make_params(config, flight.h0_m)
     kernel_used = select_kernel(wanted)
+    tuning: TuneResult | None = None
+    if (config.tune.enabled if tune is None else tune) and tunable(flight.fix_t_s, config):
+        t = time.perf_counter()
+        tuning = tune_flight(params, tune_data(flight, config), config, kernel_used)
+        theta = tuning.theta
+        if abs(theta.gps_delay_s - config.alignment.gps_delay_s) > 1e-6:
+            alignment = dataclasses.replace(config.alignment, gps_delay_s=theta.gps_delay_s)
+            delayed = dataclasses.replace(config, alignment=alignment)
+            flight = align(log, delayed, pressure_unit=options.pressure_unit)
+        flight = scale_gps_variance(flight, theta.gps_scale)
+        params = apply_theta(make_params(config, flight.h0_m), theta)
+        timings["tune_s"] = time.perf_counter() - t
+    del log  # the aligned flight holds copies of everything the rest needs
     est = estimate(
         params,
         flight,
@@ -400,6 +525,7 @@ def replay(
         warnings=warnings,
         timings_s=timings,
         kernel=kernel_used,
+        tuning=tuning,
     )
 
 
@@ -412,6 +538,8 @@ def run(
     force: bool = False,
     smooth: bool = False,
     compare: tuple[str, ...] = (),
+    tune: bool | None = None,
+    before_write: Callable[[ReplayResult], None] | None = None,
 ) -> ReplayResult:
     """Replay a log and write the Parquet output atomically.
 
@@ -423,6 +551,9 @@ def run(
         force: Replace an existing output.
         smooth: Also run the forward-backward smoother.
         compare: Comparator estimators to run (names of :data:`COMPARATORS`).
+        tune: Learn the noise levels first (None: ``[tune] enabled``).
+        before_write: Called with the result before it is written (``run --validate``
+            adds its outage validation to the result there).
 
     Returns:
         The result that was written.
@@ -437,7 +568,9 @@ def run(
 
     output = Path(output)
     check_output_path(output, force=force)
-    result = replay(path, config, read_options, smooth=smooth, compare=compare)
+    result = replay(path, config, read_options, smooth=smooth, compare=compare, tune=tune)
+    if before_write is not None:
+        before_write(result)
     t = time.perf_counter()
     write_parquet(result, output, force=force)
     result.timings_s["write_s"] = time.perf_counter() - t

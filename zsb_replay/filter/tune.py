@@ -1,0 +1,560 @@
+"""Learning a flight's noise levels and GPS delay from the log itself (algorithm.md §9, §10).
+
+theta = (q_b scale, q_a scale, GPS noise scale, tau, correlated share, GPS delay):
+
+* the scales multiply both parts of the configured random-walk intensities
+  (``q_b_per_s`` and ``q_b_per_m``; ``q_a_per_s`` and ``q_a_per_m``) and every fix's R_ref;
+* tau and the share are ``gps_tau_s`` and ``gps_share`` of §8;
+* the delay is the GPS altitude latency (s): a fix stamped t measured the height at
+  t - delay, so the baro is taken there.
+
+Two objectives, both computed by running the filter (:func:`run_zsb_filter`, so a compiled
+kernel speeds them up):
+
+* :func:`log_likelihood`: the prediction-error log-likelihood, the sum over fixes of the
+  log predictive density log sum_i pi_i N(r_i; S_i) (a gated fix counts with the collapsed
+  prior's Gaussian density, so every theta is scored on every fix);
+* :func:`cv_rms`: internal outage cross-validation: windows inside the data are withheld
+  and the RMS of the smoothed height against their GPS is the score (§10 applied to the
+  data the replay has).
+
+:func:`compass_search` is the bounded optimiser (a pattern search over the box in
+log space: polls +-step along each coordinate, moves to the first improvement, halves the
+step when none improves). :func:`tune` runs one of the methods of :data:`METHODS`:
+
+* ``"ml"``: the maximum-likelihood theta;
+* ``"cv"``: the theta that bridges the internal windows best (pattern search on cv_rms);
+* ``"ml-cv"``: the cross-validated choice among the defaults, the ML fit and their
+  midpoint in log space.
+
+For speed the tuning runs on at most ``max_fixes`` fixes (every k-th, distances summed);
+the noise levels are per second, per metre and per fix, so they carry over to the full
+fix rate up to the white share of the GPS noise.
+
+This module imports only numpy and the standard library.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+import math
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .dispatch import run_zsb_filter
+from .outage import FixSeries, bridge_heights, window_mask
+from .zsb import F64, FixInputs, ZsbParams
+
+__all__ = [
+    "METHODS",
+    "THETA_BOUNDS",
+    "SearchResult",
+    "Theta",
+    "TuneData",
+    "TuneResult",
+    "apply_theta",
+    "compass_search",
+    "cv_rms",
+    "cv_windows",
+    "delay_start",
+    "log_likelihood",
+    "tune",
+]
+
+#: Tuning methods.
+METHODS = ("ml", "cv", "ml-cv")
+
+_LOG_2PI = math.log(2.0 * math.pi)
+
+#: Bounds of each theta component; the first three and tau are searched in log space.
+THETA_BOUNDS: dict[str, tuple[float, float]] = {
+    "q_b_scale": (1.0e-2, 1.0e2),
+    "q_a_scale": (1.0e-3, 1.0e3),
+    "gps_scale": (1.0e-2, 1.0e3),
+    "gps_tau_s": (5.0, 1800.0),
+    "gps_share": (0.0, 0.95),
+    "gps_delay_s": (-1.0, 2.0),
+}
+_LOG_NAMES = ("q_b_scale", "q_a_scale", "gps_scale", "gps_tau_s")
+
+
+@dataclass(frozen=True)
+class Theta:
+    """The tuned quantities (see the module docstring).
+
+    Attributes:
+        q_b_scale: Factor on q_b_per_s and q_b_per_m.
+        q_a_scale: Factor on q_a_per_s and q_a_per_m.
+        gps_scale: Factor on every fix's GPS variance R_ref.
+        gps_tau_s: Time constant of the correlated GPS error (s).
+        gps_share: Correlated share of the GPS variance, in [0, 1).
+        gps_delay_s: GPS altitude latency (s).
+    """
+
+    q_b_scale: float = 1.0
+    q_a_scale: float = 1.0
+    gps_scale: float = 1.0
+    gps_tau_s: float = 60.0
+    gps_share: float = 0.5
+    gps_delay_s: float = 0.0
+
+    def to_unit(self, names: Sequence[str]) -> F64:
+        """The named components mapped onto [0, 1] over their bounds (log where logged)."""
+        return np.array([_to_unit(n, float(getattr(self, n))) for n in names])
+
+    def with_unit(self, names: Sequence[str], u: F64) -> Theta:
+        """A copy with the named components set from unit coordinates."""
+        return dataclasses.replace(
+            self, **{n: _from_unit(n, float(x)) for n, x in zip(names, u, strict=True)}
+        )
+
+    def to_dict(self) -> dict[str, float]:
+        """The components by name."""
+        return dataclasses.asdict(self)
+
+
+def _to_unit(name: str, value: float) -> float:
+    lo, hi = THETA_BOUNDS[name]
+    value = min(max(value, lo), hi)
+    if name in _LOG_NAMES:
+        return (math.log(value) - math.log(lo)) / (math.log(hi) - math.log(lo))
+    return (value - lo) / (hi - lo)
+
+
+def _from_unit(name: str, u: float) -> float:
+    lo, hi = THETA_BOUNDS[name]
+    u = min(max(u, 0.0), 1.0)
+    if name in _LOG_NAMES:
+        return math.exp(math.log(lo) + u * (math.log(hi) - math.log(lo)))
+    return lo + u * (hi - lo)
+
+
+@dataclass(frozen=True, eq=False)
+class TuneData:
+    """What tuning needs of a flight (pure arrays).
+
+    Attributes:
+        row_t_s: Baro sample times (s), ascending.
+        row_baro_m: Baro altitude on the filter's datum (m).
+        fix_t_s: Fix times (s) as aligned with ``base_delay_s``, ascending.
+        fix_gps_m: GPS altitude (m).
+        fix_var_m2: GPS variance R_ref as aligned (m^2).
+        fix_dl_m: Horizontal distance since the previous fix (m).
+        base_delay_s: The GPS delay the fix times were aligned with (s).
+    """
+
+    row_t_s: F64
+    row_baro_m: F64
+    fix_t_s: F64
+    fix_gps_m: F64
+    fix_var_m2: F64
+    fix_dl_m: F64
+    base_delay_s: float = 0.0
+
+    @functools.cached_property
+    def smooth_baro_m(self) -> F64:
+        """The baro's centred 1 s running mean (m).
+
+        Interpolating the raw samples to shifted times would change the baro noise with
+        the shift's phase (half the variance midway between two samples), which makes
+        the likelihood ripple in the delay; the running mean does not.
+        """
+        return _running_mean(self.row_t_s, self.row_baro_m, 1.0)
+
+    def series(self, theta: Theta) -> FixSeries:
+        """The fixes under theta: baro at the delayed time, R_ref scaled."""
+        t = self.fix_t_s + (self.base_delay_s - theta.gps_delay_s)
+        t = np.clip(t, self.row_t_s[0], self.row_t_s[-1])
+        baro = np.interp(t, self.row_t_s, self.smooth_baro_m)
+        return FixSeries(
+            self.fix_t_s, baro, self.fix_gps_m, self.fix_var_m2 * theta.gps_scale, self.fix_dl_m
+        )
+
+    def decimated(self, max_fixes: int, keep: np.ndarray | None = None) -> TuneData:
+        """At most ``max_fixes`` fixes (every k-th of those in ``keep``), dl summed."""
+        idx = np.arange(self.fix_t_s.size) if keep is None else np.flatnonzero(keep)
+        step = max(1, math.ceil(idx.size / max(max_fixes, 1)))
+        idx = idx[::step]
+        cum = np.cumsum(self.fix_dl_m)
+        dl = np.zeros(idx.size)
+        if idx.size:
+            dl[1:] = np.diff(cum[idx])
+        return TuneData(
+            self.row_t_s, self.row_baro_m, self.fix_t_s[idx], self.fix_gps_m[idx],
+            self.fix_var_m2[idx], dl, self.base_delay_s,
+        )  # fmt: skip
+
+
+def apply_theta(params: ZsbParams, theta: Theta, base: ZsbParams | None = None) -> ZsbParams:
+    """Filter parameters under theta: ``base``'s intensities scaled, tau and share set.
+
+    Args:
+        params: The parameters to change.
+        theta: The tuned quantities (the delay and GPS scale act on the data, not here).
+        base: Whose q values the scales multiply (default ``params``).
+    """
+    ref = base or params
+    return dataclasses.replace(
+        params,
+        q_b_per_s=ref.q_b_per_s * theta.q_b_scale,
+        q_b_per_m=ref.q_b_per_m * theta.q_b_scale,
+        q_a_per_s=ref.q_a_per_s * theta.q_a_scale,
+        q_a_per_m=ref.q_a_per_m * theta.q_a_scale,
+        gps_tau_s=theta.gps_tau_s,
+        gps_share=min(theta.gps_share, 0.999),
+    )
+
+
+def log_likelihood(params: ZsbParams, fixes: FixInputs, kernel: str = "auto") -> float:
+    """The prediction-error log-likelihood of the fixes under params (§9).
+
+    The sum over fixes of log sum_i pi_i N(r_i; S_i); a gated fix counts with the
+    collapsed prior's density N(r; S), so a theta that gates more fixes is not favoured.
+    The first fix (which only initialises the bias) is left out.
+    """
+    out = run_zsb_filter(params, fixes, kernel)
+    if out.loglik is None:
+        raise ValueError("log_likelihood needs the moving form (its output carries loglik)")
+    ll = np.array(out.loglik, dtype=np.float64, copy=True)
+    gated = np.zeros(ll.size, dtype=bool) if out.gated is None else out.gated
+    r, s = out.innovation_m, out.innovation_var_m2
+    ll[gated] = -0.5 * (_LOG_2PI + np.log(s[gated]) + r[gated] ** 2 / s[gated])
+    return float(np.sum(ll[1:]))
+
+
+def cv_windows(t_s: F64, count: int, width_s: float) -> list[tuple[float, float]]:
+    """Internal cross-validation windows, centred on fix-count quantiles of the data.
+
+    Centred at the times of the fixes at (i + 1) / (count + 1) of the fix count, so they
+    fall where the data are (not in outages the data already have); the width shrinks to
+    at most a third of the spacing of the centres.
+    """
+    n = t_s.size
+    if n < 4 or count < 1:
+        return []
+    q = (np.arange(count) + 1.0) / (count + 1.0)
+    centres = t_s[np.clip((q * (n - 1)).astype(np.int64), 0, n - 1)]
+    spacing = float(t_s[-1] - t_s[0]) / (count + 1)
+    w = min(width_s, spacing / 1.5)
+    return [(float(c - w / 2), float(c + w / 2)) for c in centres]
+
+
+def cv_rms(
+    params: ZsbParams,
+    series: FixSeries,
+    windows: Sequence[tuple[float, float]],
+    kernel: str = "auto",
+) -> float:
+    """RMS (m) of the smoothed height against the GPS of the fixes withheld in windows."""
+    held = window_mask(series.t_s, windows)
+    if not np.any(held) or np.all(held):
+        return math.nan
+    h, _ = bridge_heights(params, series, ~held, ("smooth",), kernel=kernel)["smooth"]
+    err = h[held] - series.z_ref_m[held]
+    err = err[np.isfinite(err)]
+    return float(np.sqrt(np.mean(err * err))) if err.size else math.nan
+
+
+def delay_start(data: TuneData, lo_s: float = -1.0, hi_s: float = 2.0) -> float:
+    """A start value of the GPS delay from the baro and GPS vertical motion (s).
+
+    A GPS delayed by d reads H(t - d) ~ H(t) - v(t) d, so the GPS-minus-baro difference
+    is correlated with the baro's vertical rate v: d = -sum(y v) / sum(v^2), with y and v
+    high-passed (their 300 s running means removed, which also removes the bias and the
+    slow scale-factor term). Two passes (the second at the first's delay), clipped to
+    [lo_s, hi_s]. Returns ``base_delay_s`` when the flight is level (the rate's RMS is
+    below 0.2 m/s) or has fewer than 20 fixes.
+    """
+    t = data.fix_t_s
+    if t.size < 20:
+        return data.base_delay_s
+    delay = data.base_delay_s
+    for _ in range(2):
+        at = np.clip(t + (data.base_delay_s - delay), data.row_t_s[0], data.row_t_s[-1])
+        baro = np.interp(at, data.row_t_s, data.row_baro_m)
+        ahead = np.interp(at + 1.0, data.row_t_s, data.row_baro_m)
+        behind = np.interp(at - 1.0, data.row_t_s, data.row_baro_m)
+        v = _high_pass(t, 0.5 * (ahead - behind))
+        y = _high_pass(t, data.fix_gps_m - baro)
+        vv = float(np.sum(v * v))
+        if not vv > 0.0 or math.sqrt(vv / v.size) < 0.2:
+            return data.base_delay_s
+        delay = min(max(delay - float(np.sum(y * v)) / vv, lo_s), hi_s)
+    return delay
+
+
+def _running_mean(t_s: F64, x: F64, span_s: float) -> F64:
+    """The mean of x over +-span_s / 2 around each time (uneven times allowed)."""
+    c = np.concatenate([[0.0], np.cumsum(x - x[0])])
+    lo = np.searchsorted(t_s, t_s - span_s / 2, side="left")
+    hi = np.searchsorted(t_s, t_s + span_s / 2, side="right")
+    mean: F64 = x[0] + (c[hi] - c[lo]) / np.maximum(hi - lo, 1)
+    return mean
+
+
+def _high_pass(t_s: F64, x: F64, span_s: float = 300.0) -> F64:
+    """The values minus their running mean over +-span_s / 2."""
+    out: F64 = x - _running_mean(t_s, x, span_s)
+    return out
+
+
+@dataclass(frozen=True)
+class SearchResult:
+    """The outcome of :func:`compass_search`.
+
+    Attributes:
+        x: Best point (unit coordinates).
+        value: Objective there.
+        evaluations: Objective calls made.
+        at_bound: Per coordinate, whether the best point is on a bound.
+    """
+
+    x: F64
+    value: float
+    evaluations: int
+    at_bound: tuple[bool, ...]
+
+
+def compass_search(
+    objective: Callable[[F64], float],
+    x0: F64,
+    *,
+    step: float = 0.125,
+    min_step: float = 0.01,
+    max_evals: int = 40,
+) -> SearchResult:
+    """Minimise ``objective`` over the unit box by compass (pattern) search.
+
+    From x0, poll x +- step along each coordinate (clipped to [0, 1]); move to the first
+    point that improves; when a whole poll does not, halve the step. Stop when the step is
+    below ``min_step`` or after ``max_evals`` calls. A NaN objective counts as +inf.
+
+    Args:
+        objective: f(u) of a point u in [0, 1]^d.
+        x0: Start point.
+        step: Initial step (unit coordinates).
+        min_step: Smallest step.
+        max_evals: Budget of objective calls (the start included).
+
+    Returns:
+        The best point seen.
+    """
+
+    def f(u: F64) -> float:
+        v = float(objective(u))
+        return math.inf if math.isnan(v) else v
+
+    x = np.clip(np.asarray(x0, dtype=np.float64), 0.0, 1.0)
+    best = f(x)
+    evals = 1
+    d = x.size
+    start = 0
+    while step >= min_step and evals < max_evals:
+        improved = False
+        for j in range(d):
+            i = (start + j) % d
+            for sign in (1.0, -1.0):
+                trial = x.copy()
+                trial[i] = min(max(trial[i] + sign * step, 0.0), 1.0)
+                if trial[i] == x[i]:
+                    continue
+                value = f(trial)
+                evals += 1
+                if value < best:
+                    x, best, improved = trial, value, True
+                    start = i  # try the successful direction first next time
+                    break
+                if evals >= max_evals:
+                    break
+            if improved or evals >= max_evals:
+                break
+        if not improved:
+            step *= 0.5
+    at_bound = tuple(bool(v <= 1e-9 or v >= 1.0 - 1e-9) for v in x)
+    return SearchResult(x, best, evals, at_bound)
+
+
+@dataclass
+class TuneResult:
+    """What :func:`tune` found.
+
+    Attributes:
+        method: The method that ran.
+        theta: The chosen theta.
+        default: The starting (configured) theta.
+        loglik: Log-likelihood of the chosen theta on the tuning fixes.
+        loglik_default: That of the default.
+        cv_rms_m: Internal cross-validation RMS of the chosen theta (m), NaN if not run.
+        cv_rms_default_m: That of the default (m).
+        candidates: For ``ml-cv``: the candidates' names, thetas and CV RMS.
+        evaluations: Filter runs made.
+        n_fixes: Fixes the tuning used (after decimation).
+        delay_start_s: The cross-correlation start value of the delay (s).
+        warnings: Fits that ran into a bound, one line each.
+    """
+
+    method: str
+    theta: Theta
+    default: Theta
+    loglik: float
+    loglik_default: float
+    cv_rms_m: float = math.nan
+    cv_rms_default_m: float = math.nan
+    candidates: list[dict[str, object]] = field(default_factory=list)
+    evaluations: int = 0
+    n_fixes: int = 0
+    delay_start_s: float = 0.0
+    warnings: list[str] = field(default_factory=list)
+
+    def to_dict(self) -> dict[str, object]:
+        """JSON-ready (NaN as None)."""
+
+        def clean(x: float) -> float | None:
+            return None if math.isnan(x) else x
+
+        return {
+            "method": self.method,
+            "theta": self.theta.to_dict(),
+            "default": self.default.to_dict(),
+            "loglik": clean(self.loglik),
+            "loglik_default": clean(self.loglik_default),
+            "cv_rms_m": clean(self.cv_rms_m),
+            "cv_rms_default_m": clean(self.cv_rms_default_m),
+            "candidates": self.candidates,
+            "evaluations": self.evaluations,
+            "n_fixes": self.n_fixes,
+            "delay_start_s": self.delay_start_s,
+            "warnings": list(self.warnings),
+        }
+
+
+def tune(
+    params: ZsbParams,
+    data: TuneData,
+    default: Theta,
+    *,
+    method: str = "ml-cv",
+    names: Sequence[str] = tuple(THETA_BOUNDS),
+    max_fixes: int = 1200,
+    max_evals: int = 30,
+    cv_count: int = 4,
+    cv_width_s: float = 600.0,
+    kernel: str = "auto",
+) -> TuneResult:
+    """Choose theta for one flight (see the module docstring for the methods).
+
+    Args:
+        params: The configured filter parameters (their q values are what the scales
+            multiply; tau and share are replaced by theta's).
+        data: The flight's baro and fixes.
+        default: The configured theta (scales 1, the configured tau, share and delay).
+        method: One of :data:`METHODS`.
+        names: The theta components to fit (the others stay at ``default``).
+        max_fixes: At most this many fixes are used (every k-th).
+        max_evals: Budget of filter runs of each search.
+        cv_count: Internal cross-validation windows.
+        cv_width_s: Their length (s), shrunk to fit.
+        kernel: Kernel of the ZSB loop.
+
+    Returns:
+        The result; ``theta`` is ``default`` when nothing beats it.
+
+    Raises:
+        ValueError: An unknown method or theta name.
+    """
+    if method not in METHODS:
+        raise ValueError(f"unknown tuning method {method!r}; choose from {METHODS}")
+    bad = [n for n in names if n not in THETA_BOUNDS]
+    if bad:
+        raise ValueError(f"unknown theta component(s) {bad}")
+    names = tuple(names)
+    small = data.decimated(max_fixes)
+    evals = 0
+    d0 = delay_start(small) if "gps_delay_s" in names else default.gps_delay_s
+    start = dataclasses.replace(default, gps_delay_s=d0)
+
+    def ll_of(theta: Theta) -> float:
+        nonlocal evals
+        evals += 1
+        series = small.series(theta)
+        return log_likelihood(apply_theta(params, theta), series.inputs(), kernel)
+
+    windows = cv_windows(small.fix_t_s, cv_count, cv_width_s)
+
+    def cv_of(theta: Theta) -> float:
+        nonlocal evals
+        evals += 1
+        return cv_rms(apply_theta(params, theta), small.series(theta), windows, kernel)
+
+    ll_default = ll_of(default)
+    result = TuneResult(method, default, default, ll_default, ll_default)
+    result.n_fixes = small.fix_t_s.size
+    result.delay_start_s = d0
+    if method in ("ml", "ml-cv"):
+        found = compass_search(
+            lambda u: -ll_of(start.with_unit(names, u)),
+            start.to_unit(names),
+            max_evals=max_evals,
+        )
+        ml = start.with_unit(names, found.x)
+        ll_ml = -found.value
+        result.warnings.extend(_bound_warnings("maximum-likelihood", names, found))
+        if method == "ml":
+            if ll_ml > ll_default:
+                result.theta, result.loglik = ml, ll_ml
+        else:
+            mid = default.with_unit(names, 0.5 * (default.to_unit(names) + found.x))
+            scored = []
+            for label, theta in (("default", default), ("midpoint", mid), ("ml", ml)):
+                scored.append((cv_of(theta), label, theta))
+            result.candidates = [
+                {"name": label, "theta": theta.to_dict(), "cv_rms_m": _clean(v)}
+                for v, label, theta in scored
+            ]
+            result.cv_rms_default_m = scored[0][0]
+            finite = [s for s in scored if math.isfinite(s[0])]
+            label = "default"
+            if finite:
+                v, label, theta = min(finite, key=lambda s: s[0])
+                result.theta, result.cv_rms_m = theta, v
+                result.loglik = {"default": ll_default, "ml": ll_ml}.get(label, math.nan)
+                if label == "midpoint":
+                    result.loglik = ll_of(theta)
+            if label != "ml":  # the ML fit was not chosen: its bound hits do not matter
+                result.warnings.clear()
+    else:
+        found = compass_search(
+            lambda u: cv_of(start.with_unit(names, u)),
+            start.to_unit(names),
+            max_evals=max_evals,
+        )
+        result.cv_rms_default_m = cv_of(default)
+        cv_theta = start.with_unit(names, found.x)
+        if math.isfinite(found.value) and not found.value >= result.cv_rms_default_m:
+            result.theta, result.cv_rms_m = cv_theta, found.value
+            result.loglik = ll_of(cv_theta)
+            result.warnings.extend(_bound_warnings("cross-validated", names, found))
+        else:
+            result.cv_rms_m = result.cv_rms_default_m
+    result.evaluations = evals
+    return result
+
+
+def _clean(x: float) -> float | None:
+    return None if math.isnan(x) else x
+
+
+def _bound_warnings(what: str, names: Sequence[str], found: SearchResult) -> list[str]:
+    out = []
+    for name, hit, u in zip(names, found.at_bound, found.x, strict=True):
+        if hit:
+            lo, hi = THETA_BOUNDS[name]
+            side = f"lower bound {lo:g}" if u < 0.5 else f"upper bound {hi:g}"
+            out.append(
+                f"tuning: the {what} {name} ran into its {side}; the flight may need a "
+                f"value outside the range (set it in the config and tune the rest)"
+            )
+    return out
