@@ -51,6 +51,7 @@ __all__ = [
     "COMPARATORS",
     "Estimates",
     "ReplayResult",
+    "choose_gps_model",
     "estimate",
     "file_sha256",
     "make_params",
@@ -87,6 +88,8 @@ class ReplayResult:
         warnings: Every warning of the run (reader, alignment, filter), one line each.
         timings_s: Wall time of each stage (s).
         kernel: The form of the ZSB loop that ran: ``"compiled"`` or ``"numpy"``.
+        gps_share_loglik: For ``gps_correlated_share = "auto"``: the log-likelihood of each
+            candidate share (the chosen one is ``params.gps_share``); empty otherwise.
         tuning: What tuning found (``[tune] enabled``), else None.
         validation: The outage validation table (``run --validate``), else None.
     """
@@ -102,6 +105,7 @@ class ReplayResult:
     warnings: list[str] = field(default_factory=list)
     timings_s: dict[str, float] = field(default_factory=dict)
     kernel: str = "numpy"
+    gps_share_loglik: dict[float, float] = field(default_factory=dict)
     tuning: TuneResult | None = None
     validation: dict[str, Any] | None = None
 
@@ -147,6 +151,14 @@ class ReplayResult:
             "final": self.final_estimates(),
             "estimators": ["zsb", *self.estimators],
             "kernel": self.kernel,
+            "filter": {
+                "form": self.params.form,
+                "nodes": self.params.m,
+                "gps_correlated_share": self.params.gps_share,
+                "gps_tau_s": self.params.gps_tau_s,
+                "gps_share_loglik": {f"{k:g}": v for k, v in self.gps_share_loglik.items()},
+                "loglik": (None if self.zsb.loglik is None else float(np.nansum(self.zsb.loglik))),
+            },
             "warnings": list(self.warnings),
             "completeness": self.source.completeness,
             "tuning": None if self.tuning is None else self.tuning.to_dict(),
@@ -212,18 +224,17 @@ def make_params(config: Config, h0_m: float) -> ZsbParams:
         form=config.filter.form,
         p_a_init=None if init.p_a == "auto" else float(init.p_a),
         gps_tau_s=meas.gps_tau_s,
-        gps_share=meas.gps_correlated_share,
+        gps_share=0.0 if meas.gps_correlated_share == "auto" else meas.gps_correlated_share,
         node_span=config.filter.node_span,
         reacquire_fixes=meas.reacquire_fixes,
     )
 
 
-def default_theta(config: Config) -> Theta:
-    """The configured theta: scales 1, the configured GPS tau, share and delay."""
-    meas = config.measurement
+def default_theta(config: Config, params: ZsbParams) -> Theta:
+    """The configured theta: scales 1, the params' GPS tau and share, the configured delay."""
     return Theta(
-        gps_tau_s=meas.gps_tau_s,
-        gps_share=meas.gps_correlated_share,
+        gps_tau_s=params.gps_tau_s,
+        gps_share=params.gps_share,
         gps_delay_s=config.alignment.gps_delay_s,
     )
 
@@ -258,6 +269,10 @@ def tune_flight(
 ) -> TuneResult:
     """Learn theta for one flight with the ``[tune]`` settings (algorithm.md §9).
 
+    With ``gps_correlated_share = "auto"`` the default's share is chosen first, by the
+    likelihood of the tuning fixes, among :data:`~zsb_replay.filter.moving.AUTO_GPS_SHARES`
+    (as a replay without tuning chooses it on all fixes).
+
     Args:
         params: The configured filter parameters.
         data: The flight's arrays (:func:`tune_data`), possibly with outages cut in.
@@ -267,14 +282,28 @@ def tune_flight(
     Returns:
         What tuning found; its warnings are logged here.
     """
+    from .filter.moving import AUTO_GPS_SHARES
+    from .filter.tune import log_likelihood
+
     tc = config.tune
+    params = dataclasses.replace(params, form="moving")
     names = ["q_b_scale", "q_a_scale", "gps_scale", "gps_tau_s", "gps_share"]
     if tc.fit_delay:
         names.append("gps_delay_s")
+    default = default_theta(config, params)
+    if config.measurement.gps_correlated_share == "auto":
+        small = data.decimated(tc.max_fixes)
+        scores = {}
+        for share in AUTO_GPS_SHARES:
+            theta = dataclasses.replace(default, gps_share=share)
+            scores[share] = log_likelihood(
+                apply_theta(params, theta), small.series(theta).inputs(), kernel
+            )
+        default = dataclasses.replace(default, gps_share=max(scores, key=lambda k: scores[k]))
     result = tune(
-        dataclasses.replace(params, form="moving"),
+        params,
         data,
-        default_theta(config),
+        default,
         method=tc.method,
         names=names,
         max_fixes=tc.max_fixes,
@@ -421,6 +450,33 @@ def estimate(
     return Estimates(zsb, rows, smoother, estimators, kernel_used)
 
 
+def choose_gps_model(
+    config: Config, params: ZsbParams, flight: AlignedFlight
+) -> tuple[float, dict[float, float]] | None:
+    """The correlated GPS share for ``gps_correlated_share = "auto"`` (moving form only).
+
+    Returns:
+        (share, {candidate share: log-likelihood}), or None when the share is fixed by the
+        configuration, the form is the paper's, or the flight has fewer than 2 fixes.
+    """
+    if (
+        config.measurement.gps_correlated_share != "auto"
+        or params.form != "moving"
+        or flight.n_fixes < 2
+    ):
+        return None
+    from .filter.moving import choose_gps_share
+
+    fixes = FixInputs(
+        z_baro_m=flight.fix_baro_m,
+        z_ref_m=flight.fix_gps_alt_m,
+        r_ref_m2=flight.fix_var_m2,
+        dt_s=flight.fix_dt_s,
+        dl_m=flight.fix_dl_m,
+    )
+    return choose_gps_share(params, fixes)
+
+
 def replay(
     path: Path | str,
     config: Config | None = None,
@@ -478,9 +534,20 @@ def replay(
     timings["align_s"] = time.perf_counter() - t
 
     params = make_params(config, flight.h0_m)
+    do_tune = (config.tune.enabled if tune is None else tune) and tunable(flight.fix_t_s, config)
+    # Tuning chooses the share itself (on its fixes): no need for the two full runs.
+    model_choice = None if do_tune else choose_gps_model(config, params, flight)
+    if model_choice is not None:
+        params = dataclasses.replace(params, gps_share=model_choice[0])
+        logger.info(
+            "%s: correlated GPS share %g chosen by likelihood (%s)",
+            path,
+            model_choice[0],
+            ", ".join(f"{k:g}: {v:.1f}" for k, v in model_choice[1].items()),
+        )
     kernel_used = select_kernel(wanted)
     tuning: TuneResult | None = None
-    if (config.tune.enabled if tune is None else tune) and tunable(flight.fix_t_s, config):
+    if do_tune:
         t = time.perf_counter()
         tuning = tune_flight(params, tune_data(flight, config), config, kernel_used)
         theta = tuning.theta
@@ -525,6 +592,7 @@ def replay(
         warnings=warnings,
         timings_s=timings,
         kernel=kernel_used,
+        gps_share_loglik={} if model_choice is None else model_choice[1],
         tuning=tuning,
     )
 

@@ -20,6 +20,7 @@ variance the withheld fixes report).
 from __future__ import annotations
 
 import csv
+import dataclasses
 import io
 import json
 import logging
@@ -173,8 +174,8 @@ def validate_flight(
     """
     t0 = time.perf_counter()
     data = data or tune_data(flight, config)
-    default = default_theta(config)
-    base = data.series(default)
+    params0 = make_params(config, flight.h0_m)
+    base = data.series(default_theta(config, params0))
     try:
         windows = outage_windows(base.t_s, count, width_s)
     except ValueError as exc:
@@ -184,14 +185,20 @@ def validate_flight(
     held = window_mask(base.t_s, windows)
     if not np.any(held):
         raise DataError(flight_path(flight), "cannot validate: the windows hold no GPS fix")
-    params0 = make_params(config, flight.h0_m)
     tuning: TuneResult | None = None
-    params, series = params0, base
     if (config.tune.enabled if tune is None else tune) and tunable(base.t_s[~held], config):
         train = data.decimated(int(np.count_nonzero(~held)), keep=~held)
         tuning = tune_flight(params0, train, config, kernel)
         params = apply_theta(params0, tuning.theta)
         series = data.series(tuning.theta)
+    else:
+        if config.measurement.gps_correlated_share == "auto" and params0.form == "moving":
+            # As a replay chooses it, but on the fixes outside the windows only.
+            from .filter.moving import choose_gps_share
+
+            share, _ = choose_gps_share(params0, base.subset(~held).inputs())
+            params0 = dataclasses.replace(params0, gps_share=share)
+        params, series = params0, base
     heights = bridge_heights(params, series, ~held, ("zsb", "smooth", "imm"), kernel=kernel)
     heights.update(bridge_heights(params0, base, ~held, ("kf2", "kf2_smooth"), kernel=kernel))
     scores: dict[str, BridgeScore] = {}
@@ -237,8 +244,6 @@ def validate_log(
         ZsbError: Any problem with the log or the configuration; DataError when the
             windows do not fit.
     """
-    import dataclasses
-
     path = Path(path)
     config = config or Config()
     options = dataclasses.replace(
