@@ -691,6 +691,19 @@ def iter_figures(data: ReportData, *, captions: bool = False) -> Iterator[Report
         )
         yield _finish(data, "smoothing", "Forward versus smoothed", caption, fig, captions)
 
+    validation = data.meta.get("validation")
+    if isinstance(validation, dict) and isinstance(validation.get("estimators"), dict):
+        from .validation import plot_validation
+
+        fig, axes = _figure(data, "GPS outages cut in (run --validate)", 1)
+        plot_validation(axes[0], validation)
+        caption = (
+            f"{validation.get('windows')} GPS outages of {validation.get('window_s')} s were cut "
+            "into the log and every estimator ran without those fixes: the RMS of its height "
+            "minus the withheld GPS against the time into the outage (README, Validation)."
+        )
+        yield _finish(data, "validation", "Outage validation", caption, fig, captions)
+
 
 def _finish(
     data: ReportData, key: str, title: str, caption: str, fig: Figure, captions: bool

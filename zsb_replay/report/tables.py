@@ -151,6 +151,9 @@ def summary_tables(data: ReportData) -> SummaryTables:
                 f"(spacing {(grid[-1] - grid[0]) / (grid.shape[0] - 1):.4f})",
             )
         )
+    from .validation import tuning_rows
+
+    rows += tuning_rows(meta)
     rows += [
         ("Output file", str(data.parquet)),
         (
