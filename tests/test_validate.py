@@ -174,10 +174,10 @@ def test_run_with_tune_and_validate_stores_both(sim_log: Path, tmp_path: Path) -
         "--validate-window-s", 100, "--set", "tune.max_evals=6",
     )  # fmt: skip
     assert res.exit_code == 0, res.output
-    assert "tuned (cv): q_b x" in res.output
+    assert "tuned (ml-cv): q_b x" in res.output
     meta = json.loads(pq.read_schema(out).metadata[b"zsb_replay"])
     tuning = meta["tuning"]
-    assert tuning["method"] == "cv"
+    assert tuning["method"] == "ml-cv"
     assert isinstance(tuning["loglik"], float) and isinstance(tuning["loglik_default"], float)
     assert set(tuning["theta"]) == {
         "q_b_scale", "q_a_scale", "gps_scale", "gps_tau_s", "gps_share", "gps_delay_s"
@@ -190,8 +190,45 @@ def test_run_with_tune_and_validate_stores_both(sim_log: Path, tmp_path: Path) -
 
 
 def test_tune_config_is_validated() -> None:
-    with pytest.raises(ConfigError, match="tune.method"):
+    with pytest.raises(ConfigError, match=r"tune\.method"):
         load_config(None, {"tune.method": "grid"})
-    with pytest.raises(ConfigError, match="tune.max_fixes"):
+    with pytest.raises(ConfigError, match=r"tune\.max_fixes"):
         load_config(None, {"tune.max_fixes": 3})
     assert Config().tune.enabled is True
+
+
+def test_batch_validate_adds_the_xval_columns_and_its_threshold(
+    sim_log: Path, tmp_path: Path
+) -> None:
+    import shutil
+
+    archive = tmp_path / "arch"
+    archive.mkdir()
+    shutil.copy(sim_log, archive / "long.mcap")
+    short = SimulationParams(duration_s=60.0, baro_rate_hz=5.0, gps_rate_hz=1.0)
+    write_flight(archive / "short.mcap", simulate_flight(short, seed=2).streams, "mcap")
+    out = tmp_path / "out"
+    res = invoke(
+        "batch", archive, "-o", out, "--jobs", 1, "--no-tune", "--validate",
+        "--validate-windows", 2, "--validate-window-s", 100, "--max-xval-rms-m", 1000,
+    )  # fmt: skip
+    rows = {r["path"]: r for r in csv.DictReader((out / "summary.csv").open())}
+    long, short_row = rows["long.mcap"], rows["short.mcap"]
+    for name in VALIDATE_ESTIMATORS:
+        assert float(long[f"xval_rms_{name}_m"]) > 0.0
+    assert float(long["xval_cover_smooth"]) <= 1.0
+    assert long["xval_cover_offset"] == ""
+    assert long["status"] == "ok"
+    # The 60 s log cannot hold the windows: replayed, but without the figures, so the
+    # threshold fails it.
+    assert short_row["xval_rms_smooth_m"] == ""
+    assert short_row["status"] == "threshold"
+    assert "outage validation RMS is not available" in short_row["message"]
+    assert res.exit_code == 1
+    res = invoke(
+        "batch", archive, "-o", out, "--jobs", 1, "--no-tune", "--validate",
+        "--validate-windows", 2, "--validate-window-s", 100, "--max-xval-rms-m", 0.01, "--force",
+    )  # fmt: skip
+    rows = {r["path"]: r for r in csv.DictReader((out / "summary.csv").open())}
+    assert rows["long.mcap"]["status"] == "threshold"
+    assert "--max-xval-rms-m 0.01" in rows["long.mcap"]["message"]

@@ -168,7 +168,7 @@ class TuneConfig:
     """
 
     enabled: bool = True
-    method: TuneMethod = "cv"
+    method: TuneMethod = "ml-cv"
     max_fixes: int = 1200
     max_evals: int = 30
     cv_windows: int = 4
@@ -527,11 +527,12 @@ gps_delay_s = 0.0       # s, GPS altitude latency: fix times are shifted back by
 [tune]
 # Learn the noise levels (q_b, q_a, the GPS noise scale, tau, the correlated share) and the
 # GPS delay from the log before the replay (docs/algorithm.md §9, §10; README "Tuning").
-# "cv": the values that bridge GPS outages withheld inside the data best (the default,
-# chosen by measurement on the real flights: README "Tuning"); "ml": maximum likelihood;
-# "ml-cv": the cross-validated choice among the defaults, the ML fit and their midpoint.
+# "ml-cv": the cross-validated choice among the defaults, the maximum-likelihood fit and
+# their midpoint (the default, chosen by measurement on the real flights: README "Tuning");
+# "ml": the maximum-likelihood fit; "cv": the values that bridge GPS outages withheld
+# inside the data best.
 enabled = true
-method = "cv"
+method = "ml-cv"
 max_fixes = 1200     # tuning runs on at most this many fixes (every k-th)
 max_evals = 30       # filter runs per search
 cv_windows = 4       # internal cross-validation outages ...

@@ -150,6 +150,9 @@ def _run(
     allow_empty: bool,
     scheduler: str | None,
     kw: dict[str, Any],
+    validate: tuple[int, float] | None = None,
+    max_xval_rms_m: float | None = None,
+    tune: bool | None = None,
 ) -> None:
     from .. import cli
     from ..pipeline import parse_compare
@@ -159,6 +162,10 @@ def _run(
     ctx = click.get_current_context()
     quiet = bool(ctx.find_root().meta.get("quiet"))
     config = cli._config(kw)
+    if tune is not None:
+        import dataclasses
+
+        config = dataclasses.replace(config, tune=dataclasses.replace(config.tune, enabled=tune))
     read_options = cli._read_options(kw)
     options = BatchOptions(
         config=config,
@@ -169,11 +176,12 @@ def _run(
         force=force,
         include=include,
         exclude=exclude,
-        thresholds=Thresholds(max_rms_m, max_nis_mean, fail_on_warning),
+        thresholds=Thresholds(max_rms_m, max_nis_mean, fail_on_warning, max_xval_rms_m),
         jobs=jobs,
         scheduler=scheduler,
         junit=junit,
         allow_empty=allow_empty,
+        validate=validate,
     )
     progress = _Progress(tty=sys.stderr.isatty(), quiet=quiet)
     try:
@@ -270,6 +278,41 @@ def _run(
 )
 @click.option("--fail-on-warning", is_flag=True, help="Fail a log that has any warning.")
 @click.option(
+    "--tune/--no-tune",
+    "tune",
+    default=None,
+    help="Learn each log's noise levels and GPS delay first (default: the config's "
+    "[tune] enabled).",
+)
+@click.option(
+    "--validate",
+    "validate_flag",
+    is_flag=True,
+    help="Also cut GPS outages into every log and add the summary columns "
+    "xval_rms_<estimator>_m and xval_cover_<estimator> (see 'zsb-replay validate').",
+)
+@click.option(
+    "--validate-windows",
+    type=click.IntRange(min=1),
+    default=5,
+    show_default=True,
+    help="With --validate: number of outages K per log.",
+)
+@click.option(
+    "--validate-window-s",
+    type=click.FloatRange(min=0.0, min_open=True),
+    default=600.0,
+    show_default=True,
+    help="With --validate: outage length W (s).",
+)
+@click.option(
+    "--max-xval-rms-m",
+    type=click.FloatRange(min=0),
+    metavar="M",
+    help="With --validate: fail a log whose smoothed ZSB height is off the withheld GPS by "
+    "more than M metres RMS inside the outages.",
+)
+@click.option(
     "--allow-empty",
     is_flag=True,
     help="Exit 0 when ARCHIVE holds no log (default: exit 1, a likely mistake).",
@@ -296,6 +339,11 @@ def batch(
     fail_on_warning: bool,
     allow_empty: bool,
     scheduler: str | None,
+    tune: bool | None,
+    validate_flag: bool,
+    validate_windows: int,
+    validate_window_s: float,
+    max_xval_rms_m: float | None,
     **kw: Any,
 ) -> None:
     """Replay every log under ARCHIVE into OUTDIR, in parallel and incrementally.
@@ -326,4 +374,7 @@ def batch(
         allow_empty=allow_empty,
         scheduler=scheduler,
         kw=kw,
+        validate=(validate_windows, validate_window_s) if validate_flag else None,
+        max_xval_rms_m=max_xval_rms_m,
+        tune=tune,
     )

@@ -67,15 +67,22 @@ class Thresholds:
         max_rms_m: Largest RMS of (ZSB height - GPS) at the used fixes (m), or None.
         max_nis_mean: Largest mean NIS over the fixes, or None.
         fail_on_warning: A log with any warning fails.
+        max_xval_rms_m: Largest RMS of the smoothed ZSB height inside the outages that
+            ``--validate`` cuts in (m), or None.
     """
 
     max_rms_m: float | None = None
     max_nis_mean: float | None = None
     fail_on_warning: bool = False
+    max_xval_rms_m: float | None = None
 
     def validate(self) -> None:
         """Raise :class:`ConfigError` for a negative or non-finite limit."""
-        for name, value in (("--max-rms-m", self.max_rms_m), ("--max-nis-mean", self.max_nis_mean)):
+        for name, value in (
+            ("--max-rms-m", self.max_rms_m),
+            ("--max-nis-mean", self.max_nis_mean),
+            ("--max-xval-rms-m", self.max_xval_rms_m),
+        ):
             if value is not None and not (math.isfinite(value) and value >= 0):
                 raise ConfigError(f"must be a finite number >= 0, got {value}", key=name)
 
@@ -97,6 +104,16 @@ class Thresholds:
                 out.append("mean NIS is not available (no used fix)")
             elif nis > self.max_nis_mean:
                 out.append(f"mean NIS {nis:.3f} > --max-nis-mean {self.max_nis_mean:g}")
+        if self.max_xval_rms_m is not None:
+            xval = figures.get("xval_rms_smooth_m")
+            if xval is None or not math.isfinite(xval):
+                out.append("outage validation RMS is not available (no --validate, or the log "
+                           "is too short for its windows)")  # fmt: skip
+            elif xval > self.max_xval_rms_m:
+                out.append(
+                    f"outage validation RMS of the smoothed ZSB {xval:.3f} m > "
+                    f"--max-xval-rms-m {self.max_xval_rms_m:g}"
+                )
         if self.fail_on_warning and warnings:
             first = " ".join(str(warnings[0]).split())
             out.append(f"{len(warnings)} warning(s) with --fail-on-warning, the first: {first}")

@@ -117,6 +117,7 @@ class BatchOptions:
         allow_empty: An archive without logs passes (exit 0) instead of failing.
         start_method: multiprocessing start method of the pool (None: ``forkserver``
             where available, else ``spawn``).
+        validate: (K, W): also cut K GPS outages of W s into every log (``--validate``).
     """
 
     config: Config = field(default_factory=Config)
@@ -134,6 +135,7 @@ class BatchOptions:
     junit: Path | None = None
     allow_empty: bool = False
     start_method: str | None = None
+    validate: tuple[int, float] | None = None
 
 
 class BatchProgress(Protocol):
@@ -429,6 +431,7 @@ def _plan(
                 force=options.force,
                 key=key,
                 log_level=capture,
+                validate=options.validate,
             )
         )
     return tasks, early
@@ -587,7 +590,11 @@ def run_batch(
     if junit is not None:
         reserved.add(junit)
     key = run_key(
-        options.config, options.read_options, smooth=options.smooth, compare=options.compare
+        options.config,
+        options.read_options,
+        smooth=options.smooth,
+        compare=options.compare,
+        validate=options.validate,
     )
     tasks, early = _plan(found.logs, outdir_abs, options, key, reserved)
     by_rel = {t.rel: t for t in tasks}

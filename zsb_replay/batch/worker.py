@@ -27,6 +27,7 @@ from __future__ import annotations
 
 import contextlib
 import datetime as dt
+import functools
 import hashlib
 import json
 import logging
@@ -95,6 +96,14 @@ FIGURE_COLUMNS: dict[str, tuple[str, str]] = {
         f"rms_truth_{short}_m": ("float", f"RMS of ({col} - truth) over all rows (m)")
         for col, short in RMS_COLUMNS.items()
     },
+    **{
+        f"xval_{kind}_{short}_m" if kind == "rms" else f"xval_{kind}_{short}": ("float", text)
+        for short in ("zsb", "smooth", "kf2", "kf2_smooth", "imm", "offset")
+        for kind, text in (
+            ("rms", f"--validate: RMS of ({short} - withheld GPS) inside the outages (m)"),
+            ("cover", f"--validate: share of withheld fixes inside {short}'s +-2 sigma"),
+        )
+    },
     "nis_mean": ("float", "mean NIS over the fixes"),
     "nis_inside_95": ("float", "share of fixes with NIS inside the 95 % chi-square(1) bound"),
     "completeness": ("float", "share of the log's bytes read (below 1: truncated)"),
@@ -125,6 +134,7 @@ class LogTask:
         key: The run key (:func:`run_key`) of config and options.
         log_level: Level at which the worker captures the zsb_replay log records to send
             back (None: warnings and above). They are never printed by the worker.
+        validate: (K, W): also cut K GPS outages of W s into the log (``--validate``).
     """
 
     rel: str
@@ -141,6 +151,7 @@ class LogTask:
     force: bool
     key: str
     log_level: int | None = None
+    validate: tuple[int, float] | None = None
 
 
 @dataclass
@@ -193,6 +204,7 @@ def run_key(
     *,
     smooth: bool,
     compare: tuple[str, ...],
+    validate: tuple[int, float] | None = None,
 ) -> str:
     """SHA-256 of everything besides the log's bytes that decides the Parquet output.
 
@@ -211,6 +223,8 @@ def run_key(
         "smooth": bool(smooth),
         "compare": sorted(set(compare)),
     }
+    if validate is not None:
+        doc["validate"] = [int(validate[0]), float(validate[1])]
     text = json.dumps(doc, sort_keys=True, default=str)
     return hashlib.sha256(text.encode()).hexdigest()
 
@@ -256,6 +270,18 @@ def figures_from_summary(summary: Any) -> dict[str, Any]:
         figures[f"rms_gps_{short}_m"] = s.rms_vs_gps_m.get(col)
         figures[f"rms_truth_{short}_m"] = s.rms_vs_truth_m.get(col)
     return {name: _nan_to_none(figures.get(name)) for name in FIGURE_COLUMNS}
+
+
+def figures_from_validation(validation: Any) -> dict[str, Any]:
+    """The ``xval_*`` figures from a replay's ``validation`` metadata (empty without one)."""
+    if not isinstance(validation, dict) or not isinstance(validation.get("estimators"), dict):
+        return {}
+    out: dict[str, Any] = {}
+    for short, score in validation["estimators"].items():
+        if isinstance(score, dict):
+            out[f"xval_rms_{short}_m"] = _nan_to_none(score.get("rms_m"))
+            out[f"xval_cover_{short}"] = _nan_to_none(score.get("cover_2sigma"))
+    return {k: v for k, v in out.items() if k in FIGURE_COLUMNS}
 
 
 # --- log capture -------------------------------------------------------------------------
@@ -460,6 +486,7 @@ def _replay(task: LogTask, path: Path, t0: float) -> LogOutcome:
         force=True,
         smooth=task.smooth,
         compare=task.compare,
+        before_write=None if task.validate is None else functools.partial(_validate, task),
     )
     schema = pq.read_schema(output)
     meta = json.loads((schema.metadata or {})[METADATA_KEY])
@@ -471,12 +498,14 @@ def _replay(task: LogTask, path: Path, t0: float) -> LogOutcome:
         _prepare_parent(report, Path(task.outdir))
         _build_report(task)
     source = meta.get("source", {})
+    figures = figures_from_summary(summary)
+    figures.update(figures_from_validation(meta.get("validation")))
     return LogOutcome(
         rel=task.rel,
         status="ok",
         result="ok",
         format=source.get("format"),
-        figures=figures_from_summary(summary),
+        figures=figures,
         warnings=list(summary.warnings),
         sha256=source.get("sha256"),
         processed_at=_now(),
@@ -484,6 +513,26 @@ def _replay(task: LogTask, path: Path, t0: float) -> LogOutcome:
         has_output=True,
         has_report=report is not None and report.is_file(),
     )
+
+
+def _validate(task: LogTask, result: Any) -> None:
+    """``--validate``: the outage validation into the result before it is written.
+
+    A log too short for the windows keeps its replay; the validation is then missing
+    (its figures empty) and a warning says why.
+    """
+    from ..errors import DataError
+    from ..validate import validate_result
+
+    assert task.validate is not None
+    try:
+        table = validate_result(result, count=task.validate[0], width_s=task.validate[1])
+    except DataError as exc:
+        line = f"--validate: {exc.detail}"
+        logger.warning("%s: %s", task.rel, line)
+        result.warnings.append(line)
+        return
+    result.validation = table.to_dict()
 
 
 def _sidecar_doc(task: LogTask, out: LogOutcome, size: int | None) -> dict[str, Any]:
@@ -501,6 +550,7 @@ def _sidecar_doc(task: LogTask, out: LogOutcome, size: int | None) -> dict[str, 
             "read_options": asdict(task.read_options),
             "smooth": task.smooth,
             "compare": list(task.compare),
+            "validate": None if task.validate is None else list(task.validate),
         },
         "result": out.result,
         "message": out.message,

@@ -325,12 +325,15 @@ def compass_search(
     step: float = 0.125,
     min_step: float = 0.01,
     max_evals: int = 40,
+    min_gain: float = 0.0,
 ) -> SearchResult:
     """Minimise ``objective`` over the unit box by compass (pattern) search.
 
     From x0, poll x +- step along each coordinate (clipped to [0, 1]); move to the first
-    point that improves; when a whole poll does not, halve the step. Stop when the step is
-    below ``min_step`` or after ``max_evals`` calls. A NaN objective counts as +inf.
+    point that improves by more than ``min_gain``; when a whole poll does not, halve the
+    step. Stop when the step is below ``min_step`` or after ``max_evals`` calls. A NaN
+    objective counts as +inf. ``min_gain`` keeps a noisy, flat objective (a cross-
+    validation score along a ridge) from wandering off to a bound on noise.
 
     Args:
         objective: f(u) of a point u in [0, 1]^d.
@@ -338,6 +341,7 @@ def compass_search(
         step: Initial step (unit coordinates).
         min_step: Smallest step.
         max_evals: Budget of objective calls (the start included).
+        min_gain: Smallest decrease of the objective that counts as an improvement.
 
     Returns:
         The best point seen.
@@ -363,7 +367,7 @@ def compass_search(
                     continue
                 value = f(trial)
                 evals += 1
-                if value < best:
+                if value < best - min_gain:
                     x, best, improved = trial, value, True
                     start = i  # try the successful direction first next time
                     break
@@ -442,6 +446,7 @@ def tune(
     max_evals: int = 30,
     cv_count: int = 4,
     cv_width_s: float = 600.0,
+    cv_gain: float = 0.005,
     kernel: str = "auto",
 ) -> TuneResult:
     """Choose theta for one flight (see the module docstring for the methods).
@@ -457,6 +462,8 @@ def tune(
         max_evals: Budget of filter runs of each search.
         cv_count: Internal cross-validation windows.
         cv_width_s: Their length (s), shrunk to fit.
+        cv_gain: The cross-validation search moves only for a relative RMS gain above
+            this (a flat, noisy score does not walk to a bound).
         kernel: Kernel of the ZSB loop.
 
     Returns:
@@ -498,6 +505,7 @@ def tune(
             lambda u: -ll_of(start.with_unit(names, u)),
             start.to_unit(names),
             max_evals=max_evals,
+            min_gain=0.1,
         )
         ml = start.with_unit(names, found.x)
         ll_ml = -found.value
@@ -526,12 +534,14 @@ def tune(
             if label != "ml":  # the ML fit was not chosen: its bound hits do not matter
                 result.warnings.clear()
     else:
+        result.cv_rms_default_m = cv_of(default)
+        gain = cv_gain * result.cv_rms_default_m if math.isfinite(result.cv_rms_default_m) else 0.0
         found = compass_search(
             lambda u: cv_of(start.with_unit(names, u)),
             start.to_unit(names),
             max_evals=max_evals,
+            min_gain=gain,
         )
-        result.cv_rms_default_m = cv_of(default)
         cv_theta = start.with_unit(names, found.x)
         if math.isfinite(found.value) and not found.value >= result.cv_rms_default_m:
             result.theta, result.cv_rms_m = cv_theta, found.value
