@@ -174,7 +174,7 @@ def test_run_with_tune_and_validate_stores_both(sim_log: Path, tmp_path: Path) -
         "--validate-window-s", 100, "--set", "tune.max_evals=6",
     )  # fmt: skip
     assert res.exit_code == 0, res.output
-    assert "tuned (ml-cv): q_b x" in res.output
+    assert "tuned (ml-cv, " in res.output and "): q_b x" in res.output
     meta = json.loads(pq.read_schema(out).metadata[b"zsb_replay"])
     tuning = meta["tuning"]
     assert tuning["method"] == "ml-cv"

@@ -372,7 +372,8 @@ def _tuning_text(result: Any) -> str:
         return ""
     th = tuning.theta
     return (
-        f"; tuned ({tuning.method}): q_b x{th.q_b_scale:.3g}, q_a x{th.q_a_scale:.3g}, "
+        f"; tuned ({tuning.method}, {tuning.choice}): q_b x{th.q_b_scale:.3g}, "
+        f"q_a x{th.q_a_scale:.3g}, "
         f"GPS var x{th.gps_scale:.3g}, tau {th.gps_tau_s:.3g} s, share {th.gps_share:.2f}, "
         f"delay {th.gps_delay_s:.2f} s, log L {tuning.loglik:.1f} "
         f"(default {tuning.loglik_default:.1f})"

@@ -126,7 +126,9 @@ class Validation:
         ]
         if self.tuning is not None:
             t = self.tuning
-            lines.append(f"tuning ({t.method}) on the other fixes: {_theta_text(t)}")
+            lines.append(
+                f"tuning ({t.method}, chose {t.choice}) on the other fixes: {_theta_text(t)}"
+            )
         head = f"{'estimator':<12}{'rms_m':>8}{'max_m':>8}{'cover_2sigma':>14}"
         lines.append(f"{head}  window rms (m)")
         for name, s in self.scores.items():

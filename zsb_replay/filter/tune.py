@@ -398,6 +398,7 @@ class TuneResult:
         n_fixes: Fixes the tuning used (after decimation).
         delay_start_s: The cross-correlation start value of the delay (s).
         warnings: Fits that ran into a bound, one line each.
+        choice: Which theta won: ``default``, ``ml``, ``midpoint`` or ``cv``.
     """
 
     method: str
@@ -412,6 +413,7 @@ class TuneResult:
     n_fixes: int = 0
     delay_start_s: float = 0.0
     warnings: list[str] = field(default_factory=list)
+    choice: str = "default"
 
     def to_dict(self) -> dict[str, object]:
         """JSON-ready (NaN as None)."""
@@ -421,6 +423,7 @@ class TuneResult:
 
         return {
             "method": self.method,
+            "choice": self.choice,
             "theta": self.theta.to_dict(),
             "default": self.default.to_dict(),
             "loglik": clean(self.loglik),
@@ -512,7 +515,7 @@ def tune(
         result.warnings.extend(_bound_warnings("maximum-likelihood", names, found))
         if method == "ml":
             if ll_ml > ll_default:
-                result.theta, result.loglik = ml, ll_ml
+                result.theta, result.loglik, result.choice = ml, ll_ml, "ml"
         else:
             mid = default.with_unit(names, 0.5 * (default.to_unit(names) + found.x))
             scored = []
@@ -527,7 +530,7 @@ def tune(
             label = "default"
             if finite:
                 v, label, theta = min(finite, key=lambda s: s[0])
-                result.theta, result.cv_rms_m = theta, v
+                result.theta, result.cv_rms_m, result.choice = theta, v, label
                 result.loglik = {"default": ll_default, "ml": ll_ml}.get(label, math.nan)
                 if label == "midpoint":
                     result.loglik = ll_of(theta)
@@ -544,7 +547,7 @@ def tune(
         )
         cv_theta = start.with_unit(names, found.x)
         if math.isfinite(found.value) and not found.value >= result.cv_rms_default_m:
-            result.theta, result.cv_rms_m = cv_theta, found.value
+            result.theta, result.cv_rms_m, result.choice = cv_theta, found.value, "cv"
             result.loglik = ll_of(cv_theta)
             result.warnings.extend(_bound_warnings("cross-validated", names, found))
         else:

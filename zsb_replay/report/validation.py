@@ -41,7 +41,7 @@ def tuning_rows(meta: dict[str, Any]) -> list[tuple[str, str]]:
         th = tuning["theta"]
         rows.append(
             (
-                f"Tuning ({tuning.get('method', '?')})",
+                f"Tuning ({tuning.get('method', '?')}, chose {tuning.get('choice', '?')})",
                 f"q_b x{_num(th.get('q_b_scale'), '.3g')}, q_a x{_num(th.get('q_a_scale'), '.3g')}"
                 f", GPS variance x{_num(th.get('gps_scale'), '.3g')}, tau "
                 f"{_num(th.get('gps_tau_s'), '.3g')} s, share {_num(th.get('gps_share'), '.2f')}, "
