@@ -183,6 +183,13 @@ def test_run_with_tune_and_validate_stores_both(sim_log: Path, tmp_path: Path) -
         "q_b_scale", "q_a_scale", "gps_scale", "gps_tau_s", "gps_share", "gps_delay_s"
     }  # fmt: skip
     assert set(meta["validation"]["estimators"]) == set(VALIDATE_ESTIMATORS)
+    from zsb_replay.report import build_report
+
+    html = tmp_path / "o.html"
+    build_report(out, html)
+    text = html.read_text(encoding="utf-8")
+    assert "Outage validation" in text and "time into the outage" in text
+    assert "Tuning (ml-cv, chose" in text
     res = invoke("run", sim_log, "-o", tmp_path / "n.parquet", "--no-tune")
     assert "tuned" not in res.output
     meta = json.loads(pq.read_schema(tmp_path / "n.parquet").metadata[b"zsb_replay"])

@@ -37,7 +37,6 @@ This module imports only numpy and the standard library.
 from __future__ import annotations
 
 import dataclasses
-import functools
 import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
@@ -144,6 +143,8 @@ class TuneData:
         fix_var_m2: GPS variance R_ref as aligned (m^2).
         fix_dl_m: Horizontal distance since the previous fix (m).
         base_delay_s: The GPS delay the fix times were aligned with (s).
+        smooth_baro_m: The baro's centred 1 s running mean (m), derived: the baro that
+            :meth:`series` interpolates to shifted times.
     """
 
     row_t_s: F64
@@ -154,15 +155,15 @@ class TuneData:
     fix_dl_m: F64
     base_delay_s: float = 0.0
 
-    @functools.cached_property
-    def smooth_baro_m(self) -> F64:
-        """The baro's centred 1 s running mean (m).
+    smooth_baro_m: F64 = field(init=False, repr=False)
 
-        Interpolating the raw samples to shifted times would change the baro noise with
-        the shift's phase (half the variance midway between two samples), which makes
-        the likelihood ripple in the delay; the running mean does not.
-        """
-        return _running_mean(self.row_t_s, self.row_baro_m, 1.0)
+    def __post_init__(self) -> None:
+        # The baro's centred 1 s running mean (m): interpolating the raw samples to shifted
+        # times would change the baro noise with the shift's phase (half the variance
+        # midway between two samples), which makes the likelihood ripple in the delay.
+        object.__setattr__(
+            self, "smooth_baro_m", _running_mean(self.row_t_s, self.row_baro_m, 1.0)
+        )
 
     def series(self, theta: Theta) -> FixSeries:
         """The fixes under theta: baro at the delayed time, R_ref scaled."""
