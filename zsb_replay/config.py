@@ -143,10 +143,14 @@ class AlignmentConfig:
     Attributes:
         time_source: ``"header"`` (message header stamp) or ``"log"`` (receive time).
         gps_delay_s: Latency of the GPS altitude (s); fix times are shifted back by it.
+        max_gap_s: A stretch longer than this (s) with no baro sample at all is a logger
+            gap: it splits the log into segments (separate flights, a logger restart),
+            and the filter restarts in each segment from its first fix.
     """
 
     time_source: TimeSource = "header"
     gps_delay_s: float = 0.0
+    max_gap_s: float = 600.0
 
 
 @dataclass(frozen=True)
@@ -315,6 +319,8 @@ class Config:
             fail("init.a", f"must be above -1 (1 + a > 0), got {self.init.a}")
         if self.alignment.time_source not in ("header", "log"):
             fail("alignment.time_source", "must be 'header' or 'log'")
+        if not self.alignment.max_gap_s > 0:
+            fail("alignment.max_gap_s", f"must be positive, got {self.alignment.max_gap_s}")
         tune = self.tune
         if tune.method not in ("ml", "cv", "ml-cv"):
             fail("tune.method", f"must be 'ml', 'cv' or 'ml-cv', got {tune.method!r}")
@@ -523,6 +529,11 @@ p_a = "auto"
 [alignment]
 time_source = "header"  # "header": message header stamp; "log": receive (log) time
 gps_delay_s = 0.0       # s, GPS altitude latency: fix times are shifted back by it
+# s: a stretch this long with no baro sample at all is a logger gap (two flights in one
+# file, a logger restart): the log is split into segments there and the filter restarts
+# in each from its first fix. A GPS outage (baro logged, no fix) never splits. 10 minutes:
+# longer than any pause within a flight, and b drifts by about 3 m (q_b_per_s) meanwhile.
+max_gap_s = 600.0
 
 [tune]
 # Learn the noise levels (q_b, q_a, the GPS noise scale, tau, the correlated share) and the

@@ -53,6 +53,7 @@ __all__ = [
     "ReplayResult",
     "choose_gps_model",
     "estimate",
+    "estimate_segments",
     "file_sha256",
     "make_params",
     "parse_compare",
@@ -250,6 +251,19 @@ def tune_data(flight: AlignedFlight, config: Config) -> TuneData:
         fix_dl_m=flight.fix_dl_m,
         base_delay_s=config.alignment.gps_delay_s,
     )
+
+
+def longest_segment(flight: AlignedFlight) -> AlignedFlight:
+    """The segment of the flight with the most fixes (the flight itself if it is one).
+
+    Tuning and validation run on one continuous stretch: across a logger gap (two flights
+    in one file) the filter restarts, and no outage should be cut into the gap.
+    """
+    bounds = flight.segment_bounds()
+    if len(bounds) == 1:
+        return flight
+    rows, fixes = max(bounds, key=lambda b: b[1].stop - b[1].start)
+    return flight.segment(rows, fixes)
 
 
 def tunable(fix_t_s: F64, config: Config) -> bool:
@@ -477,6 +491,56 @@ def choose_gps_model(
     return choose_gps_share(params, fixes)
 
 
+def estimate_segments(params: ZsbParams, flight: AlignedFlight, **kw: Any) -> Estimates:
+    """:func:`estimate` once per segment of the flight (split at logger gaps), joined.
+
+    Each segment is estimated on its own slice (the filter restarts at its first fix);
+    the per-fix and per-row outputs are concatenated (:func:`zsb_replay.segments.concat_parts`);
+    a segment without a fix gets blank rows (NaN). Arguments as :func:`estimate`.
+    """
+    from .segments import blank_like, concat_parts
+
+    bounds = flight.segment_bounds()
+    if len(bounds) == 1:
+        return estimate(params, flight, **kw)
+    parts: list[Estimates | None] = []
+    for rows, fixes in bounds:
+        has_fix = fixes.stop > fixes.start
+        parts.append(estimate(params, flight.segment(rows, fixes), **kw) if has_fix else None)
+    done = [p for p in parts if p is not None]
+    template = done[0]
+    n_template = len(template.rows.a)
+    row_parts: list[RowEstimates] = []
+    row_lengths = [rows.stop - rows.start for rows, _ in bounds]
+    fix_offsets = [fixes.start for _, fixes in bounds]
+    for part, n in zip(parts, row_lengths, strict=True):
+        row_parts.append(
+            part.rows if part is not None else blank_like(template.rows, n_template, n)
+        )
+    with_fix = [i for i, p in enumerate(parts) if p is not None]
+    fix_lengths = [bounds[i][1].stop - bounds[i][1].start for i in with_fix]
+    fix_starts = [fix_offsets[i] for i in with_fix]
+    estimators: dict[str, RowEstimates] = {}
+    for name in template.estimators:
+        est_parts = [
+            p.estimators[name] if p is not None else blank_like(template.rows, n_template, n)
+            for p, n in zip(parts, row_lengths, strict=True)
+        ]
+        estimators[name] = concat_parts(est_parts, row_lengths, fix_offsets)
+    smoother = None
+    if template.smoother is not None:
+        smoother = concat_parts(
+            [p.smoother for p in done if p.smoother is not None], fix_lengths, fix_starts
+        )
+    return Estimates(
+        zsb=concat_parts([p.zsb for p in done], fix_lengths, fix_starts),
+        rows=concat_parts(row_parts, row_lengths, fix_offsets),
+        smoother=smoother,
+        estimators=estimators,
+        kernel=template.kernel,
+    )
+
+
 def replay(
     path: Path | str,
     config: Config | None = None,
@@ -534,7 +598,9 @@ def replay(
     timings["align_s"] = time.perf_counter() - t
 
     params = make_params(config, flight.h0_m)
-    do_tune = (config.tune.enabled if tune is None else tune) and tunable(flight.fix_t_s, config)
+    do_tune = (config.tune.enabled if tune is None else tune) and tunable(
+        longest_segment(flight).fix_t_s, config
+    )
     # Tuning chooses the share itself (on its fixes): no need for the two full runs.
     model_choice = None if do_tune else choose_gps_model(config, params, flight)
     if model_choice is not None:
@@ -549,7 +615,9 @@ def replay(
     tuning: TuneResult | None = None
     if do_tune:
         t = time.perf_counter()
-        tuning = tune_flight(params, tune_data(flight, config), config, kernel_used)
+        tuning = tune_flight(
+            params, tune_data(longest_segment(flight), config), config, kernel_used
+        )
         theta = tuning.theta
         if abs(theta.gps_delay_s - config.alignment.gps_delay_s) > 1e-6:
             alignment = dataclasses.replace(config.alignment, gps_delay_s=theta.gps_delay_s)
@@ -559,7 +627,7 @@ def replay(
         params = apply_theta(make_params(config, flight.h0_m), theta)
         timings["tune_s"] = time.perf_counter() - t
     del log  # the aligned flight holds copies of everything the rest needs
-    est = estimate(
+    est = estimate_segments(
         params,
         flight,
         smooth=smooth,

@@ -48,6 +48,7 @@ from .filter.tune import TuneData, TuneResult, apply_theta
 from .pipeline import (
     ReplayResult,
     default_theta,
+    longest_segment,
     make_params,
     tunable,
     tune_data,
@@ -82,6 +83,7 @@ class Validation:
         scores: Per estimator (:data:`VALIDATE_ESTIMATORS`), its score.
         tuning: What tuning found on the fixes outside the windows, or None.
         elapsed_s: Wall time of the validation (s).
+        notes: What the reader of the table should know (a log of several segments).
     """
 
     count: int
@@ -103,6 +105,7 @@ class Validation:
             "estimators": {name: s.to_dict() for name, s in self.scores.items()},
             "tuning": None if self.tuning is None else self.tuning.to_dict(),
             "elapsed_s": self.elapsed_s,
+            "notes": list(self.notes),
         }
 
     def table(self) -> list[dict[str, Any]]:
@@ -124,6 +127,7 @@ class Validation:
             f"{self.count} GPS outage(s) of {self.width_s:g} s over the middle 70 % of the GPS "
             f"span: {self.n_withheld} fixes withheld"
         ]
+        lines.extend(f"note: {n}" for n in self.notes)
         if self.tuning is not None:
             t = self.tuning
             lines.append(
@@ -175,7 +179,15 @@ def validate_flight(
         DataError: The windows do not fit in the flight, or hold no fix.
     """
     t0 = time.perf_counter()
-    data = data or tune_data(flight, config)
+    notes = []
+    if data is None:
+        if flight.n_segments > 1:
+            notes.append(
+                f"the log has {flight.n_segments} segments (logger gaps): validated on the "
+                "one with the most fixes"
+            )
+        flight = longest_segment(flight)
+        data = tune_data(flight, config)
     params0 = make_params(config, flight.h0_m)
     base = data.series(default_theta(config, params0))
     try:
@@ -218,6 +230,7 @@ def validate_flight(
         scores=scores,
         tuning=tuning,
         elapsed_s=time.perf_counter() - t0,
+        notes=notes,
     )
 
 
@@ -266,7 +279,8 @@ def validate_result(
     variance; the validation starts again from the configured values and tunes on the
     fixes outside its windows only.
     """
-    flight, config = result.flight, result.config
+    config = result.config
+    flight = longest_segment(result.flight)
     data = tune_data(flight, config)
     if result.tuning is not None:
         theta = result.tuning.theta

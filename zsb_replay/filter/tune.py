@@ -161,9 +161,7 @@ class TuneData:
         # The baro's centred 1 s running mean (m): interpolating the raw samples to shifted
         # times would change the baro noise with the shift's phase (half the variance
         # midway between two samples), which makes the likelihood ripple in the delay.
-        object.__setattr__(
-            self, "smooth_baro_m", _running_mean(self.row_t_s, self.row_baro_m, 1.0)
-        )
+        object.__setattr__(self, "smooth_baro_m", _running_mean(self.row_t_s, self.row_baro_m, 1.0))
 
     def series(self, theta: Theta) -> FixSeries:
         """The fixes under theta: baro at the delayed time, R_ref scaled."""
