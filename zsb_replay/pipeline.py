@@ -353,6 +353,19 @@ def tuned_config(config: Config, theta: Theta) -> Config:
     )
 
 
+def delay_gps(flight: AlignedFlight, extra_delay_s: float) -> AlignedFlight:
+    """The flight with the baro at each fix taken ``extra_delay_s`` earlier (a tuned delay).
+
+    A GPS delayed by d measured the height at t - d: the filter then compares the fix with
+    the baro interpolated there (as tuning scored it). The fix stays attached to its row,
+    so the output's layout (and its ``gps_alt_m`` column) is the log's.
+    """
+    if extra_delay_s == 0.0 or not flight.n_fixes:
+        return flight
+    t = np.clip(flight.fix_t_s - extra_delay_s, flight.t_s[0], flight.t_s[-1])
+    return dataclasses.replace(flight, fix_baro_m=np.interp(t, flight.t_s, flight.filter_baro_m))
+
+
 def scale_gps_variance(flight: AlignedFlight, scale: float) -> AlignedFlight:
     """The flight with every fix's R_ref multiplied by ``scale``."""
     if scale == 1.0:
@@ -619,10 +632,7 @@ def replay(
             params, tune_data(longest_segment(flight), config), config, kernel_used
         )
         theta = tuning.theta
-        if abs(theta.gps_delay_s - config.alignment.gps_delay_s) > 1e-6:
-            alignment = dataclasses.replace(config.alignment, gps_delay_s=theta.gps_delay_s)
-            delayed = dataclasses.replace(config, alignment=alignment)
-            flight = align(log, delayed, pressure_unit=options.pressure_unit)
+        flight = delay_gps(flight, theta.gps_delay_s - config.alignment.gps_delay_s)
         flight = scale_gps_variance(flight, theta.gps_scale)
         params = apply_theta(make_params(config, flight.h0_m), theta)
         timings["tune_s"] = time.perf_counter() - t

@@ -169,7 +169,7 @@ def validate_flight(
         width_s: Window length W (s).
         tune: Tune on the fixes outside the windows first (None: ``[tune] enabled``).
         data: The flight's tuning arrays when not those of ``flight`` under ``config``
-            (a flight re-aligned with a tuned delay).
+            (a replay's flight with a tuned GPS variance).
         kernel: Kernel of the ZSB loop.
 
     Returns:
@@ -275,18 +275,18 @@ def validate_result(
 ) -> Validation:
     """The validation of a replay's flight (``run --validate``).
 
-    The replay's flight may be re-aligned with a tuned delay and carry a scaled GPS
-    variance; the validation starts again from the configured values and tunes on the
-    fixes outside its windows only.
+    The replay's flight may carry a tuned GPS variance (and a baro at the fixes taken at
+    the tuned delay; the validation takes the baro from the rows); the validation starts
+    again from the configured values and tunes on the fixes outside its windows only.
     """
     config = result.config
     flight = longest_segment(result.flight)
     data = tune_data(flight, config)
-    if result.tuning is not None:
+    if result.tuning is not None:  # the replay's flight carries the tuned GPS variance
         theta = result.tuning.theta
         data = TuneData(
             data.row_t_s, data.row_baro_m, data.fix_t_s, data.fix_gps_m,
-            data.fix_var_m2 / theta.gps_scale, data.fix_dl_m, theta.gps_delay_s,
+            data.fix_var_m2 / theta.gps_scale, data.fix_dl_m, data.base_delay_s,
         )  # fmt: skip
     flight.counts.setdefault("path", str(result.source.path))
     return validate_flight(flight, config, count=count, width_s=width_s, tune=tune, data=data)
