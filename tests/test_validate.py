@@ -239,3 +239,14 @@ def test_batch_validate_adds_the_xval_columns_and_its_threshold(
     rows = {r["path"]: r for r in csv.DictReader((out / "summary.csv").open())}
     assert rows["long.mcap"]["status"] == "threshold"
     assert "--max-xval-rms-m 0.01" in rows["long.mcap"]["message"]
+
+
+def test_validate_output_never_replaces_the_log(tmp_path: Path) -> None:
+    log = tmp_path / "flight.csv"
+    flight = simulate_flight(SimulationParams(duration_s=400.0, gps_rate_hz=1.0), seed=5)
+    write_flight(log, flight.streams, "csv")
+    before = log.read_bytes()
+    res = invoke("validate", log, "--windows", 2, "--window-s", 50, "--no-tune", "-o", log,
+                 "--force")  # fmt: skip
+    assert res.exit_code == 4
+    assert log.read_bytes() == before

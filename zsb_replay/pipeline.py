@@ -34,11 +34,11 @@ from .filter import (
     ZsbParams,
     compensate,
     compiled_status,
-    imm_filter,
     imm_rows,
     kf2_filter,
     kf2_rows,
     kf2_rts,
+    run_imm_filter,
     run_zsb_filter,
     smooth_rows,
     zsb_smooth,
@@ -471,7 +471,11 @@ def estimate(
             rts = kf2_rts(params, fixes, kf2)
             estimators["kf2_smooth"] = kf2_rows(params, rts, *grid, causal=False)
     if "imm" in compare:
-        estimators["imm"] = imm_rows(params, imm_filter(params, fixes), *grid)
+        from .kernel import select_kernel
+
+        imm_kernel = select_kernel(kernel, "imm")
+        imm = run_imm_filter(params, fixes, "auto" if kernel == "auto" else imm_kernel)
+        estimators["imm"] = imm_rows(params, imm, *grid)
     if smooth or compare:
         timings["estimators_s"] = timings.get("estimators_s", 0.0) + time.perf_counter() - t
     return Estimates(zsb, rows, smoother, estimators, kernel_used)
@@ -705,15 +709,17 @@ def run(
         The result that was written.
 
     Raises:
-        OutputError: The output exists (without ``force``) or cannot be written; this is
-            checked before the log is read, so no work is wasted.
+        OutputError: The output exists (without ``force``), is the log or lies inside a
+            bag directory given as the log, is a directory or not a regular file, or
+            cannot be written; this is checked before the log is read, so no work is
+            wasted.
         ZsbError: Any problem with the log or the configuration.
     """
     from .atomic import check_output_path
     from .output.parquet import write_parquet
 
     output = Path(output)
-    check_output_path(output, force=force)
+    check_output_path(output, force=force, inputs=(Path(path),))
     result = replay(path, config, read_options, smooth=smooth, compare=compare, tune=tune)
     if before_write is not None:
         before_write(result)

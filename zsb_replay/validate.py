@@ -292,12 +292,15 @@ def validate_result(
     return validate_flight(flight, config, count=count, width_s=width_s, tune=tune, data=data)
 
 
-def write_validation(validation: Validation, output: Path, *, force: bool = False) -> None:
+def write_validation(
+    validation: Validation, output: Path, *, force: bool = False, inputs: tuple[Path, ...] = ()
+) -> None:
     """Write the validation as JSON (``.json``) or its table as CSV (``.csv``), atomically.
 
     Raises:
         ConfigError: Another suffix.
-        OutputError: The file exists (without ``force``) or cannot be written.
+        OutputError: The file exists (without ``force``), is one of ``inputs`` (the log),
+            or cannot be written.
     """
     from .atomic import atomic_output, check_output_path
     from .errors import ConfigError
@@ -305,7 +308,7 @@ def write_validation(validation: Validation, output: Path, *, force: bool = Fals
     suffix = output.suffix.lower()
     if suffix not in (".json", ".csv"):
         raise ConfigError(f"write .json or .csv, got {output.name!r}", key="--output")
-    check_output_path(output, force=force)
+    check_output_path(output, force=force, inputs=inputs)
     if suffix == ".json":
         text = json.dumps(validation.to_dict(), indent=2)
     else:
