@@ -175,6 +175,8 @@ class TuneConfig:
         fit_delay: Also fit the GPS delay (start value from the baro/GPS vertical rates).
         min_span_s: Flights whose GPS span is shorter are not tuned (too short to hold
             cross-validation outages); the configured values are used.
+        cv_margin: ``ml-cv`` keeps the defaults unless another candidate's cross-validation
+            RMS is lower by this share.
     """
 
     enabled: bool = True
@@ -185,6 +187,7 @@ class TuneConfig:
     cv_window_s: float = 600.0
     fit_delay: bool = True
     min_span_s: float = 300.0
+    cv_margin: float = 0.05
 
 
 @dataclass(frozen=True)
@@ -340,6 +343,8 @@ class Config:
             fail("tune.cv_window_s", "must be positive (s)")
         if tune.min_span_s < 0:
             fail("tune.min_span_s", "cannot be negative (s)")
+        if not 0.0 <= tune.cv_margin < 1.0:
+            fail("tune.cv_margin", f"must be in [0, 1), got {tune.cv_margin}")
         isa = self.isa
         for name in ("p0_pa", "t0_k", "lapse_k_per_m", "r_j_per_kg_k", "g_m_per_s2"):
             if not getattr(isa, name) > 0:
@@ -612,6 +617,7 @@ cv_windows = 4       # internal cross-validation outages ...
 cv_window_s = 600.0  # ... of this length (s), shrunk to fit short flights
 fit_delay = true     # also fit alignment.gps_delay_s, within [-1, 2] s
 min_span_s = 300.0   # flights with a shorter GPS span are not tuned
+cv_margin = 0.05     # ml-cv keeps the defaults unless a fit bridges 5 % better
 
 [isa]
 # ISA troposphere: H = (t0 / L) * (1 - (P / p0) ** (R * L / g))

@@ -324,6 +324,7 @@ def tune_flight(
         max_evals=tc.max_evals,
         cv_count=tc.cv_windows,
         cv_width_s=tc.cv_window_s,
+        cv_margin=tc.cv_margin,
         kernel=kernel,
     )
     for line in result.warnings:

@@ -25,7 +25,7 @@ step when none improves). :func:`tune` runs one of the methods of :data:`METHODS
 * ``"ml"``: the maximum-likelihood theta;
 * ``"cv"``: the theta that bridges the internal windows best (pattern search on cv_rms);
 * ``"ml-cv"``: the cross-validated choice among the defaults, the ML fit and their
-  midpoint in log space.
+  midpoint in log space (another than the default only when it bridges 5 % better).
 
 For speed the tuning runs on at most ``max_fixes`` fixes (every k-th, distances summed);
 the noise levels are per second, per metre and per fix, so they carry over to the full
@@ -449,6 +449,7 @@ def tune(
     cv_count: int = 4,
     cv_width_s: float = 600.0,
     cv_gain: float = 0.005,
+    cv_margin: float = 0.05,
     kernel: str = "auto",
 ) -> TuneResult:
     """Choose theta for one flight (see the module docstring for the methods).
@@ -466,6 +467,8 @@ def tune(
         cv_width_s: Their length (s), shrunk to fit.
         cv_gain: The cross-validation search moves only for a relative RMS gain above
             this (a flat, noisy score does not walk to a bound).
+        cv_margin: ``ml-cv`` takes a candidate other than the default only when its CV RMS
+            is below the default's by this share.
         kernel: Kernel of the ZSB loop.
 
     Returns:
@@ -525,7 +528,13 @@ def tune(
                 for v, label, theta in scored
             ]
             result.cv_rms_default_m = scored[0][0]
-            finite = [s for s in scored if math.isfinite(s[0])]
+            # A candidate other than the default must beat it by cv_margin: the scores of a
+            # few withheld windows are noisy, and a wrong theta costs more than a right one
+            # gains (algorithm.md §9's measured warning).
+            bar = scored[0][0] * (1.0 - cv_margin)
+            finite = [
+                s for s in scored if math.isfinite(s[0]) and (s[1] == "default" or s[0] < bar)
+            ]
             label = "default"
             if finite:
                 v, label, theta = min(finite, key=lambda s: s[0])
