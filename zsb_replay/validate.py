@@ -46,7 +46,6 @@ from .filter.outage import (
 )
 from .filter.tune import TuneData, TuneResult, apply_theta
 from .pipeline import (
-    ReplayResult,
     default_theta,
     longest_segment,
     make_params,
@@ -55,6 +54,7 @@ from .pipeline import (
     tune_flight,
 )
 from .readers import ReadOptions, open_log
+from .result import ReplayResult
 
 __all__ = [
     "VALIDATE_ESTIMATORS",
