@@ -43,8 +43,10 @@ from .filter import (
     smooth_rows,
     zsb_smooth,
 )
+from .filter.tune import Theta, TuneData, TuneResult, apply_theta, tune
 from .readers import ReadOptions, open_log
 from .result import ReplayResult
+from .schema import F64
 
 __all__ = [
     "COMPARATORS",
@@ -58,6 +60,8 @@ __all__ = [
     "parse_compare",
     "replay",
     "run",
+    "tune_data",
+    "tune_flight",
 ]
 
 #: Comparator estimators for ``--compare``: name -> description.
@@ -130,6 +134,151 @@ def make_params(config: Config, h0_m: float) -> ZsbParams:
         gps_share=0.0 if meas.gps_correlated_share == "auto" else meas.gps_correlated_share,
         node_span=config.filter.node_span,
         reacquire_fixes=meas.reacquire_fixes,
+    )
+
+
+def default_theta(config: Config, params: ZsbParams) -> Theta:
+    """The configured theta: scales 1, the params' GPS tau and share, the configured delay."""
+    return Theta(
+        gps_tau_s=params.gps_tau_s,
+        gps_share=params.gps_share,
+        gps_delay_s=config.alignment.gps_delay_s,
+    )
+
+
+def tune_data(flight: AlignedFlight, config: Config) -> TuneData:
+    """The arrays tuning needs from an aligned flight."""
+    return TuneData(
+        row_t_s=flight.t_s,
+        row_baro_m=flight.filter_baro_m,
+        fix_t_s=flight.fix_t_s,
+        fix_gps_m=flight.fix_gps_alt_m,
+        fix_var_m2=flight.fix_var_m2,
+        fix_dl_m=flight.fix_dl_m,
+        base_delay_s=config.alignment.gps_delay_s,
+    )
+
+
+def longest_segment(flight: AlignedFlight) -> AlignedFlight:
+    """The segment of the flight with the most fixes (the flight itself if it is one).
+
+    Tuning and validation run on one continuous stretch: across a logger gap (two flights
+    in one file) the filter restarts, and no outage should be cut into the gap.
+    """
+    bounds = flight.segment_bounds()
+    if len(bounds) == 1:
+        return flight
+    rows, fixes = max(bounds, key=lambda b: b[1].stop - b[1].start)
+    return flight.segment(rows, fixes)
+
+
+def tunable(fix_t_s: F64, config: Config) -> bool:
+    """Whether a flight is long enough to tune: 20 fixes and ``[tune] min_span_s``."""
+    span = float(fix_t_s[-1] - fix_t_s[0]) if fix_t_s.size else 0.0
+    if fix_t_s.size >= 20 and span >= config.tune.min_span_s:
+        return True
+    logger.info(
+        "not tuned: the GPS span (%.0f s, %d fixes) is shorter than tune.min_span_s = %g s",
+        span, fix_t_s.size, config.tune.min_span_s,
+    )  # fmt: skip
+    return False
+
+
+def tune_flight(
+    params: ZsbParams, data: TuneData, config: Config, kernel: str = "auto"
+) -> TuneResult:
+    """Learn theta for one flight with the ``[tune]`` settings (algorithm.md §9).
+
+    With ``gps_correlated_share = "auto"`` the default's share is chosen first, by the
+    likelihood of the tuning fixes, among :data:`~zsb_replay.filter.moving.AUTO_GPS_SHARES`
+    (as a replay without tuning chooses it on all fixes).
+
+    Args:
+        params: The configured filter parameters.
+        data: The flight's arrays (:func:`tune_data`), possibly with outages cut in.
+        config: The configuration (``[tune]``, the default theta).
+        kernel: Kernel of the ZSB loop.
+
+    Returns:
+        What tuning found; its warnings are logged here.
+    """
+    from .filter.moving import AUTO_GPS_SHARES
+    from .filter.tune import log_likelihood
+
+    tc = config.tune
+    params = dataclasses.replace(params, form="moving")
+    names = ["q_b_scale", "q_a_scale", "gps_scale", "gps_tau_s", "gps_share"]
+    if tc.fit_delay:
+        names.append("gps_delay_s")
+    default = default_theta(config, params)
+    if config.measurement.gps_correlated_share == "auto":
+        small = data.decimated(tc.max_fixes)
+        scores = {}
+        for share in AUTO_GPS_SHARES:
+            theta = dataclasses.replace(default, gps_share=share)
+            scores[share] = log_likelihood(
+                apply_theta(params, theta), small.series(theta).inputs(), kernel
+            )
+        default = dataclasses.replace(default, gps_share=max(scores, key=lambda k: scores[k]))
+    result = tune(
+        params,
+        data,
+        default,
+        method=tc.method,
+        names=names,
+        max_fixes=tc.max_fixes,
+        max_evals=tc.max_evals,
+        cv_count=tc.cv_windows,
+        cv_width_s=tc.cv_window_s,
+        cv_margin=tc.cv_margin,
+        kernel=kernel,
+    )
+    for line in result.warnings:
+        logger.warning("%s", line)
+    return result
+
+
+def tuned_config(config: Config, theta: Theta) -> Config:
+    """The configuration with theta's values written into it (q values, GPS, delay)."""
+    pn, meas = config.process_noise, config.measurement
+    return dataclasses.replace(
+        config,
+        process_noise=dataclasses.replace(
+            pn,
+            q_b_per_s=pn.q_b_per_s * theta.q_b_scale,
+            q_b_per_m=pn.q_b_per_m * theta.q_b_scale,
+            q_a_per_s=pn.q_a_per_s * theta.q_a_scale,
+            q_a_per_m=pn.q_a_per_m * theta.q_a_scale,
+        ),
+        measurement=dataclasses.replace(
+            meas,
+            gps_tau_s=theta.gps_tau_s,
+            gps_correlated_share=min(theta.gps_share, 0.999),
+            gps_var=meas.gps_var * theta.gps_scale,
+        ),
+        alignment=dataclasses.replace(config.alignment, gps_delay_s=theta.gps_delay_s),
+    )
+
+
+def delay_gps(flight: AlignedFlight, extra_delay_s: float) -> AlignedFlight:
+    """The flight with the baro at each fix taken ``extra_delay_s`` earlier (a tuned delay).
+
+    A GPS delayed by d measured the height at t - d: the filter then compares the fix with
+    the baro interpolated there (as tuning scored it). The fix stays attached to its row,
+    so the output's layout (and its ``gps_alt_m`` column) is the log's.
+    """
+    if extra_delay_s == 0.0 or not flight.n_fixes:
+        return flight
+    t = np.clip(flight.fix_t_s - extra_delay_s, flight.t_s[0], flight.t_s[-1])
+    return dataclasses.replace(flight, fix_baro_m=np.interp(t, flight.t_s, flight.filter_baro_m))
+
+
+def scale_gps_variance(flight: AlignedFlight, scale: float) -> AlignedFlight:
+    """The flight with every fix's R_ref multiplied by ``scale``."""
+    if scale == 1.0:
+        return flight
+    return dataclasses.replace(
+        flight, fix_var_m2=flight.fix_var_m2 * scale, row_gps_var_m2=flight.row_gps_var_m2 * scale
     )
 
 
@@ -328,6 +477,7 @@ def replay(
     smooth: bool = False,
     compare: tuple[str, ...] = (),
     kernel: str | None = None,
+    tune: bool | None = None,
 ) -> ReplayResult:
     """Replay one log through the ZSB filter, in memory.
 
@@ -341,6 +491,8 @@ def replay(
         kernel: ``"auto"``, ``"compiled"`` or ``"numpy"``: which form of the ZSB loop runs
             (same results to rounding); None reads ``ZSB_REPLAY_KERNEL`` (default auto:
             the compiled kernel when it loads). See :mod:`zsb_replay.kernel`.
+        tune: Learn the noise levels and GPS delay first (algorithm.md §9); None follows
+            ``[tune] enabled``. The replay then runs with the learnt values.
 
     Returns:
         The result.
@@ -371,13 +523,18 @@ def replay(
     t = time.perf_counter()
     flight = align(log, config, pressure_unit=options.pressure_unit)
     source = log.source
-    del log  # the aligned flight holds copies of everything the rest needs
     timings["align_s"] = time.perf_counter() - t
 
     params = make_params(config, flight.h0_m)
     kernel_used = select_kernel(wanted, estimator_of(params))
-    model_choice = choose_gps_model(
-        config, params, flight, "auto" if wanted == "auto" else kernel_used
+    do_tune = (config.tune.enabled if tune is None else tune) and tunable(
+        longest_segment(flight).fix_t_s, config
+    )
+    # Tuning chooses the share itself (on its fixes): no need for the two full runs.
+    model_choice = (
+        None
+        if do_tune
+        else choose_gps_model(config, params, flight, "auto" if wanted == "auto" else kernel_used)
     )
     if model_choice is not None:
         params = dataclasses.replace(params, gps_share=model_choice[0])
@@ -387,6 +544,18 @@ def replay(
             model_choice[0],
             ", ".join(f"{k:g}: {v:.1f}" for k, v in model_choice[1].items()),
         )
+    tuning: TuneResult | None = None
+    if do_tune:
+        t = time.perf_counter()
+        tuning = tune_flight(
+            params, tune_data(longest_segment(flight), config), config, kernel_used
+        )
+        theta = tuning.theta
+        flight = delay_gps(flight, theta.gps_delay_s - config.alignment.gps_delay_s)
+        flight = scale_gps_variance(flight, theta.gps_scale)
+        params = apply_theta(make_params(config, flight.h0_m), theta)
+        timings["tune_s"] = time.perf_counter() - t
+    del log  # the aligned flight holds copies of everything the rest needs
     est = estimate_segments(
         params,
         flight,
@@ -423,6 +592,7 @@ def replay(
         timings_s=timings,
         kernel=kernel_used,
         gps_share_loglik={} if model_choice is None else model_choice[1],
+        tuning=tuning,
     )
 
 
@@ -435,6 +605,8 @@ def run(
     force: bool = False,
     smooth: bool = False,
     compare: tuple[str, ...] = (),
+    tune: bool | None = None,
+    before_write: Callable[[ReplayResult], None] | None = None,
 ) -> ReplayResult:
     """Replay a log and write the Parquet output atomically.
 
@@ -446,6 +618,9 @@ def run(
         force: Replace an existing output.
         smooth: Also run the forward-backward smoother.
         compare: Comparator estimators to run (names of :data:`COMPARATORS`).
+        tune: Learn the noise levels first (None: ``[tune] enabled``).
+        before_write: Called with the result before it is written (``run --validate``
+            adds its outage validation to the result there).
 
     Returns:
         The result that was written.
@@ -462,7 +637,9 @@ def run(
 
     output = Path(output)
     check_output_path(output, force=force, inputs=(Path(path),))
-    result = replay(path, config, read_options, smooth=smooth, compare=compare)
+    result = replay(path, config, read_options, smooth=smooth, compare=compare, tune=tune)
+    if before_write is not None:
+        before_write(result)
     t = time.perf_counter()
     write_parquet(result, output, force=force)
     result.timings_s["write_s"] = time.perf_counter() - t

@@ -15,6 +15,7 @@ from . import __version__
 from .align import AlignedFlight
 from .config import Config
 from .filter import RowEstimates, SmootherOutput, ZsbOutput, ZsbParams
+from .filter.tune import TuneResult
 from .schema import I64, SourceInfo
 
 __all__ = ["ReplayResult"]
@@ -39,6 +40,8 @@ class ReplayResult:
         kernel: The form of the ZSB loop that ran: ``"compiled"`` or ``"numpy"``.
         gps_share_loglik: For ``gps_correlated_share = "auto"``: the log-likelihood of each
             candidate share (the chosen one is ``params.gps_share``); empty otherwise.
+        tuning: What tuning found (``[tune] enabled``), else None.
+        validation: The outage validation table (``run --validate``), else None.
     """
 
     flight: AlignedFlight
@@ -53,6 +56,8 @@ class ReplayResult:
     timings_s: dict[str, float] = field(default_factory=dict)
     kernel: str = "numpy"
     gps_share_loglik: dict[float, float] = field(default_factory=dict)
+    tuning: TuneResult | None = None
+    validation: dict[str, Any] | None = None
 
     @property
     def row_fix(self) -> I64:
@@ -106,4 +111,6 @@ class ReplayResult:
             },
             "warnings": list(self.warnings),
             "completeness": self.source.completeness,
+            "tuning": None if self.tuning is None else self.tuning.to_dict(),
+            "validation": self.validation,
         }
