@@ -22,6 +22,7 @@ from ..errors import ConfigError
 from .data import ReportData, load_report_data, report_data
 
 __all__ = [
+    "CLOCKS",
     "REPORT_SUFFIXES",
     "ReportData",
     "build_report",
@@ -32,6 +33,9 @@ __all__ = [
 ]
 
 logger = logging.getLogger(__name__)
+
+#: The time axes of a report: since the first baro sample, or a UTC clock.
+CLOCKS = ("elapsed", "utc")
 
 #: Output suffixes and the report format each one means.
 REPORT_SUFFIXES = {".html": "html", ".htm": "html", ".pdf": "pdf"}
@@ -87,7 +91,9 @@ def check_report_output(
     return fmt
 
 
-def build_report(parquet: Path, output: Path, *, force: bool = False) -> None:
+def build_report(
+    parquet: Path, output: Path, *, force: bool = False, clock: str = "elapsed"
+) -> None:
     """Build the HTML or PDF report of a zsb-replay Parquet file.
 
     The format comes from the output's suffix; the file is written atomically (a
@@ -97,17 +103,22 @@ def build_report(parquet: Path, output: Path, *, force: bool = False) -> None:
         parquet: A Parquet file written by ``zsb-replay LOG -o OUT.parquet``.
         output: The report to write: ``.html``/``.htm`` or ``.pdf``.
         force: Replace an existing report.
+        clock: The time axis: ``"elapsed"`` (s, min or h since the first baro sample) or
+            ``"utc"`` (a UTC clock, where the log's times are UTC; else elapsed).
 
     Raises:
-        ConfigError: Unknown output suffix (key ``--output``).
+        ConfigError: Unknown output suffix (key ``--output``) or clock.
         LogError: The Parquet file is missing, not a zsb-replay output, or malformed.
         OutputError: The report exists (without ``force``) or cannot be written.
     """
     parquet, output = Path(parquet), Path(output)
     inputs = (parquet,) if parquet.is_file() else ()  # else load_report_data says why
+    if clock not in CLOCKS:
+        raise ConfigError(f"unknown clock {clock!r}; use one of {', '.join(CLOCKS)}", key="--clock")
     fmt = check_report_output(output, force=force, inputs=inputs)
     start = time.perf_counter()
     data = load_report_data(parquet)
+    data.clock = clock
     loaded = time.perf_counter()
     with atomic_output(output, force=force, inputs=inputs) as tmp:
         if fmt == "pdf":

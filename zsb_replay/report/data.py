@@ -54,9 +54,13 @@ class ReportData:
         grid: The candidate scale factors a_i (m values; candidate numbers 0..m-1 when the
             metadata has no usable ``hypothesis_grid``).
         grid_known: Whether ``grid`` came from the metadata.
+        alpha_nodes: Each node's a at the rows of ``alpha`` (column ``alpha_a``; the
+            moving form's nodes move from fix to fix), or None when the file has none.
         start_ns: Time of the first row (ns; UTC epoch when ``time_is_utc``), or None.
         time_is_utc: Whether the times are UTC.
         notes: Problems met while preparing the report (shown with the warnings).
+        clock: The figures' time axis: ``"elapsed"`` or ``"utc"`` (a UTC clock, used only
+            when ``time_is_utc``).
     """
 
     name: str
@@ -70,9 +74,11 @@ class ReportData:
     alpha: NDArray[np.float32]
     grid: F64
     grid_known: bool = True
+    alpha_nodes: NDArray[np.float32] | None = None
     start_ns: int | None = None
     time_is_utc: bool = False
     notes: list[str] = field(default_factory=list)
+    clock: str = "elapsed"
 
     def col(self, name: str) -> F64 | None:
         """A column, or None when the file lacks it or it holds no finite value."""
@@ -163,13 +169,15 @@ def _float_column(path: Path, table: pa.Table, name: str) -> F64:
     return np.asarray(col.to_numpy(zero_copy_only=False), dtype=np.float64)
 
 
-def _alpha(path: Path, table: pa.Table) -> tuple[NDArray[np.bool_], NDArray[np.float32], int]:
-    """The rows with hypothesis probabilities and their values (chunk by chunk)."""
+def _alpha(
+    path: Path, table: pa.Table, name: str = "alpha"
+) -> tuple[NDArray[np.bool_], NDArray[np.float32], int]:
+    """The rows with hypothesis probabilities (or node a) and their values, chunk by chunk."""
     import pyarrow as pa
 
-    col = table.column("alpha")
+    col = table.column(name)
     if not pa.types.is_fixed_size_list(col.type) or not pa.types.is_floating(col.type.value_type):
-        raise _fail(path, f"column 'alpha' is {col.type}, not a fixed-size list of floats")
+        raise _fail(path, f"column '{name}' is {col.type}, not a fixed-size list of floats")
     m = int(col.type.list_size)
     valid_parts: list[NDArray[np.bool_]] = []
     value_parts: list[NDArray[np.float32]] = []
@@ -220,6 +228,11 @@ def report_data(table: pa.Table, meta: dict[str, Any], parquet: Path) -> ReportD
     if not np.isfinite(t_s).all() or (np.diff(t_s) < 0).any():
         raise _fail(parquet, "column 't_s' is not finite and ascending")
     valid, alpha, m = _alpha(parquet, table)
+    alpha_nodes: NDArray[np.float32] | None = None
+    if "alpha_a" in names:
+        node_valid, nodes, node_m = _alpha(parquet, table, "alpha_a")
+        if node_m == m and node_valid.shape == valid.shape and (node_valid == valid).all():
+            alpha_nodes = nodes
     notes: list[str] = []
     grid = _grid(meta, m)
     grid_known = grid is not None
@@ -254,6 +267,7 @@ def report_data(table: pa.Table, meta: dict[str, Any], parquet: Path) -> ReportD
         alpha=alpha,
         grid=grid,
         grid_known=grid_known,
+        alpha_nodes=alpha_nodes,
         start_ns=start_ns,
         time_is_utc=bool(source.get("time_is_utc", False)),
         notes=notes,

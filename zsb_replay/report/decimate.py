@@ -12,10 +12,15 @@ All functions take times ascending (the Parquet rows are) and are O(n).
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import numpy as np
 from numpy.typing import NDArray
 
 from ..schema import F64, I64
+
+if TYPE_CHECKING:
+    from .data import ReportData
 
 __all__ = [
     "DRAW_BINS",
@@ -25,6 +30,7 @@ __all__ = [
     "envelope",
     "heatmap_bins",
     "minmax",
+    "node_heatmap",
 ]
 
 #: Pixel columns lines and bands are reduced to (a little above a full-width figure's).
@@ -159,3 +165,78 @@ def heatmap_bins(
     last = np.maximum.accumulate(np.where(filled, np.arange(k), 0))
     out = out[last]
     return edges, out
+
+
+def node_heatmap(
+    data: ReportData, n_t: int = HEATMAP_BINS, n_a: int = 60
+) -> tuple[F64, F64, NDArray[np.float64]]:
+    """Where the scale factor's probability sits over time, on the true a axis.
+
+    Each fix's node weights (``alpha``) are added into the a bin of each node's a
+    (``alpha_a``; the fixed grid when the file has none), averaged over the fixes of each of
+    ``n_t`` time bins and held through bins without a fix. The a axis spans the nodes that
+    carry weight (robust quantiles) and the ZSB's a.
+
+    Args:
+        data: The report data (with at least one row of probabilities).
+        n_t: Time bins at most.
+        n_a: Bins of the a axis.
+
+    Returns:
+        Time edges (s), a edges, and the share of the probability in each cell, shape
+        (n_a, k) (rows: a, columns: time; NaN before the first fix).
+    """
+    t = data.alpha_t_s
+    alpha = data.alpha.astype(np.float64)
+    if data.alpha_nodes is not None:
+        nodes = data.alpha_nodes.astype(np.float64)
+    else:
+        nodes = np.broadcast_to(data.grid, alpha.shape)
+    weighted = nodes[alpha > 1e-3]
+    if weighted.shape[0] == 0:
+        weighted = nodes.reshape(-1)
+    lo, hi = (float(x) for x in np.quantile(weighted, [0.001, 0.999]))
+    a = data.col("a_zsb")
+    if a is not None:
+        lo, hi = min(lo, float(np.nanmin(a))), max(hi, float(np.nanmax(a)))
+    if not hi > lo:
+        lo, hi = lo - 1e-4, hi + 1e-4
+    pad = 0.05 * (hi - lo)
+    a_edges = np.linspace(lo - pad, hi + pad, n_a + 1)
+    t0 = float(t[0])
+    t_end = max(float(data.end_s), float(t[-1]))
+    k = max(1, min(n_t, t.shape[0]))
+    t_edges = np.linspace(t0, t_end if t_end > t0 else t0 + 1.0, k + 1)
+    t_ids = np.minimum(((t - t0) / (t_edges[-1] - t0) * k).astype(np.int64), k - 1)
+    # Each node's weight is spread evenly over its cell (half-way to its neighbours), so
+    # a few nodes cover the a axis as a density would, not as stripes.
+    order = np.argsort(nodes, axis=1)
+    sorted_nodes = np.take_along_axis(nodes, order, axis=1)
+    sorted_alpha = np.take_along_axis(alpha, order, axis=1)
+    if nodes.shape[1] > 1:
+        mids = 0.5 * (sorted_nodes[:, 1:] + sorted_nodes[:, :-1])
+        lower = np.concatenate([2 * sorted_nodes[:, :1] - mids[:, :1], mids], axis=1)
+        upper = np.concatenate([mids, 2 * sorted_nodes[:, -1:] - mids[:, -1:]], axis=1)
+    else:
+        lower = upper = sorted_nodes
+    width = a_edges[1] - a_edges[0]
+    first = np.clip(np.floor((lower - a_edges[0]) / width), 0, n_a - 1).astype(np.int64)
+    last = np.clip(np.floor((upper - a_edges[0]) / width), 0, n_a - 1).astype(np.int64)
+    covered = (last - first + 1).astype(np.float64)
+    share = np.where(np.isfinite(sorted_alpha), sorted_alpha, 0.0) / covered
+    row = t_ids[:, None] * (n_a + 1)
+    steps = np.bincount(
+        (row + first).reshape(-1), weights=share.reshape(-1), minlength=k * (n_a + 1)
+    )
+    steps -= np.bincount(
+        (row + last + 1).reshape(-1), weights=share.reshape(-1), minlength=k * (n_a + 1)
+    )
+    sums = np.cumsum(steps.reshape(k, n_a + 1), axis=1)[:, :n_a]
+    counts = np.bincount(t_ids, minlength=k).astype(np.float64)
+    out = np.full((k, n_a), np.nan)
+    has = counts > 0
+    out[has] = sums[has] / counts[has, None]
+    last = np.maximum.accumulate(np.where(has, np.arange(k), -1))
+    held = np.where(last >= 0, last, 0)
+    out = np.where((last >= 0)[:, None], out[held], np.nan)
+    return t_edges, a_edges, out.T

@@ -14,6 +14,7 @@ Large flights are decimated for drawing only (:mod:`zsb_replay.report.decimate`)
 
 from __future__ import annotations
 
+import datetime as dt
 import math
 from collections.abc import Iterator
 from dataclasses import dataclass
@@ -23,7 +24,8 @@ import numpy as np
 
 from ..schema import F64
 from ..summary import CHI2_1_95, HEIGHT_COLUMNS
-from .decimate import break_gaps, envelope, heatmap_bins, minmax
+from .decimate import break_gaps, envelope, minmax, node_heatmap
+from .story import baro_for_drawing, flat_panels, robust_lim, transient_end_s
 
 if TYPE_CHECKING:
     from matplotlib.axes import Axes
@@ -39,6 +41,7 @@ __all__ = [
     "plot_estimates",
     "plot_forward_vs_smoothed",
     "plot_height_errors",
+    "plot_height_minus_gps",
     "plot_heights",
     "plot_innovations",
     "plot_n_eff",
@@ -55,9 +58,9 @@ STYLE: dict[str, dict[str, Any]] = {
     "gps": {"color": "black", "s": 4.0, "alpha": 0.6, "lw": 0},
     "h_zsb_m": {"color": "C0", "lw": 1.2},
     "h_smooth_m": {"color": "C1", "lw": 1.0},
-    "h_kf2_m": {"color": "C2", "lw": 0.9},
-    "h_kf2_smooth_m": {"color": "C2", "lw": 0.9, "ls": "--"},
-    "h_imm_m": {"color": "C4", "lw": 0.9},
+    "h_kf2_m": {"color": "C2", "lw": 0.6, "alpha": 0.8},
+    "h_kf2_smooth_m": {"color": "C2", "lw": 0.6, "ls": "--", "alpha": 0.8},
+    "h_imm_m": {"color": "C4", "lw": 0.6, "alpha": 0.8},
     "truth": {"color": "C3", "lw": 0.9, "ls": ":"},
     "px4": {"color": "C5", "lw": 1.0},
 }
@@ -120,8 +123,22 @@ def _style(ax: Axes, data: ReportData, ylabel: str, *, xlabel: bool = True) -> N
     t0, t1 = float(data.t(data.t_s[:1])[0]), float(data.t(data.t_s[-1:])[0])
     if t1 > t0:
         ax.set_xlim(t0, t1)
+    if data.clock == "utc" and data.time_is_utc and data.start_ns is not None:
+        from matplotlib.ticker import FuncFormatter
+
+        start_s = data.start_ns / 1e9 - float(data.t_s[0])
+        scale = data.time_unit[0]
+
+        def utc(x: float, _pos: int | None = None) -> str:
+            stamp = dt.datetime.fromtimestamp(start_s + x * scale, tz=dt.UTC)
+            return stamp.strftime("%H:%M:%S")
+
+        ax.xaxis.set_major_formatter(FuncFormatter(utc))
+        label = "time (UTC)"
+    else:
+        label = f"time since the first baro sample ({data.time_unit[1]})"
     if xlabel:
-        ax.set_xlabel(f"time since the first baro sample ({data.time_unit[1]})", fontsize=9)
+        ax.set_xlabel(label, fontsize=9)
 
 
 def _line(ax: Axes, data: ReportData, t_s: F64, y: F64, label: str, **style: Any) -> None:
@@ -264,10 +281,11 @@ def _chi2_quantile(p_z: float, k: float) -> float:
 
 
 def plot_heights(ax: Axes, data: ReportData) -> None:
-    """Raw baro, GPS fixes, the ZSB and every other height over time, outages shaded.
+    """GPS fixes, the ZSB and smoothed heights on top with ±2 sigma, thin comparators, raw baro.
 
-    The y range shows the baro, the GPS, the ZSB, the smoother and the truth in full; a
-    comparator running outside it is clipped (its legend entry says so).
+    The raw baro is drawn without its offset from the GPS when that offset would stretch
+    the axis (the legend says by how much); the y range follows the GPS, the ZSB, the
+    smoother and the truth, and a comparator running outside it is marked "(clipped)".
 
     Args:
         ax: Axes to draw into.
@@ -275,30 +293,77 @@ def plot_heights(ax: Axes, data: ReportData) -> None:
     """
     _outages(ax, data, label=True)
     t = data.t_s
-    baro = data.columns["baro_alt_m"]
-    baro_label = "raw baro"
-    datum = data.meta.get("baro_datum_m")
-    if data.meta.get("baro_relative") and isinstance(datum, int | float) and datum != 0:
-        # A baro logged relative to the ground: drawn on the GPS datum, as the filter uses it.
-        baro = baro + float(datum)
-        baro_label = f"raw baro + datum {float(datum):.1f} m"
+    baro, baro_label = baro_for_drawing(data)
     gps = _at_fixes(data, "gps_alt_m")
     truth = data.col("h_true_m")
-    lim = _focus(
-        [baro, gps[1] if gps else None, data.col("h_zsb_m"), data.col("h_smooth_m"), truth],
+    lim = robust_lim(
+        [gps[1] if gps else None, data.col("h_zsb_m"), data.col("h_smooth_m"), truth, baro],
+        q=0.001,
+        pad=0.05,
         min_span=2.0,
     )
-    _line(ax, data, t, baro, baro_label, **STYLE["baro_alt_m"])
+    _line(ax, data, t, baro, _clip_label(baro_label, baro, lim), **STYLE["baro_alt_m"])
     if gps is not None:
         _points(ax, data, gps[0], gps[1], "GPS fixes", **STYLE["gps"])
-    for name, label in HEIGHT_COLUMNS.items():
+    for name in ("h_kf2_m", "h_kf2_smooth_m", "h_imm_m"):
         values = data.col(name)
-        if name != "baro_alt_m" and values is not None:
-            _line(ax, data, t, values, _clip_label(label, values, lim), **STYLE[name])
+        if values is not None:
+            label = _clip_label(HEIGHT_COLUMNS[name], values, lim)
+            _line(ax, data, t, values, label, zorder=2, **STYLE[name])
     if truth is not None:
-        _line(ax, data, t, truth, "truth", **STYLE["truth"])
+        _line(ax, data, t, truth, "truth", zorder=3, **STYLE["truth"])
+    for name, std_name, label in (
+        ("h_smooth_m", "h_std_smooth_m", "ZSB smoothed"),
+        ("h_zsb_m", "h_std_zsb_m", "ZSB"),
+    ):
+        h, std = data.col(name), data.col(std_name)
+        if h is None:
+            continue
+        color = STYLE[name]["color"]
+        if std is not None:
+            _band(
+                ax,
+                data,
+                t,
+                h - 2 * std,
+                h + 2 * std,
+                f"{label} ±2\u03c3",
+                color=color,
+                alpha=0.18,
+                zorder=4,
+            )
+        _line(ax, data, t, h, label, zorder=5, **{**STYLE[name], "lw": 1.4})
     _set_ylim(ax, lim)
-    _style(ax, data, "height (m)")
+    _style(ax, data, "height (m)", xlabel=False)
+    _legend(ax)
+
+
+def plot_height_minus_gps(ax: Axes, data: ReportData, name: str) -> None:
+    """One estimator's height minus GPS at the fixes, with the ±2 sigma of the difference.
+
+    Args:
+        ax: Axes to draw into.
+        data: The report data.
+        name: A height column (``h_zsb_m``, ``h_smooth_m``, ``h_kf2_m``, ...).
+    """
+    h = data.col(name)
+    if h is None:
+        return
+    _outages(ax, data)
+    fix = data.fix & np.isfinite(h)
+    gps = data.columns["gps_alt_m"]
+    t, d = data.t_s[fix], h[fix] - gps[fix]
+    color = STYLE[name]["color"]
+    std = data.col({"h_zsb_m": "h_std_zsb_m", "h_smooth_m": "h_std_smooth_m"}.get(name, ""))
+    if std is not None:
+        gv = data.col("gps_var_m2")
+        two = 2 * np.sqrt(std[fix] ** 2 + (gv[fix] if gv is not None else 0.0))
+        _band(ax, data, t, -two, two, "±2\u03c3 (height and GPS)", color=color, alpha=0.15)
+    label = f"{HEIGHT_COLUMNS[name]} \u2212 GPS"
+    _points(ax, data, t, d, label, color=color, s=3.0, lw=0)
+    ax.axhline(0.0, color="black", lw=0.6)
+    _set_ylim(ax, robust_lim([d], min_span=1.0))
+    _style(ax, data, f"{HEIGHT_COLUMNS[name]} \u2212 GPS (m)", xlabel=False)
     _legend(ax)
 
 
@@ -357,6 +422,15 @@ def plot_innovations(ax: Axes, data: ReportData) -> None:
     _points(ax, data, t[used], r[fix][used], "innovation", color="C0", s=5.0, lw=0)
     _gated(ax, data, r)
     ax.axhline(0.0, color="black", lw=0.6)
+    # Robust limits after the first-fix transient: the prior's wide band is clipped.
+    settled = t >= transient_end_s(data)
+    band = None if s is None else 2.0 * np.sqrt(np.maximum(s[fix], 0.0))
+    lim = robust_lim(
+        [r[fix][used], None if band is None else band[used], None if band is None else -band[used]],
+        settled[used],
+        min_span=1.0,
+    )
+    _set_ylim(ax, lim)
     _style(ax, data, "innovation (m)", xlabel=False)
     _legend(ax)
 
@@ -419,9 +493,11 @@ def plot_nis(ax: Axes, data: ReportData) -> None:
 
 
 def plot_alpha(ax: Axes, data: ReportData) -> QuadMesh | None:
-    """Heat map of the hypothesis probabilities over time, with a_ZSB (and a_smooth) over it.
+    """Heat map of where the scale factor's probability sits, on the a axis, over time.
 
-    The probabilities are averaged into a few hundred time bins (held between fixes).
+    Each fix's node weights are put at each node's a (``alpha_a``; the moving form's nodes
+    move from fix to fix), binned in time and a (:func:`~zsb_replay.report.decimate.
+    node_heatmap`), with a_ZSB, a_smooth and the true a drawn over it.
 
     Args:
         ax: Axes to draw into.
@@ -435,35 +511,28 @@ def plot_alpha(ax: Axes, data: ReportData) -> QuadMesh | None:
 
     if data.alpha_t_s.shape[0] == 0:
         return None
-    edges_s, binned = heatmap_bins(data.alpha_t_s, data.alpha, data.end_s)
-    grid = data.grid
-    step = float(np.median(np.diff(grid))) if grid.shape[0] > 1 else 1.0
-    a_edges = np.concatenate(
-        [[grid[0] - step / 2], 0.5 * (grid[1:] + grid[:-1]), [grid[-1] + step / 2]]
-    )
+    t_edges, a_edges, density = node_heatmap(data)
+    top = float(np.nanmax(density)) if np.isfinite(density).any() else 1.0
     mesh = ax.pcolormesh(
-        data.t(edges_s),
+        data.t(t_edges),
         a_edges,
-        np.ma.masked_invalid(binned.T),
+        np.ma.masked_invalid(density),
         cmap="viridis",
-        norm=PowerNorm(gamma=0.5, vmin=0.0, vmax=1.0),
+        norm=PowerNorm(gamma=0.5, vmin=0.0, vmax=max(top, 1e-12)),
         shading="flat",
         rasterized=True,
     )
-    if data.grid_known:
-        outline = [patheffects.Stroke(linewidth=2.4, foreground="black"), patheffects.Normal()]
-        for name, label, style in (
-            ("a_zsb", "a ZSB", {"color": "white", "lw": 1.2, "path_effects": outline}),
-            ("a_smooth", "a smoothed", {"color": "C1", "lw": 1.1, "ls": "--"}),
-            ("a_true", "a truth", {"color": "C3", "lw": 1.0, "ls": ":"}),
-        ):
-            values = data.col(name)
-            if values is not None:
-                _line(ax, data, data.t_s, values, label, **style)
-        ax.set_ylim(float(a_edges[0]), float(a_edges[-1]))
-        _style(ax, data, "candidate a (\u2212)", xlabel=False)
-    else:
-        _style(ax, data, "candidate number", xlabel=False)
+    outline = [patheffects.Stroke(linewidth=2.4, foreground="black"), patheffects.Normal()]
+    for name, label, style in (
+        ("a_zsb", "a ZSB", {"color": "white", "lw": 1.2, "path_effects": outline}),
+        ("a_smooth", "a smoothed", {"color": "C1", "lw": 1.1, "ls": "--"}),
+        ("a_true", "a truth", {"color": "C3", "lw": 1.0, "ls": ":"}),
+    ):
+        values = data.col(name)
+        if values is not None:
+            _line(ax, data, data.t_s, values, label, **style)
+    ax.set_ylim(float(a_edges[0]), float(a_edges[-1]))
+    _style(ax, data, "a (\u2212)", xlabel=False)
     for o in data.summary.outages:
         scale = data.time_unit[0]
         ax.axvspan(
@@ -499,20 +568,22 @@ def plot_n_eff(ax: Axes, data: ReportData) -> None:
     _legend(ax)
 
 
-def plot_estimates(ax_a: Axes, ax_b: Axes, data: ReportData) -> None:
+def plot_estimates(ax_a: Axes | None, ax_b: Axes, data: ReportData) -> None:
     """Estimates of a and b with 1-sigma bands: forward, smoothed, comparators, truth, PX4.
 
     The y ranges show the ZSB (forward and smoothed, with their bands), the truth and the
     autopilot's estimate in full; a comparator running outside is clipped (legend says so).
 
     Args:
-        ax_a: Axes for the scale-factor error a.
+        ax_a: Axes for the scale-factor error a (None: not drawn, a pinned scale factor).
         ax_b: Axes for the bias b.
         data: The report data.
     """
     t = data.t_s
     step = float(np.median(np.diff(data.grid))) if data.grid.shape[0] > 1 else 1e-3
     for ax, kind in ((ax_a, "a"), (ax_b, "b")):
+        if ax is None:
+            continue
         _outages(ax, data)
         suffix, var_suffix = ("", "") if kind == "a" else ("_m", "_m2")
         focus: list[F64 | None] = []
@@ -538,7 +609,7 @@ def plot_estimates(ax_a: Axes, ax_b: Axes, data: ReportData) -> None:
                 _band(ax, data, t, px4 - std, px4 + std, "PX4 ±1\u03c3", color="C5", alpha=0.15)
             _line(ax, data, t, px4, "PX4 estimator_baro_bias", **STYLE["px4"])
         min_span = (2.0 * step if data.grid_known else 1e-3) if kind == "a" else 1.0
-        lim = _focus(focus, min_span=min_span)
+        lim = robust_lim(focus, data.t_s >= transient_end_s(data), min_span=min_span)
         for label, a_col, b_col, h_col in _COMPARATOR_AB:
             values = data.col(a_col if kind == "a" else b_col)
             if values is not None:
@@ -546,10 +617,11 @@ def plot_estimates(ax_a: Axes, ax_b: Axes, data: ReportData) -> None:
         if truth is not None:
             _line(ax, data, t, truth, "truth", **STYLE["truth"])
         _set_ylim(ax, lim)
-    ax_a.ticklabel_format(axis="y", style="plain", useOffset=False)
-    _style(ax_a, data, "scale-factor error a (\u2212)", xlabel=False)
+    if ax_a is not None:
+        ax_a.ticklabel_format(axis="y", style="plain", useOffset=False)
+        _style(ax_a, data, "scale-factor error a (\u2212)", xlabel=False)
+        _legend(ax_a)
     _style(ax_b, data, "bias b (m)")
-    _legend(ax_a)
     _legend(ax_b)
 
 
@@ -625,6 +697,10 @@ def _caption(fig: Figure, text: str) -> None:
 def iter_figures(data: ReportData, *, captions: bool = False) -> Iterator[ReportFigure]:
     """The report's figures, one at a time (each can be saved and dropped).
 
+    Panels that would show nothing (a pinned scale factor: one heat-map stripe, n_eff flat
+    at 1, a zero smoothed-minus-forward a) are left out; :func:`~zsb_replay.report.story.
+    flat_panels` gives the line said instead (the summary lists them).
+
     Args:
         data: The report data.
         captions: Draw each figure's caption at its foot (for PDF pages).
@@ -634,19 +710,27 @@ def iter_figures(data: ReportData, *, captions: bool = False) -> Iterator[Report
         estimates, and forward versus smoothed when the smoother ran.
     """
     outage_note = " Grey: GPS outages." if data.summary.outages else ""
+    flat = flat_panels(data)
 
     truth = data.has_truth
-    fig, axes = _figure(data, "heights over time", 2 if truth else 1, [2.2, 1] if truth else None)
+    minus_gps = [n for n in HEIGHT_COLUMNS if n != "baro_alt_m" and data.col(n) is not None]
+    minus_gps = minus_gps if data.fix.any() else []
+    ratios = [3.0, *([1.0] * len(minus_gps)), *([1.3] if truth else [])]
+    fig, axes = _figure(data, "heights over time", len(ratios), ratios)
     plot_heights(axes[0], data)
+    for ax, name in zip(axes[1:], minus_gps, strict=False):
+        plot_height_minus_gps(ax, data, name)
     if truth:
-        axes[0].set_xlabel("")
-        plot_height_errors(axes[1], data)
+        plot_height_errors(axes[-1], data)
+    _bottom_label(data, axes)
     caption = (
-        "The raw baro altitude, the GPS fixes the filter used, the ZSB reference height and "
-        "the other estimators present." + outage_note
+        "Top: the GPS fixes, the ZSB (and smoothed) height with its ±2\u03c3 band on top, "
+        "thin comparators and the raw baro (its offset from GPS taken out and noted when it "
+        "would stretch the axis)." + outage_note + " Below: each estimator's height \u2212 "
+        "GPS at the fixes with the ±2\u03c3 of the difference."
     )
     if truth:
-        caption += " Below: each height minus the simulator's truth, with the ZSB's 1\u03c3."
+        caption += " Last: each height minus the simulator's truth, with the ZSB's 1\u03c3."
     yield _finish(data, "heights", "Heights over time", caption, fig, captions)
 
     if data.has("innovation_m"):
@@ -655,50 +739,70 @@ def iter_figures(data: ReportData, *, captions: bool = False) -> Iterator[Report
         plot_residuals(axes[1], data)
         plot_nis(axes[2], data)
         caption = (
-            "Top: the innovation of the collapsed prior at every fix with ±2√S. Middle: the "
-            "post-fit residual GPS \u2212 h. Bottom: the normalised innovation squared r²/S (log "
-            "scale) against the 95 % χ²(1) bound; a consistent filter has about 5 % above it "
-            "and a running mean near 1."
+            "Top: the innovation of the collapsed prior at every fix with ±2\u221aS (limits from "
+            "robust quantiles after the first-fix transient). Middle: the post-fit residual "
+            "GPS \u2212 h. Bottom: the normalised innovation squared r\u00b2/S (log scale) "
+            "against the 95 % \u03c7\u00b2(1) bound; a consistent filter has about 5 % above "
+            "it and a running mean near 1."
         )
         yield _finish(data, "residuals", "Residuals and NIS", caption, fig, captions)
 
-    if data.alpha_t_s.shape[0]:
-        fig, axes = _figure(data, "hypothesis probabilities", 2, [2.2, 1])
-        mesh = plot_alpha(axes[0], data)
-        if mesh is not None:
-            cbar = fig.colorbar(mesh, ax=axes[0], location="left", pad=0.01, fraction=0.03)
-            cbar.set_label("probability \u03b1 (√ scale)", fontsize=8)
-            cbar.ax.tick_params(labelsize=7)
-        plot_n_eff(axes[1], data)
+    heat = data.alpha_t_s.shape[0] > 0 and "heatmap" not in flat
+    n_eff = data.has("n_eff") and "n_eff" not in flat
+    if heat or n_eff:
+        rows = [r for r, keep in ((2.2, heat), (1.0, n_eff)) if keep]
+        fig, axes = _figure(data, "hypothesis probabilities", len(rows), rows)
+        if heat:
+            mesh = plot_alpha(axes[0], data)
+            if mesh is not None:
+                cbar = fig.colorbar(mesh, ax=axes[0], location="left", pad=0.01, fraction=0.03)
+                cbar.set_label("probability share (\u221a scale)", fontsize=8)
+                cbar.ax.tick_params(labelsize=7)
+        if n_eff:
+            plot_n_eff(axes[-1], data)
+        _bottom_label(data, axes)
         caption = (
-            f"Top: the probability of each of the m = {data.grid.shape[0]} candidate scale "
-            "factors after each fix (time-binned, held between fixes), with the collapsed "
-            "estimate drawn over it. Bottom: the effective number of hypotheses; near 1 the "
-            "scale factor is pinned to one candidate."
+            "Top: where the probability of the scale factor sits after each fix, on the a "
+            "axis (each node's weight at its own a, time-binned, held between fixes), with "
+            "the collapsed estimate over it. Bottom: the effective number of hypotheses; "
+            "near 1 the scale factor is pinned to one candidate."
         )
         yield _finish(data, "hypotheses", "Hypothesis probabilities", caption, fig, captions)
 
     if data.has("a_zsb", "b_zsb_m"):
-        fig, axes = _figure(data, "scale-factor and bias estimates", 2)
-        plot_estimates(axes[0], axes[1], data)
+        pinned = "a" in flat
+        fig, axes = _figure(data, "scale-factor and bias estimates", 1 if pinned else 2)
+        plot_estimates(None if pinned else axes[0], axes[-1], data)
         caption = (
             "The scale-factor error a and the bias b over time with 1\u03c3 bands: forward (ZSB) "
             "and smoothed where present, the comparators, the truth of a simulated log, and "
             "the autopilot's own bias estimate where the log carries it (PX4, in the ZSB's "
-            "sign convention b = baro \u2212 height)."
+            "sign convention b = baro \u2212 height). Limits from robust quantiles after the "
+            "first-fix transient."
         )
+        if pinned:
+            caption = flat["a"] + " " + caption.replace("The scale-factor error a and the", "The")
         yield _finish(data, "estimates", "a and b estimates", caption, fig, captions)
 
     if data.has_smoother:
-        fig, axes = _figure(data, "forward versus smoothed", 3)
-        for ax, quantity in zip(axes, ("h", "a", "b"), strict=True):
+        quantities = [q for q in ("h", "a", "b") if not (q == "a" and "smooth_a" in flat)]
+        fig, axes = _figure(data, "forward versus smoothed", len(quantities))
+        for ax, quantity in zip(axes, quantities, strict=True):
             plot_forward_vs_smoothed(ax, data, quantity)
+        _bottom_label(data, axes)
         caption = (
             "The forward-backward smoothed estimate minus the forward (causal) one, for the "
             "height, a and b, against the forward 1\u03c3: differences well inside the band mean "
             "the causal estimate was already close to the best one."
         )
         yield _finish(data, "smoothing", "Forward versus smoothed", caption, fig, captions)
+
+
+def _bottom_label(data: ReportData, axes: list[Axes]) -> None:
+    """The time label on the last panel only."""
+    for ax in axes[:-1]:
+        ax.set_xlabel("")
+    _style(axes[-1], data, axes[-1].get_ylabel())
 
 
 def _finish(

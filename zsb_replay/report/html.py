@@ -1,30 +1,27 @@
-"""The HTML report: one self-contained file, readable on screen and printable.
+"""The HTML report: one self-contained, interactive file (Bokeh, inline resources).
 
-Images are inline base64 PNG (no network fetch, no script); the CSS is a short inline
-style sheet with print rules (A4 landscape, one figure per page). Every string that comes
-from the log or the metadata (file names, topics, message types, warnings, paths) goes
-through :func:`html.escape`.
+Page 1 is the verdict (one line per topic with a pass/warn/fail mark and what to do), then
+the summary and its tables, then the figures of :mod:`zsb_replay.report.interactive`
+(zoom, pan, hover, time axes linked across every figure, a legend click hides a series).
+BokehJS is inlined (``Resources(mode="inline")``): nothing is fetched, the file works
+offline. Every string that comes from the log or the metadata (file names, topics, message
+types, warnings, paths) goes through :func:`html.escape` and never enters a Bokeh model.
 """
 
 from __future__ import annotations
 
-import base64
 import html
-import io
 import logging
 from pathlib import Path
 
 from ..safety import escape_text
 from .data import ReportData
-from .figures import ReportFigure, iter_figures
-from .tables import summary_tables
+from .interactive import interactive_figures
+from .tables import SummaryTables, summary_tables
 
-__all__ = ["PNG_DPI", "render_html", "write_html"]
+__all__ = ["render_html", "write_html"]
 
 logger = logging.getLogger(__name__)
-
-#: Resolution of the inline PNG figures (an A4-landscape figure is 1169 px wide at 100 dpi).
-PNG_DPI = 110
 
 _CSS = """
 :root { color-scheme: light; }
@@ -43,9 +40,16 @@ table.kv th { background: #f4f4f4; white-space: nowrap; font-weight: 600; }
 table.kv td { overflow-wrap: anywhere; }
 table.rms th { background: #f4f4f4; }
 table.rms td.num { text-align: right; font-variant-numeric: tabular-nums; }
+table.verdict th { background: #f4f4f4; }
+table.verdict td.mark { white-space: nowrap; font-weight: 600; }
+table.verdict tr.pass td.mark { color: #1a7f37; }
+table.verdict tr.warn td.mark { color: #9a6700; }
+table.verdict tr.fail td.mark { color: #cf222e; }
+table.verdict tr.info td.mark { color: #666; }
+p.note { background: #f6f8fa; border-left: 3px solid #999; padding: 0.3em 0.6em; }
 ul.warnings li { overflow-wrap: anywhere; margin-bottom: 0.2em; }
 figure { margin: 0; }
-figure img { width: 100%; height: auto; display: block; border: 1px solid #eee; }
+
 figcaption { color: #444; font-size: 0.92em; margin-top: 0.3em; }
 @page { size: A4 landscape; margin: 10mm; }
 @media print {
@@ -54,7 +58,6 @@ figcaption { color: #444; font-size: 0.92em; margin-top: 0.3em; }
   section.figure { break-before: page; page-break-before: always; break-inside: avoid;
     page-break-inside: avoid; }
   section.figure h2 { margin-top: 0; }
-  figure img { border: 0; max-height: 165mm; width: auto; max-width: 100%; }
   table { font-size: 8.5pt; }
   th, td { padding: 0.1em 0.4em; }
   table.rms, ul.warnings { break-inside: avoid; page-break-inside: avoid; }
@@ -66,10 +69,30 @@ def _e(text: object) -> str:
     return html.escape(escape_text(text), quote=True)
 
 
-def _png(fig: ReportFigure) -> str:
-    buf = io.BytesIO()
-    fig.figure.savefig(buf, format="png", dpi=PNG_DPI, metadata={"Software": None})
-    return base64.b64encode(buf.getvalue()).decode("ascii")
+def _table(header: list[str], rows: list[list[str]], cls: str) -> list[str]:
+    out = [f'<table class="{cls}">', "<thead><tr>"]
+    out += [f"<th>{_e(h)}</th>" for h in header]
+    out.append("</tr></thead><tbody>")
+    for row in rows:
+        cells = [f"<td>{_e(row[0])}</td>", *(f'<td class="num">{_e(v)}</td>' for v in row[1:])]
+        out.append("<tr>" + "".join(cells) + "</tr>")
+    out.append("</tbody></table>")
+    return out
+
+
+def _verdict(tables: SummaryTables) -> list[str]:
+    out = ['<section id="verdict">', "<h2>Verdict</h2>", '<table class="verdict">']
+    out.append(
+        "<thead><tr><th>mark</th><th>topic</th><th>finding</th><th>what to do</th></tr></thead>"
+    )
+    out.append("<tbody>")
+    for line in tables.verdict:
+        out.append(
+            f'<tr class="{_e(line.status)}"><td class="mark">{_e(line.mark)}</td>'
+            f"<td>{_e(line.topic)}</td><td>{_e(line.finding)}</td><td>{_e(line.advice)}</td></tr>"
+        )
+    out += ["</tbody></table>", "</section>"]
+    return out
 
 
 def render_html(data: ReportData) -> str:
@@ -81,7 +104,14 @@ def render_html(data: ReportData) -> str:
     Returns:
         The HTML text (UTF-8 when written).
     """
+    from bokeh.embed import components
+    from bokeh.resources import Resources
+
     tables = summary_tables(data)
+    figures = list(interactive_figures(data, data.clock))
+    models = {f.key: f.model for f in figures if f.model is not None}
+    script, divs = components(models) if models else ("", {})
+    bokeh_js = Resources(mode="inline", components=["bokeh"]).render_js() if models else ""
     out: list[str] = [
         "<!DOCTYPE html>",
         '<html lang="en">',
@@ -90,35 +120,31 @@ def render_html(data: ReportData) -> str:
         '<meta name="viewport" content="width=device-width, initial-scale=1">',
         f"<title>zsb-replay report: {_e(data.name)}</title>",
         f"<style>{_CSS}</style>",
+        bokeh_js,
         "</head>",
         "<body>",
         f"<h1>ZSB reference height report: {_e(data.name)}</h1>",
         f'<p class="sub">{_e(data.summary.path)} &rarr; {_e(data.parquet)}</p>',
     ]
-    sections: list[str] = []
-    nav: list[tuple[str, str]] = [("summary", "Summary")]
-    for fig in iter_figures(data):
-        nav.append((fig.key, fig.title))
-        sections += [
-            f'<section class="figure" id="{_e(fig.key)}">',
-            f"<h2>{_e(fig.title)}</h2>",
-            "<figure>",
-            f'<img alt="{_e(fig.title)} of {_e(data.name)}" src="data:image/png;base64,'
-            f'{_png(fig)}">',
-            f"<figcaption>{_e(fig.caption)}</figcaption>",
-            "</figure>",
-            "</section>",
-        ]
+    nav = [("verdict", "Verdict"), ("summary", "Summary")]
+    nav += [(f.key, f.title) for f in figures]
     out.append("<nav>" + "".join(f'<a href="#{_e(k)}">{_e(t)}</a>' for k, t in nav) + "</nav>")
+    out += _verdict(tables)
     out += ['<section id="summary">', "<h2>Summary</h2>", '<table class="kv">']
     out += [f"<tr><th>{_e(k)}</th><td>{_e(v)}</td></tr>" for k, v in tables.rows]
-    out += ["</table>", "<h3>Height accuracy</h3>", '<table class="rms">', "<tr>"]
-    out += [f"<th>{_e(h)}</th>" for h in tables.rms_header]
-    out.append("</tr>")
-    for row in tables.rms_rows:
-        cells = [f"<td>{_e(row[0])}</td>", *(f'<td class="num">{_e(v)}</td>' for v in row[1:])]
-        out.append("<tr>" + "".join(cells) + "</tr>")
-    out.append("</table>")
+    out += ["</table>", "<h3>Height accuracy</h3>"]
+    out += _table(tables.rms_header, tables.rms_rows, "rms")
+    if tables.phase_rows:
+        out.append("<h3>Per flight phase (by the vertical speed of the ZSB height)</h3>")
+        out += _table(tables.phase_header, tables.phase_rows, "rms phases")
+    out.append(f"<h3>GPS outages and logger gaps ({len(tables.gap_rows)})</h3>")
+    if tables.gap_rows:
+        out += _table(tables.gap_header, tables.gap_rows, "rms gaps")
+    else:
+        out.append("<p>none</p>")
+    if tables.validation_rows:
+        out += ["<h3>Outage validation</h3>", f"<p>{_e(tables.validation_text)}</p>"]
+        out += _table(tables.validation_header or [], tables.validation_rows, "rms validation")
     out.append(f"<h3>Warnings ({len(tables.warnings)})</h3>")
     if tables.warnings:
         out.append('<ul class="warnings">')
@@ -127,8 +153,18 @@ def render_html(data: ReportData) -> str:
     else:
         out.append("<p>none</p>")
     out.append("</section>")
-    out += sections
-    out += ["</body>", "</html>", ""]
+    for fig in figures:
+        out += [f'<section class="figure" id="{_e(fig.key)}">', f"<h2>{_e(fig.title)}</h2>"]
+        out += [f'<p class="note">{_e(n)}</p>' for n in fig.notes]
+        if fig.model is not None:
+            out += [
+                "<figure>",
+                divs[fig.key],
+                f"<figcaption>{_e(fig.caption)}</figcaption>",
+                "</figure>",
+            ]
+        out.append("</section>")
+    out += [script, "</body>", "</html>", ""]
     return "\n".join(out)
 
 

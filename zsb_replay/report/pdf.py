@@ -1,4 +1,4 @@
-"""The PDF report: multi-page, the summary first, then one figure per page.
+"""The PDF report: multi-page, the verdict and the summary first, then one figure per page.
 
 Written with :class:`matplotlib.backends.backend_pdf.PdfPages`, every page an A4-landscape
 :class:`matplotlib.figure.Figure`. The summary is laid out as text (label, value; the
@@ -19,6 +19,7 @@ from .. import __version__
 from ..safety import escape_text
 from .data import ReportData
 from .figures import FIGSIZE_IN, iter_figures
+from .story import flat_panels
 from .tables import SummaryTables, summary_tables
 
 if TYPE_CHECKING:
@@ -34,6 +35,7 @@ _TOP, _BOTTOM = 0.90, 0.05
 _LEFT, _VALUE_X = 0.05, 0.25
 _WRAP = 125  # characters per value line
 _RMS_X = (0.05, 0.25, 0.45)
+_VERDICT_X = 0.19
 
 
 class _Pages:
@@ -108,12 +110,49 @@ def summary_pages(data: ReportData, tables: SummaryTables | None = None) -> list
     """
     tables = tables or summary_tables(data)
     pages = _Pages(data)
+    pages.heading("Verdict")
+    colors = {"pass": "#1a7f37", "warn": "#9a6700", "fail": "#cf222e", "info": "#666666"}
+    for line in tables.verdict:
+        text = line.finding + (f". What to do: {line.advice}" if line.advice else "")
+        wrapped = textwrap.wrap(text, 135) or [""]
+        pages.need(len(wrapped))
+        pages.text(_LEFT, line.mark, weight="bold", color=colors[line.status])
+        pages.text(_LEFT + 0.07, line.topic)
+        pages.text(_VERDICT_X, "\n".join(wrapped))
+        pages.y -= len(wrapped) * _LINE + 0.15 * _LINE
+    pages.heading("Summary")
     for label, value in tables.rows:
         pages.row([(_LEFT, label), (_VALUE_X, value)])
     pages.heading("Height accuracy")
     pages.row(list(zip(_RMS_X, tables.rms_header, strict=False)), weight="bold")
     for row in tables.rms_rows:
         pages.row(list(zip(_RMS_X, row, strict=False)))
+    _table(
+        pages,
+        "Per flight phase (by the vertical speed of the ZSB height)",
+        tables.phase_header,
+        tables.phase_rows,
+    )
+    _table(
+        pages,
+        f"GPS outages and logger gaps ({len(tables.gap_rows)})",
+        tables.gap_header,
+        tables.gap_rows,
+        empty="none",
+    )
+    if tables.validation_rows:
+        _table(
+            pages,
+            "Outage validation",
+            tables.validation_header or [],
+            tables.validation_rows,
+            intro=tables.validation_text,
+        )
+    flat = flat_panels(data)
+    if flat:
+        pages.heading("Left out (nothing to draw)")
+        for note in flat.values():
+            pages.row([(_LEFT, note)])
     pages.heading(f"Warnings ({len(tables.warnings)})")
     if not tables.warnings:
         pages.row([(_LEFT, "none")])
@@ -123,6 +162,32 @@ def summary_pages(data: ReportData, tables: SummaryTables | None = None) -> list
         pages.text(_LEFT, "• " + "\n   ".join(lines))
         pages.y -= len(lines) * _LINE + 0.2 * _LINE
     return pages.figures
+
+
+def _table(
+    pages: _Pages,
+    title: str,
+    header: list[str],
+    rows: list[list[str]],
+    *,
+    empty: str = "",
+    intro: str = "",
+) -> None:
+    if not rows and not empty:
+        return
+    pages.heading(title)
+    if intro:
+        pages.row([(_LEFT, intro)])
+    if not rows:
+        pages.row([(_LEFT, empty)])
+        return
+    step = min(0.15, 0.9 / max(1, len(header)))
+    xs = [_LEFT + i * step for i in range(len(header))]
+    pages.row(
+        [(x, textwrap.shorten(h, 28)) for x, h in zip(xs, header, strict=True)], weight="bold"
+    )
+    for row in rows:
+        pages.row(list(zip(xs, row, strict=False)))
 
 
 def _pages(data: ReportData) -> Iterator[Figure]:

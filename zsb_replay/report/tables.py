@@ -15,6 +15,16 @@ from typing import Any
 from .. import __version__
 from ..summary import CHI2_1_95, HEIGHT_COLUMNS
 from .data import ReportData
+from .story import (
+    GAP_HEADER,
+    VALIDATION_HEADER,
+    VerdictLine,
+    gap_rows,
+    phase_header,
+    phase_rows,
+    validation_rows,
+    verdict,
+)
 
 __all__ = ["SummaryTables", "summary_tables"]
 
@@ -28,12 +38,28 @@ class SummaryTables:
         rms_header: Column headings of the accuracy table.
         rms_rows: One row per height column: label, RMS vs GPS and (with truth) vs truth.
         warnings: The run's warnings and the report's own notes.
+        verdict: The verdict lines (page 1, before any figure).
+        gap_header: Headings of the outages and logger gaps table.
+        gap_rows: Its rows (none without outages or gaps).
+        phase_header: Headings of the per-phase table.
+        phase_rows: Its rows.
+        validation_text: What the validation table is (empty without one).
+        validation_header: Its headings.
+        validation_rows: Its rows (none without a ``validation`` metadata entry).
     """
 
     rows: list[tuple[str, str]]
     rms_header: list[str]
     rms_rows: list[list[str]]
     warnings: list[str]
+    verdict: list[VerdictLine]
+    gap_header: list[str]
+    gap_rows: list[list[str]]
+    phase_header: list[str]
+    phase_rows: list[list[str]]
+    validation_text: str = ""
+    validation_header: list[str] | None = None
+    validation_rows: list[list[str]] | None = None
 
 
 def fmt_m(value: float, digits: int = 3) -> str:
@@ -181,9 +207,18 @@ def summary_tables(data: ReportData) -> SummaryTables:
         if truth:
             row.append(fmt_m(s.rms_vs_truth_m.get(col, math.nan)))
         rms_rows.append(row)
+    validation_text, validation = validation_rows(data)
     return SummaryTables(
         rows=rows,
         rms_header=header,
         rms_rows=rms_rows,
         warnings=[*s.warnings, *data.notes],
+        verdict=verdict(data),
+        gap_header=GAP_HEADER,
+        gap_rows=gap_rows(data),
+        phase_header=phase_header(data),
+        phase_rows=phase_rows(data),
+        validation_text=validation_text,
+        validation_header=VALIDATION_HEADER,
+        validation_rows=validation,
     )
