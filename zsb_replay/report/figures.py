@@ -391,7 +391,7 @@ def plot_height_errors(ax: Axes, data: ReportData) -> None:
     )
     if h_std is not None:
         _band(ax, data, t, -h_std, h_std, "ZSB ±1\u03c3", color="C0", alpha=0.15)
-    for name, error in errors.items():
+    for name, error in reversed(errors.items()):
         # Thin, and the ZSB on top of the others.
         style = {**STYLE[name], "lw": 0.7, "alpha": 0.8, "zorder": 3 if name == "h_zsb_m" else 2}
         _line(ax, data, t, error, _clip_label(HEIGHT_COLUMNS[name], error, lim), **style)

@@ -135,7 +135,10 @@ def render_html(data: ReportData) -> str:
     out += ["</table>", "<h3>Height accuracy</h3>"]
     out += _table(tables.rms_header, tables.rms_rows, "rms")
     if tables.phase_rows:
-        out.append("<h3>Per flight phase (by the vertical speed of the ZSB height)</h3>")
+        out.append(
+            "<h3>RMS of height \u2212 GPS per flight phase "
+            "(by the vertical speed of the ZSB height)</h3>"
+        )
         out += _table(tables.phase_header, tables.phase_rows, "rms phases")
     out.append(f"<h3>GPS outages and logger gaps ({len(tables.gap_rows)})</h3>")
     if tables.gap_rows:

@@ -370,7 +370,10 @@ def _heights(cv: _Canvas) -> list[Figure]:
         if std is not None:
             cv.band(q, t, -std, std, "ZSB \u00b11\u03c3", C[0], 0.15)
         errs: list[F64 | None] = []
-        for name, label in HEIGHT_COLUMNS.items():
+        # The comparators first and thin, the ZSB (and smoothed) on top.
+        order = [*reversed(HEIGHT_COLUMNS)]
+        for name in order:
+            label = HEIGHT_COLUMNS[name]
             h = data.col(name)
             if name == "baro_alt_m" or h is None:
                 continue
@@ -378,7 +381,7 @@ def _heights(cv: _Canvas) -> list[Figure]:
             cv.line(
                 q, t, h - truth, label, COLORS[name], line_width=1.2 if name == "h_zsb_m" else 0.7
             )
-        lim_e = robust_lim(errs[:2], min_span=1.0)
+        lim_e = robust_lim(errs[-2:], min_span=1.0)
         if lim_e is not None:
             q.y_range = _range(lim_e)
         plots.append(q)

@@ -35,7 +35,7 @@ _TOP, _BOTTOM = 0.90, 0.05
 _LEFT, _VALUE_X = 0.05, 0.25
 _WRAP = 125  # characters per value line
 _RMS_X = (0.05, 0.25, 0.45)
-_VERDICT_X = 0.19
+_VERDICT_X = 0.2
 
 
 class _Pages:
@@ -115,11 +115,13 @@ def summary_pages(data: ReportData, tables: SummaryTables | None = None) -> list
     for line in tables.verdict:
         text = line.finding + (f". What to do: {line.advice}" if line.advice else "")
         wrapped = textwrap.wrap(text, 135) or [""]
-        pages.need(len(wrapped))
+        topic = textwrap.wrap(line.topic, 12) or [""]
+        n_lines = max(len(wrapped), len(topic))
+        pages.need(n_lines)
         pages.text(_LEFT, line.mark, weight="bold", color=colors[line.status])
-        pages.text(_LEFT + 0.07, line.topic)
+        pages.text(_LEFT + 0.055, "\n".join(topic))
         pages.text(_VERDICT_X, "\n".join(wrapped))
-        pages.y -= len(wrapped) * _LINE + 0.15 * _LINE
+        pages.y -= n_lines * _LINE + 0.15 * _LINE
     pages.heading("Summary")
     for label, value in tables.rows:
         pages.row([(_LEFT, label), (_VALUE_X, value)])
@@ -129,7 +131,7 @@ def summary_pages(data: ReportData, tables: SummaryTables | None = None) -> list
         pages.row(list(zip(_RMS_X, row, strict=False)))
     _table(
         pages,
-        "Per flight phase (by the vertical speed of the ZSB height)",
+        "RMS of height \u2212 GPS per flight phase (by the vertical speed of the ZSB height)",
         tables.phase_header,
         tables.phase_rows,
     )

@@ -333,8 +333,8 @@ def phase_rows(data: ReportData) -> list[list[str]]:
         data: The report data.
 
     Returns:
-        Rows of phase, time share (%), fixes, RMS of every height against GPS (m), NIS
-        mean; phases without a row are left out.
+        Rows of phase, time share (%), fixes used, RMS of (h - GPS) of every height at
+        them (m), their NIS mean; phases without a row are left out.
     """
     h = data.col("h_zsb_m")
     if h is None:
@@ -372,7 +372,7 @@ def phase_header(data: ReportData) -> list[str]:
         "phase",
         "time (%)",
         "fixes",
-        *(f"RMS {HEIGHT_COLUMNS[c]} \u2212 GPS (m)" for c in heights),
+        *(f"{HEIGHT_COLUMNS[c]} (m)" for c in heights),
         "NIS mean",
     ]
 
