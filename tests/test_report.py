@@ -70,6 +70,9 @@ class _Doc(HTMLParser):
         self.rows: list[list[str]] = []
         self.links: list[str] = []
         self.items: list[str] = []
+        self.external: list[str] = []
+        self.script_srcs: list[str] = []
+        self.bokeh_divs: list[str] = []
         self._cell: list[str] | None = None
         self._heading: list[str] | None = None
         self._item: list[str] | None = None
@@ -79,6 +82,14 @@ class _Doc(HTMLParser):
         attr = dict(attrs)
         if tag == "img":
             self.images.append(attr)
+        for key in ("src", "href", "action", "data"):
+            value = attr.get(key) or ""
+            if value and not value.startswith(("#", "data:")):
+                self.external.append(value)
+        if tag == "script" and attr.get("src"):
+            self.script_srcs.append(attr["src"])
+        if tag == "div" and attr.get("data-root-id"):
+            self.bokeh_divs.append(attr["data-root-id"])
         if tag in ("a", "link") and attr.get("href"):
             self.links.append(attr["href"])
         if tag == "tr":
@@ -109,6 +120,32 @@ class _Doc(HTMLParser):
     def table(self) -> dict[str, list[str]]:
         """Rows by their first cell."""
         return {row[0]: row[1:] for row in self.rows if row}
+
+
+def bokeh_roots(text: str) -> list[dict]:
+    """The Bokeh document's root models, from the page's script (Bokeh's own encoding:
+    HTML-escaped JSON in a JavaScript string, backslashes doubled)."""
+    marker = "const docs_json = '"
+    start = text.index(marker) + len(marker)
+    raw = text[start : text.index("';", start)]
+    docs = json.loads(html.unescape(raw.replace("\\\\", "\\")))
+    (doc,) = docs.values()
+    return doc["roots"]
+
+
+def bokeh_objects(tree, name: str) -> list[dict]:
+    """Every serialised Bokeh object of a type (full definitions, not references)."""
+    found = []
+    stack = [tree]
+    while stack:
+        node = stack.pop()
+        if isinstance(node, dict):
+            if node.get("type") == "object" and node.get("name") == name and "attributes" in node:
+                found.append(node)
+            stack.extend(node.values())
+        elif isinstance(node, list):
+            stack.extend(node)
+    return found
 
 
 def parse(path: Path) -> tuple[str, _Doc]:
@@ -159,23 +196,32 @@ def test_html_content_matches_the_parquet(outputs, kind, tmp_path):
     build_report(parquet, out)
     text, doc = parse(out)
 
-    # Self-contained: every image inline PNG, nothing fetched, no script.
+    # Self-contained and interactive: BokehJS inline, one plot layout per figure, nothing
+    # fetched (no src/href leaves the file).
     expected = ["Heights over time", "Residuals and NIS", "Hypothesis probabilities"]
     expected += ["a and b estimates"] + (["Forward versus smoothed"] if kind == "full" else [])
-    assert len(doc.images) == len(expected)
-    for img in doc.images:
-        src = img["src"] or ""
-        assert src.startswith("data:image/png;base64,")
-        assert base64.b64decode(src.split(",", 1)[1])[:8] == b"\x89PNG\r\n\x1a\n"
-        assert img["alt"]
-    assert "script" not in doc.tags and "<script" not in text.lower()
+    assert doc.images == [] and "link" not in doc.tags
     assert all(link.startswith("#") for link in doc.links)
-    assert "http://" not in text and "https://" not in text
+    assert doc.external == [], doc.external
+    assert "Bokeh" in text and doc.script_srcs == []
+    roots = bokeh_roots(text)
+    assert len(roots) == len(expected) == len(doc.bokeh_divs)
+    figures = bokeh_objects(roots, "Figure")
+    assert len(figures) >= 2 * len(expected)
+    # One time axis for all of them (zooming one zooms all), legends hide series on click.
+    x_ranges = {f["attributes"]["x_range"]["id"] for f in figures}
+    assert len(x_ranges) == 1
+    legends = bokeh_objects(roots, "Legend")
+    assert legends and all(lg["attributes"]["click_policy"] == "hide" for lg in legends)
+    assert bokeh_objects(roots, "HoverTool")
     for title in expected:
         assert title in doc.headings
     if kind == "plain":
         assert "Forward versus smoothed" not in text
     assert doc.headings[0] == "ZSB reference height report: flight.mcap"
+    # The verdict comes first, before any figure.
+    assert doc.headings[1] == "Verdict"
+    assert text.index('id="verdict"') < text.index('class="figure"')
 
     # The numbers, recomputed here from the Parquet with numpy.
     table = doc.table()
@@ -225,7 +271,9 @@ def test_log_strings_are_escaped(tmp_path):
     out = tmp_path / "r.html"
     build_report(parquet, out)
     text, doc = parse(out)
-    assert "<script" not in text.lower() and "script" not in doc.tags
+    # Only zsb-replay's own scripts (BokehJS, its log level, the plots), no injected one.
+    assert doc.tags.count("script") == 3 and doc.script_srcs == []
+    assert "alert(1)" not in text.replace(html.escape(SCRIPT_TOPIC), "")
     assert "<i>" not in text and "i" not in doc.tags
     assert html.escape(SCRIPT_TOPIC) in text
     table = doc.table()
@@ -244,7 +292,7 @@ def test_log_strings_are_escaped(tmp_path):
 # --- PDF ---------------------------------------------------------------------------------
 
 
-@pytest.mark.parametrize(("kind", "pages"), [("plain", 5), ("full", 6)])
+@pytest.mark.parametrize(("kind", "pages"), [("plain", 6), ("full", 7)])
 def test_pdf_pages_and_metadata(outputs, kind, pages, tmp_path):
     out = tmp_path / "r.pdf"
     build_report(outputs[kind], out)
@@ -258,7 +306,9 @@ def test_pdf_pages_and_metadata(outputs, kind, pages, tmp_path):
     fix = np.isfinite(gps)
     assert f"{rms(h[fix] - gps[fix]):.3f}" in first
     assert ("ZSB smoothed" in first) == (kind == "full")
-    titles = [reader.pages[i].extract_text() for i in range(1, pages)]
+    assert "Verdict" in first and first.index("Verdict") < first.index("Source file")
+    assert "(continued, page 2)" in reader.pages[1].extract_text()
+    titles = [reader.pages[i].extract_text() for i in range(2, pages)]
     assert "heights over time" in titles[0]
     assert "hypothesis probabilities" in titles[2]
     assert ("forward versus smoothed" in titles[-1]) == (kind == "full")
@@ -530,7 +580,7 @@ def test_grid_missing_from_metadata_is_a_note(outputs, tmp_path):
     pq.write_table(src.replace_schema_metadata({METADATA_KEY: json.dumps(meta).encode()}), parquet)
     _, doc = parse_build(parquet, tmp_path / "r.html")
     assert any("no usable hypothesis_grid" in item for item in doc.items)
-    assert len(doc.images) == 4
+    assert len(doc.bokeh_divs) == 4
 
 
 def test_bad_outputs(outputs, tmp_path):
@@ -548,7 +598,7 @@ def test_bad_outputs(outputs, tmp_path):
         build_report(parquet, existing)
     assert existing.read_bytes() == b"keep me"
     build_report(parquet, existing, force=True)
-    assert len(PdfReader(existing).pages) == 5
+    assert len(PdfReader(existing).pages) == 6
 
     with pytest.raises(OutputError, match="does not exist"):
         build_report(parquet, tmp_path / "no_dir" / "r.html")
@@ -592,11 +642,11 @@ def test_cli_report(outputs, tmp_path):
     result = invoke("report", outputs["full"], "-o", out)
     assert result.exit_code == 0, result.output
     assert f"wrote {out}" in result.output
-    assert len(PdfReader(out).pages) == 6
+    assert len(PdfReader(out).pages) == 7
     assert_clean_error(invoke("report", outputs["full"], "-o", out), EXIT_OUTPUT, "--force")
     quiet = invoke("-q", "report", outputs["plain"], "-o", out, "--force")
     assert quiet.exit_code == 0 and quiet.output == ""
-    assert len(PdfReader(out).pages) == 5
+    assert len(PdfReader(out).pages) == 6
     assert_clean_error(
         invoke("report", outputs["full"], "-o", tmp_path / "r.docx"), EXIT_CONFIG, "--output"
     )
@@ -616,7 +666,7 @@ def test_cli_run_with_report(tmp_path):
     assert result.exit_code == 0, result.output
     assert f"wrote {report}" in result.output
     _, doc = parse(report)
-    assert len(doc.images) == 5
+    assert len(doc.bokeh_divs) == 5
     assert doc.table()["Output file"] == [str(parquet)]
     # The report path is checked before the replay: nothing is written on a bad one.
     other = tmp_path / "p.parquet"

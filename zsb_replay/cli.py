@@ -577,12 +577,25 @@ def simulate(
     help="Report to write: .html (self-contained) or .pdf.",
 )
 @click.option("--force", is_flag=True, help="Replace an existing report.")
+@click.option(
+    "--clock",
+    type=click.Choice(["elapsed", "utc"]),
+    default="elapsed",
+    show_default=True,
+    help="Time axis: time since the first baro sample, or a UTC clock (logs with UTC times).",
+)
 @_handle_errors
-def report(parquet: Path, output: Path, force: bool) -> None:
-    """Build an HTML or PDF report from a Parquet file written by 'zsb-replay run'."""
+def report(parquet: Path, output: Path, force: bool, clock: str) -> None:
+    """Build an HTML or PDF report from a Parquet file written by 'zsb-replay run'.
+
+    \b
+    Examples:
+      zsb-replay report flight.parquet -o flight.html
+      zsb-replay report flight.parquet -o flight.pdf --clock utc
+    """
     from .report import build_report
 
-    build_report(parquet, output, force=force)
+    build_report(parquet, output, force=force, clock=clock)
     if not click.get_current_context().find_root().meta.get("quiet"):
         click.echo(f"zsb-replay: wrote {escape_text(output)}", err=True)
 

@@ -334,7 +334,7 @@ def plot_heights(ax: Axes, data: ReportData) -> None:
             )
         _line(ax, data, t, h, label, zorder=5, **{**STYLE[name], "lw": 1.4})
     _set_ylim(ax, lim)
-    _style(ax, data, "height (m)", xlabel=False)
+    _style(ax, data, "height (m)")
     _legend(ax)
 
 
