@@ -53,6 +53,9 @@ PHASE_SPEED_M_S = 0.5
 #: Window of the vertical speed (s): the ZSB height's change over it.
 PHASE_WINDOW_S = 10.0
 
+#: A scale factor that moves less than this over the flight is pinned (not estimated).
+PINNED_A = 1e-9
+
 #: Rows of the gap table at most (the longest are kept, in time order).
 MAX_GAP_ROWS = 40
 
@@ -196,7 +199,7 @@ def _bounds(data: ReportData) -> VerdictLine:
     low = min(float(np.nanmin(v)) for v in values)
     high = max(float(np.nanmax(v)) for v in values)
     final_a = data.summary.final_a
-    if float(np.nanmax(a)) - float(np.nanmin(a)) < 1e-12:
+    if float(np.nanmax(a)) - float(np.nanmin(a)) < PINNED_A:
         return VerdictLine(
             "a at a bound",
             "info",
@@ -465,7 +468,7 @@ def flat_panels(data: ReportData) -> dict[str, str]:
     """
     notes: dict[str, str] = {}
     a = data.col("a_zsb")
-    pinned = a is not None and float(np.nanmax(a) - np.nanmin(a)) < 1e-12
+    pinned = a is not None and float(np.nanmax(a) - np.nanmin(a)) < PINNED_A
     if data.alpha.shape[0]:
         top = data.alpha.max(axis=1)
         if float(top.min()) > 0.999 and np.unique(data.alpha.argmax(axis=1)).shape[0] == 1:
@@ -486,7 +489,7 @@ def flat_panels(data: ReportData) -> dict[str, str]:
     fwd, smooth = data.col("a_zsb"), data.col("a_smooth")
     if fwd is not None and smooth is not None:
         d = smooth - fwd
-        if not np.isfinite(d).any() or float(np.nanmax(np.abs(d))) < 1e-12:
+        if not np.isfinite(d).any() or float(np.nanmax(np.abs(d))) < PINNED_A:
             notes["smooth_a"] = "a: smoothed \u2212 forward is 0 at every row (a is pinned)."
     return notes
 
