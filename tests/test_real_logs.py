@@ -96,7 +96,7 @@ def test_log171_replays_end_to_end(tmp_path: Path) -> None:
     build_report(out, html)
     text = html.read_text(encoding="utf-8")
     assert "log171.bin" in text
-    assert text.count("<img") >= 4
+    assert text.count("data-root-id=") >= 4  # the interactive figures
     pdf = tmp_path / "log171.pdf"
     build_report(out, pdf)
     assert pdf.read_bytes().startswith(b"%PDF")

@@ -614,7 +614,7 @@ def simulate(
 )
 @_handle_errors
 def report(parquet: Path, output: Path, force: bool, clock: str) -> None:
-    """Build an HTML or PDF report from a Parquet file written by 'zsb-replay run'.
+    r"""Build an HTML or PDF report from a Parquet file written by 'zsb-replay run'.
 
     \b
     Examples:
