@@ -272,10 +272,17 @@ def _config_options(func: F) -> F:
 @click.version_option(__version__, prog_name="zsb-replay")
 @click.pass_context
 def main(ctx: click.Context, verbose: int, quiet: int) -> None:
-    """Replay UAV flight logs through the Zero-Scan-Back baro/GPS filter.
+    r"""Replay UAV flight logs through the Zero-Scan-Back baro/GPS filter.
 
     The main job: zsb-replay LOG -o OUT.parquet (the same as 'zsb-replay run').
-    LOG is an MCAP file, a ROS 1 bag, a ROS 2 bag directory or a CSV file.
+    LOG is an MCAP file, a ROS 1 bag, a ROS 2 bag directory, a CSV file, a PX4 ULog
+    (.ulg), an ArduPilot DataFlash log (.bin) or an IGC flight-recorder file (.igc).
+
+    \b
+    Examples:
+      zsb-replay inspect flight.ulg
+      zsb-replay flight.ulg -o flight.parquet --report flight.html
+      zsb-replay batch flights/ -o out/ --jobs 2
     """
     _setup_logging(verbose, quiet)
     ctx.meta["verbose"] = verbose > 0
@@ -346,20 +353,9 @@ def run(
 
         check_report_output(report_path, force=force, option="--report", inputs=inputs)
     result = run_pipeline(log, output, config, options, force=force, smooth=smooth, compare=names)
+    _log_run_details(result)
     if not click.get_current_context().find_root().meta.get("quiet"):
-        counts = result.counts()
-        rejected = sum(counts.get("fixes_rejected", {}).values())
-        fin = result.final_estimates()
-        n_seg = result.flight.n_segments
-        segments = f"{n_seg} segments (logger gaps), " if n_seg > 1 else ""
-        click.echo(
-            f"zsb-replay: wrote {escape_text(output)}: {result.flight.n_rows} rows, {segments}"
-            f"{result.flight.n_fixes} fixes used ({rejected} not used), "
-            f"a = {fin['a']:.4f} +- {fin['a_std']:.4f}, "
-            f"b = {fin['b_m']:.2f} +- {fin['b_std_m']:.2f} m, "
-            f"{len(result.warnings)} warning(s)",
-            err=True,
-        )
+        click.echo(f"zsb-replay: wrote {escape_text(output)}: {_success_counts(result)}", err=True)
     if report_path is not None:
         from .report import build_report
 
@@ -367,6 +363,52 @@ def run(
         if not click.get_current_context().find_root().meta.get("quiet"):
             click.echo(f"zsb-replay: wrote {escape_text(report_path)}", err=True)
     _DONE.append(True)
+
+
+def _success_counts(result: Any) -> str:
+    """The success line's figures, the same as the output's metadata ``counts``.
+
+    A fix the innovation gate rejected is not "used": the line says ``N fixes used (G
+    gated, R not used)`` with N = ``counts.fixes_used``, G = ``counts.fixes_gated`` and R
+    the fixes the alignment rejected (``counts.fixes_rejected``).
+    """
+    counts = result.counts()
+    rejected = sum(counts.get("fixes_rejected", {}).values())
+    gated = int(counts.get("fixes_gated", 0) or 0)
+    used = int(counts.get("fixes_used", result.flight.n_fixes - gated))
+    fin = result.final_estimates()
+    n_seg = result.flight.n_segments
+    segments = f"{n_seg} segments (logger gaps), " if n_seg > 1 else ""
+    not_used = f"{gated} gated, {rejected} not used" if gated else f"{rejected} not used"
+    return (
+        f"{result.flight.n_rows} rows, {segments}{used} fixes used ({not_used}), "
+        f"a = {fin['a']:.4f} +- {fin['a_std']:.4f}, "
+        f"b = {fin['b_m']:.2f} +- {fin['b_std_m']:.2f} m, "
+        f"{len(result.warnings)} warning(s)"
+    )
+
+
+def _log_run_details(result: Any) -> None:
+    """With -v: the channels used and why, the kernel, and the time of every stage."""
+    if not logger.isEnabledFor(logging.INFO):
+        return
+    source = result.source.to_dict()
+    for role in ("baro", "gps"):
+        channel = source.get(f"{role}_channel") or {}
+        if channel.get("topic"):
+            logger.info(
+                "%s channel: %s (%s, %s messages)",
+                role,
+                channel.get("topic"),
+                channel.get("msgtype") or "-",
+                channel.get("count", "?"),
+            )
+    for line in source.get("selection", []) or []:
+        logger.info("selection: %s", line)
+    logger.info("kernel: %s (ZSB loop)", result.kernel)
+    stages = ", ".join(f"{k.removesuffix('_s')} {v:.3f} s" for k, v in result.timings_s.items())
+    if stages:
+        logger.info("stage timings: %s", stages)
 
 
 def _fmt_time(t_ns: int | None) -> str:
@@ -402,6 +444,13 @@ def inspect(log: Path, as_json: bool, **kw: Any) -> None:
         except ChannelError as exc:
             chosen[role] = None
             problems.append(exc.detail)
+    if problems and reader.format == "csv":
+        # A CSV's channels are its columns: say what run would say (the columns seen, the
+        # roles found, --csv-column), not --baro-topic.
+        try:
+            reader.read()
+        except ZsbError as exc:
+            problems = [getattr(exc, "detail", str(exc))]
     header = reader.header()
     if as_json:
         doc = {
@@ -415,6 +464,7 @@ def inspect(log: Path, as_json: bool, **kw: Any) -> None:
             "problems": problems,
         }
         click.echo(json.dumps(doc, indent=2))
+        _exit_if_unusable(problems)
         return
     click.echo(f"{escape_text(log)}: {reader.format}, {len(channels)} channel(s)")
     for key, value in header.items():
@@ -442,6 +492,22 @@ def inspect(log: Path, as_json: bool, **kw: Any) -> None:
         click.echo(f"uses {escape_text(line)}")
     for line in problems:
         click.echo(f"problem: {escape_text(line)}")
+    _exit_if_unusable(problems)
+
+
+def _exit_if_unusable(problems: list[str]) -> None:
+    """Exit 3 (as ``run`` would) when a replay of the log would fail: no baro or GPS."""
+    if problems:
+        import re
+
+        from .errors import EXIT_LOG
+
+        what = "; ".join(re.split(r" \(|;|\. ", p, maxsplit=1)[0] for p in problems)
+        click.echo(
+            f"zsb-replay: error: a replay of this log would fail ({escape_text(what)})",
+            err=True,
+        )
+        click.get_current_context().exit(EXIT_LOG)
 
 
 @main.command("config")
@@ -614,13 +680,7 @@ def simulate(
 )
 @_handle_errors
 def report(parquet: Path, output: Path, force: bool, clock: str) -> None:
-    r"""Build an HTML or PDF report from a Parquet file written by 'zsb-replay run'.
-
-    \b
-    Examples:
-      zsb-replay report flight.parquet -o flight.html
-      zsb-replay report flight.parquet -o flight.pdf --clock utc
-    """
+    """Build an HTML or PDF report from a Parquet file written by 'zsb-replay run'."""
     from .report import build_report
 
     build_report(parquet, output, force=force, clock=clock)
@@ -631,6 +691,58 @@ def report(parquet: Path, output: Path, force: bool, clock: str) -> None:
 from .batch.command import batch as _batch  # noqa: E402  (click and stdlib only)
 
 main.add_command(_batch)
+
+#: Each command's line in ``zsb-replay --help`` (whole, never cut with "...") and the
+#: examples its own ``--help`` ends with.
+_HELP: dict[str, tuple[str, tuple[str, ...]]] = {
+    "run": (
+        "Replay a log into a Parquet file (the default command).",
+        (
+            "zsb-replay run flight.mcap -o flight.parquet",
+            "zsb-replay flight.bin -o flight.parquet --smooth --compare kf2,imm --report f.html",
+        ),
+    ),
+    "inspect": (
+        "List a log's channels and the baro and GPS a replay would use.",
+        ("zsb-replay inspect flight.ulg", "zsb-replay inspect balloon.txt --json"),
+    ),
+    "config": (
+        "Print the default configuration, or check a file.",
+        ("zsb-replay config > zsb.toml", "zsb-replay config --check zsb.toml"),
+    ),
+    "simulate": (
+        "Write a simulated flight with its truth.",
+        (
+            "zsb-replay simulate -o sim.mcap --duration-s 1800 --outage 600:900",
+            "zsb-replay simulate --profile balloon -o balloon.csv",
+        ),
+    ),
+    "report": (
+        "Build an HTML or PDF report from a Parquet output.",
+        (
+            "zsb-replay report flight.parquet -o flight.html",
+            "zsb-replay report flight.parquet -o flight.pdf --clock utc",
+        ),
+    ),
+    "batch": (
+        "Replay every log of a folder (parallel, incremental, CI thresholds).",
+        (
+            "zsb-replay batch flights/ -o out/ --jobs 2",
+            "zsb-replay batch flights/ -o out/ --junit out/junit.xml --max-rms-m 3",
+        ),
+    ),
+}
+
+
+def _add_help() -> None:
+    for name, (short, examples) in _HELP.items():
+        command = main.commands[name]
+        command.short_help = short
+        lines = "\n".join(f"  {e}" for e in examples)
+        command.epilog = f"\b\nExamples:\n{lines}"
+
+
+_add_help()
 
 
 def entry() -> None:

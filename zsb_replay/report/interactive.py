@@ -48,6 +48,8 @@ COLORS = {
     "h_imm_m": C[4],
 }
 
+_Z975 = 1.959963984540054
+
 _TOOLS = "xpan,xwheel_zoom,box_zoom,reset,save"
 
 
@@ -453,6 +455,16 @@ def _residuals(cv: _Canvas) -> list[Figure]:
     if v.shape[0] >= 2 * w:
         csum = np.cumsum(np.concatenate([[0.0], v]))
         mean = (csum[w:] - csum[:-w]) / w
+        lo_w = _chi2_quantile(-_Z975, w) / w
+        hi_w = _chi2_quantile(_Z975, w) / w
+        n.varea(
+            x=[cv.x_range.start, cv.x_range.end],
+            y1=[lo_w, lo_w],
+            y2=[hi_w, hi_w],
+            fill_color=C[2],
+            fill_alpha=0.15,
+            legend_label=f"95 % band of a {w}-fix mean",
+        )
         cv.line(n, tv[w - 1 :], mean, f"running mean of {w} fixes", C[2], line_width=1.4)
     if v.shape[0]:
         lo = max(1e-4, float(np.quantile(v, 0.01)) / 2)
@@ -472,8 +484,11 @@ def _hypotheses(cv: _Canvas, flat: dict[str, str]) -> list[Figure]:
         t_edges, a_edges, density = node_heatmap(data)
         p = cv.plot("a (\u2212)", height=320)
         x0, x1 = cv.x(t_edges[:1])[0], cv.x(t_edges[-1:])[0]
-        mapper = LinearColorMapper(palette="Viridis256", low=0.0, high=1.0, nan_color="white")
         shown = np.sqrt(np.clip(density, 0.0, None))
+        top = float(np.nanmax(shown)) if np.isfinite(shown).any() else 1.0
+        mapper = LinearColorMapper(
+            palette="Viridis256", low=0.0, high=max(top, 1e-12), nan_color="white"
+        )
         p.image(
             image=[np.ma.filled(np.ma.masked_invalid(shown), np.nan)],
             x=float(x0),
@@ -618,6 +633,12 @@ def _height_lim(data: ReportData, baro: F64) -> tuple[float, float] | None:
         pad=0.05,
         min_span=2.0,
     )
+
+
+def _chi2_quantile(p_z: float, k: float) -> float:
+    """Wilson-Hilferty approximation of a chi-square(k) quantile (z = normal quantile)."""
+    c = 2.0 / (9.0 * k)
+    return k * max(0.0, 1.0 - c + p_z * math.sqrt(c)) ** 3
 
 
 def _range(lim: tuple[float, float]) -> Range1d:

@@ -1,0 +1,114 @@
+"""The command line a flight-test engineer trusts: help names every format and ends with
+examples, the success line's counts are the metadata's, -v says what ran, inspect exits 3
+when a replay would fail."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import re
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pyarrow.parquet as pq
+import pytest
+from click.testing import CliRunner
+from conftest import make_streams
+
+from zsb_replay.cli import main
+from zsb_replay.errors import EXIT_LOG
+from zsb_replay.output.parquet import METADATA_KEY
+from zsb_replay.writers import write_flight
+
+SAMPLE = Path(__file__).resolve().parent.parent / "sample_logs" / "flight.mcap"
+REAL = Path(__file__).resolve().parents[2] / "shared" / "real_logs"
+
+
+def invoke(*args):
+    return CliRunner().invoke(main, [str(a) for a in args], catch_exceptions=False)
+
+
+def test_help_names_every_format_and_every_command_has_examples():
+    res = invoke("--help")
+    assert res.exit_code == 0
+    for fmt in ("MCAP", "ROS 1 bag", "ROS 2 bag", "CSV", "ULog", "DataFlash", "IGC"):
+        assert fmt in res.output, fmt
+    commands = res.output.split("Commands:", 1)[1]
+    assert "..." not in commands and "\u2026" not in commands
+    for name in ("batch", "config", "inspect", "report", "run", "simulate"):
+        assert re.search(rf"^  {name}\s+\S", commands, re.M), name
+        text = invoke(name, "--help").output.rstrip()
+        tail = text.rsplit("Examples:", 1)
+        assert len(tail) == 2, name
+        examples = [ln.strip() for ln in tail[1].splitlines() if ln.strip()]
+        assert 1 <= len(examples) <= 3 and all(e.startswith("zsb-replay ") for e in examples)
+
+
+def _gated_log(tmp_path: Path) -> Path:
+    streams = make_streams(n_baro=3000, n_gps=600, no_fix_every=0)
+    alt = streams.gps_alt_m.copy()
+    alt[300:306] += 300.0  # six wild fixes: the innovation gate drops them
+    streams = dataclasses.replace(streams, gps_alt_m=alt)
+    log = tmp_path / "gated.mcap"
+    write_flight(log, streams, "mcap")
+    return log
+
+
+def test_success_line_counts_equal_the_metadata(tmp_path):
+    log = _gated_log(tmp_path)
+    out = tmp_path / "o.parquet"
+    res = invoke(log, "-o", out)
+    assert res.exit_code == 0, res.output
+    meta = json.loads(pq.read_schema(out).metadata[METADATA_KEY])
+    counts = meta["counts"]
+    gated = counts["fixes_gated"]
+    assert gated >= 6
+    rejected = sum(counts["fixes_rejected"].values())
+    line = next(ln for ln in res.output.splitlines() if "wrote" in ln)
+    assert f"{counts['fixes_used']} fixes used ({gated} gated, {rejected} not used)" in line
+    gps = pq.read_table(out, columns=["gps_alt_m"]).column(0).to_numpy(zero_copy_only=False)
+    assert counts["fixes_used"] == int(np.isfinite(gps).sum()) - gated
+
+
+def test_verbose_shows_channels_kernel_and_timings(tmp_path):
+    # A real process: the log handler writes to the process's stderr.
+    cmd = [sys.executable, "-m", "zsb_replay", "-v", str(SAMPLE), "-o", str(tmp_path / "o.pq")]
+    res = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
+    assert res.returncode == 0, res.stderr
+    out = res.stderr
+    assert "info: baro channel: /baro (sensor_msgs/msg/FluidPressure, 3000 messages)" in out
+    assert "info: gps channel: /gps/fix" in out
+    assert re.search(r"info: kernel: (compiled|numpy) \(ZSB loop\)", out)
+    assert re.search(r"info: stage timings: read \d+\.\d{3} s, align \d+\.\d{3} s", out)
+    cmd = [sys.executable, "-m", "zsb_replay", str(SAMPLE), "-o", str(tmp_path / "p.pq")]
+    quiet = subprocess.run(cmd, capture_output=True, text=True, timeout=300).stderr
+    assert "stage timings" not in quiet and "kernel:" not in quiet
+
+
+def test_inspect_exits_3_when_a_replay_would_fail(tmp_path):
+    streams = make_streams()
+    log = tmp_path / "no_gps.csv"
+    write_flight(log, streams, "csv")
+    text = log.read_text().splitlines()
+    header = text[0].split(",")
+    keep = [i for i, name in enumerate(header) if not name.startswith("gps")]
+    log.write_text("\n".join(",".join(r.split(",")[i] for i in keep) for r in text) + "\n")
+    res = invoke("inspect", log)
+    assert res.exit_code == EXIT_LOG, res.output
+    assert "problem: no GPS column" in res.output or "problem: no gps" in res.output.lower()
+    assert "zsb-replay: error: a replay of this log would fail" in res.output
+    as_json = invoke("inspect", log, "--json")
+    assert as_json.exit_code == EXIT_LOG
+    assert invoke("inspect", SAMPLE).exit_code == 0
+
+
+def test_inspect_headerless_csv_says_csv_column():
+    path = REAL / "balloon_csv" / "normalwesths-2023-04-21_arduino_DATALOG.TXT"
+    if not path.exists():
+        pytest.skip(f"real logs not present ({path})")
+    res = invoke("inspect", path)
+    assert res.exit_code == EXIT_LOG
+    assert "--csv-column" in res.output and "--baro-topic" not in res.output
+    assert "15 columns, first row: 1='12.30'" in res.output
