@@ -75,7 +75,7 @@ def test_success_line_counts_equal_the_metadata(tmp_path):
 def test_verbose_shows_channels_kernel_and_timings(tmp_path):
     # A real process: the log handler writes to the process's stderr.
     cmd = [sys.executable, "-m", "zsb_replay", "-v", str(SAMPLE), "-o", str(tmp_path / "o.pq")]
-    res = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
+    res = subprocess.run(cmd, check=False, capture_output=True, text=True, timeout=300)
     assert res.returncode == 0, res.stderr
     out = res.stderr
     assert "info: baro channel: /baro (sensor_msgs/msg/FluidPressure, 3000 messages)" in out
@@ -83,7 +83,7 @@ def test_verbose_shows_channels_kernel_and_timings(tmp_path):
     assert re.search(r"info: kernel: (compiled|numpy) \(ZSB loop\)", out)
     assert re.search(r"info: stage timings: read \d+\.\d{3} s, align \d+\.\d{3} s", out)
     cmd = [sys.executable, "-m", "zsb_replay", str(SAMPLE), "-o", str(tmp_path / "p.pq")]
-    quiet = subprocess.run(cmd, capture_output=True, text=True, timeout=300).stderr
+    quiet = subprocess.run(cmd, check=True, capture_output=True, text=True, timeout=300).stderr
     assert "stage timings" not in quiet and "kernel:" not in quiet
 
 
