@@ -248,7 +248,10 @@ def test_summary_parquet_and_csv(first_run: BatchResult) -> None:
     assert [r["path"] for r in lines] == ALL_LOGS
     by_path = {r["path"]: r for r in lines}
     rec = next(r for r in records if r["path"] == "a flight.mcap")
-    assert float(by_path["a flight.mcap"]["rms_gps_zsb_m"]) == rec["rms_gps_zsb_m"]  # bit-exact
+    # Rounded to six significant digits (the Parquet summary keeps them all).
+    cell = by_path["a flight.mcap"]["rms_gps_zsb_m"]
+    assert cell == f"{rec['rms_gps_zsb_m']:.6g}" and len(cell.replace(".", "")) <= 7
+    assert float(cell) == pytest.approx(rec["rms_gps_zsb_m"], rel=1e-5)
     assert by_path["a flight.mcap"]["passed"] == "true"
     assert by_path["broken/empty.bag"]["rms_gps_zsb_m"] == ""
 
@@ -581,6 +584,8 @@ def test_cli_exit_codes_and_progress(archive: Path, tmp_path: Path) -> None:
     assert f"[ 1/{len(ALL_LOGS)}]" in res.stderr and "failed so far" in res.stderr
     assert "error     broken/empty.bag:" in res.stderr
     assert f"{len(ALL_LOGS)} log(s): {len(PASSING)} ok, 0 threshold, 4 error" in res.stderr
+    # The closing line agrees with itself: passed + failed = logs, failed = the not passed.
+    assert f"; {len(PASSING)} passed, {len(ALL_LOGS) - len(PASSING)} failed " in res.stderr
     res = _cli("batch", str(archive), "-o", str(tmp_path / "o2"), "-j", "2", "--exclude", "broken")
     assert res.exit_code == 0, res.output
     res = _cli(

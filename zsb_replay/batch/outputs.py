@@ -83,7 +83,9 @@ def _csv_cell(value: Any) -> str:
     if isinstance(value, bool):
         return "true" if value else "false"
     if isinstance(value, float):
-        return repr(value) if math.isfinite(value) else ""
+        # Six significant digits: metres to the millimetre below a kilometre, a to 1e-6
+        # (summary.parquet keeps every digit).
+        return f"{value:.6g}" if math.isfinite(value) else ""
     return escape_text(value)
 
 

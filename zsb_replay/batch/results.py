@@ -219,7 +219,11 @@ class BatchResult:
         done = f"{len(self.rows)} of {self.found}" if self.interrupted else f"{self.found}"
         where = self.files.get("index")
         tail = f"; summary in {where}" if where else ""
-        return f"{head}{done} log(s): {parts} ({c['failed']} failed, {self.wall_s:.1f} s){tail}"
+        passed = len(self.rows) - c["failed"]
+        return (
+            f"{head}{done} log(s): {parts}; {passed} passed, {c['failed']} failed "
+            f"(a threshold or a crash fails a log as an error does), {self.wall_s:.1f} s{tail}"
+        )
 
 
 class BatchInterrupted(KeyboardInterrupt):

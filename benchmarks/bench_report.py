@@ -1,0 +1,106 @@
+"""Benchmark: the HTML report of a one-hour and a ten-hour 50 Hz flight, against its targets.
+
+    python benchmarks/bench_report.py [--repeat N]
+
+A one-hour flight (180,000 baro samples at 50 Hz, 36,000 fixes at 10 Hz, simulated with
+seed 42, with truth) is replayed once with ``--smooth --compare kf2,imm`` into a Parquet file
+(cached in ``/tmp/zsb-bench``); the ten-hour file is that output repeated ten times end to
+end (1.8 M rows, times shifted). Each figure is the best of N builds of
+``build_report(parquet, report.html)`` in this process (reading the Parquet, the summary,
+the verdict and tables, the Bokeh figures and writing the file), after one warm-up build
+that pays for the imports. Prints each with its target, ``met`` or ``MISSED``; exits 1 when
+one is missed. Targets: one hour <= 2 s, ten hours <= 6 s.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+CACHE = Path("/tmp/zsb-bench")
+TARGETS_S = {"1 h": 2.0, "10 h": 6.0}
+
+
+def one_hour_parquet() -> Path:
+    """The one-hour flight's replay (written once, then cached)."""
+    from zsb_replay.pipeline import run
+    from zsb_replay.simulate import SimulationParams, simulate_flight
+    from zsb_replay.writers import write_flight
+
+    out = CACHE / "report_1h.parquet"
+    if out.exists():
+        return out
+    CACHE.mkdir(parents=True, exist_ok=True)
+    log = CACHE / "report_1h.mcap"
+    if not log.exists():
+        params = SimulationParams(duration_s=3600.0, baro_rate_hz=50.0, gps_rate_hz=10.0)
+        write_flight(log, simulate_flight(params, seed=42).streams, "mcap")
+    run(log, out, smooth=True, compare=("kf2", "imm"))
+    return out
+
+
+def tiled_parquet(src: Path, times: int) -> Path:
+    """``src`` repeated ``times`` times end to end (times shifted), cached."""
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    out = CACHE / f"report_{times}h.parquet"
+    if out.exists():
+        return out
+    table = pq.read_table(src)
+    t_s = np.asarray(table.column("t_s").to_numpy(), dtype=np.float64)
+    span = float(t_s[-1] - t_s[0]) + float(np.median(np.diff(t_s)))
+    stamps = table.column("timestamp").cast(pa.int64()).to_numpy()
+    parts = []
+    for k in range(times):
+        part = table.set_column(table.column_names.index("t_s"), "t_s", pa.array(t_s + k * span))
+        shifted = pa.array(stamps + int(k * span * 1e9)).cast(table.schema.field("timestamp").type)
+        part = part.set_column(part.column_names.index("timestamp"), "timestamp", shifted)
+        parts.append(part)
+    pq.write_table(pa.concat_tables(parts), out)
+    return out
+
+
+def best_build(parquet: Path, repeat: int) -> float:
+    """Best wall time (s) of building the HTML report of ``parquet``."""
+    from zsb_replay.report import build_report
+
+    html = CACHE / f"{parquet.stem}.html"
+    times = []
+    for _ in range(repeat):
+        t = time.perf_counter()
+        build_report(parquet, html, force=True)
+        times.append(time.perf_counter() - t)
+    size_mb = html.stat().st_size / 1e6
+    print(f"  {parquet.name}: builds {', '.join(f'{x:.2f}' for x in times)} s; {size_mb:.1f} MB")
+    return min(times)
+
+
+def main() -> int:
+    """Run the benchmark; 1 when a target is missed."""
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--repeat", type=int, default=3)
+    args = parser.parse_args()
+    one = one_hour_parquet()
+    ten = tiled_parquet(one, 10)
+    from zsb_replay.report import build_report
+
+    build_report(one, CACHE / "warmup.html", force=True)  # imports (bokeh, matplotlib)
+    missed = 0
+    for label, parquet in (("1 h", one), ("10 h", ten)):
+        best = best_build(parquet, args.repeat)
+        ok = best <= TARGETS_S[label]
+        missed += not ok
+        verdict = "met" if ok else "MISSED"
+        print(
+            f"HTML report, {label} at 50 Hz: {best:.2f} s (target <= {TARGETS_S[label]:g} s) {verdict}"
+        )
+    return 1 if missed else 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
