@@ -70,13 +70,18 @@ def best_build(parquet: Path, repeat: int) -> float:
     from zsb_replay.report import build_report
 
     html = CACHE / f"{parquet.stem}.html"
-    times = []
+    times, cpu = [], []
     for _ in range(repeat):
-        t = time.perf_counter()
+        t, c = time.perf_counter(), time.process_time()
         build_report(parquet, html, force=True)
         times.append(time.perf_counter() - t)
+        cpu.append(time.process_time() - c)
     size_mb = html.stat().st_size / 1e6
-    print(f"  {parquet.name}: builds {', '.join(f'{x:.2f}' for x in times)} s; {size_mb:.1f} MB")
+    print(
+        f"  {parquet.name}: wall {', '.join(f'{x:.2f}' for x in times)} s, CPU "
+        f"{', '.join(f'{x:.2f}' for x in cpu)} s (a loaded machine shows in the wall time "
+        f"only); {size_mb:.1f} MB"
+    )
     return min(times)
 
 

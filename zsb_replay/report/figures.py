@@ -25,7 +25,13 @@ import numpy as np
 from ..schema import F64
 from ..summary import CHI2_1_95, HEIGHT_COLUMNS
 from .decimate import break_gaps, envelope, minmax, node_heatmap
-from .story import baro_for_drawing, flat_panels, robust_lim, transient_end_s
+from .story import (
+    baro_for_drawing,
+    flat_panels,
+    minus_gps_panels,
+    robust_lim,
+    transient_end_s,
+)
 
 if TYPE_CHECKING:
     from matplotlib.axes import Axes
@@ -338,32 +344,37 @@ def plot_heights(ax: Axes, data: ReportData) -> None:
     _legend(ax)
 
 
-def plot_height_minus_gps(ax: Axes, data: ReportData, name: str) -> None:
-    """One estimator's height minus GPS at the fixes, with the ±2 sigma of the difference.
+def plot_height_minus_gps(ax: Axes, data: ReportData, *names: str) -> None:
+    """Heights minus GPS at the fixes; one height gets the ±2 sigma of the difference.
 
     Args:
         ax: Axes to draw into.
         data: The report data.
-        name: A height column (``h_zsb_m``, ``h_smooth_m``, ``h_kf2_m``, ...).
+        *names: Height columns (``h_zsb_m``, ``h_smooth_m``, ``h_kf2_m``, ...).
     """
-    h = data.col(name)
-    if h is None:
-        return
     _outages(ax, data)
-    fix = data.fix & np.isfinite(h)
     gps = data.columns["gps_alt_m"]
-    t, d = data.t_s[fix], h[fix] - gps[fix]
-    color = STYLE[name]["color"]
-    std = data.col({"h_zsb_m": "h_std_zsb_m", "h_smooth_m": "h_std_smooth_m"}.get(name, ""))
-    if std is not None:
-        gv = data.col("gps_var_m2")
-        two = 2 * np.sqrt(std[fix] ** 2 + (gv[fix] if gv is not None else 0.0))
-        _band(ax, data, t, -two, two, "±2\u03c3 (height and GPS)", color=color, alpha=0.15)
-    label = f"{HEIGHT_COLUMNS[name]} \u2212 GPS"
-    _points(ax, data, t, d, label, color=color, s=3.0, lw=0)
+    diffs: list[F64 | None] = []
+    drawn: list[str] = []
+    for name in names:
+        h = data.col(name)
+        if h is None:
+            continue
+        fix = data.fix & np.isfinite(h)
+        t, d = data.t_s[fix], h[fix] - gps[fix]
+        color = STYLE[name]["color"]
+        std = data.col({"h_zsb_m": "h_std_zsb_m", "h_smooth_m": "h_std_smooth_m"}.get(name, ""))
+        if std is not None and len(names) == 1:
+            gv = data.col("gps_var_m2")
+            two = 2 * np.sqrt(std[fix] ** 2 + (gv[fix] if gv is not None else 0.0))
+            _band(ax, data, t, -two, two, "±2\u03c3 (height and GPS)", color=color, alpha=0.15)
+        _points(ax, data, t, d, f"{HEIGHT_COLUMNS[name]} \u2212 GPS", color=color, s=3.0, lw=0)
+        diffs.append(d)
+        drawn.append(HEIGHT_COLUMNS[name])
     ax.axhline(0.0, color="black", lw=0.6)
-    _set_ylim(ax, robust_lim([d], min_span=1.0))
-    _style(ax, data, f"{HEIGHT_COLUMNS[name]} \u2212 GPS (m)", xlabel=False)
+    _set_ylim(ax, robust_lim(diffs, min_span=1.0))
+    title = drawn[0] if len(drawn) == 1 else "comparators"
+    _style(ax, data, f"{title} \u2212 GPS (m)", xlabel=False)
     _legend(ax)
 
 
@@ -713,13 +724,12 @@ def iter_figures(data: ReportData, *, captions: bool = False) -> Iterator[Report
     flat = flat_panels(data)
 
     truth = data.has_truth
-    minus_gps = [n for n in HEIGHT_COLUMNS if n != "baro_alt_m" and data.col(n) is not None]
-    minus_gps = minus_gps if data.fix.any() else []
+    minus_gps = minus_gps_panels(data)
     ratios = [3.0, *([1.0] * len(minus_gps)), *([1.3] if truth else [])]
     fig, axes = _figure(data, "heights over time", len(ratios), ratios)
     plot_heights(axes[0], data)
-    for ax, name in zip(axes[1:], minus_gps, strict=False):
-        plot_height_minus_gps(ax, data, name)
+    for ax, names in zip(axes[1:], minus_gps, strict=False):
+        plot_height_minus_gps(ax, data, *names)
     if truth:
         plot_height_errors(axes[-1], data)
     _bottom_label(data, axes)

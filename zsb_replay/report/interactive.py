@@ -23,7 +23,13 @@ import numpy as np
 from ..schema import F64
 from ..summary import CHI2_1_95, HEIGHT_COLUMNS
 from .decimate import break_gaps, envelope, minmax, node_heatmap
-from .story import baro_for_drawing, flat_panels, robust_lim, transient_end_s
+from .story import (
+    baro_for_drawing,
+    flat_panels,
+    minus_gps_panels,
+    robust_lim,
+    transient_end_s,
+)
 
 if TYPE_CHECKING:
     from bokeh.models import Model, Range1d
@@ -44,13 +50,13 @@ COLORS = {
     "h_zsb_m": C[0],
     "h_smooth_m": C[1],
     "h_kf2_m": C[2],
-    "h_kf2_smooth_m": C[2],
+    "h_kf2_smooth_m": "#98df8a",
     "h_imm_m": C[4],
 }
 
 _Z975 = 1.959963984540054
 
-_TOOLS = "xpan,xwheel_zoom,box_zoom,reset,save"
+_TOOLS = "xpan,xwheel_zoom,reset,save"
 
 
 @dataclass
@@ -80,6 +86,7 @@ class _Canvas:
         from bokeh.models import Range1d
 
         self.data = data
+        self._items: dict[tuple[str, str], Any] = {}
         self.utc = clock == "utc" and data.start_ns is not None and data.time_is_utc
         t0, t1 = self.x(data.t_s[:1])[0], self.x(data.t_s[-1:])[0]
         if t1 <= t0:
@@ -119,22 +126,59 @@ class _Canvas:
         p.min_border_left = 70
         return p
 
+    def add(self, p: Figure, glyph: Any, columns: dict[str, Any], label: str | None) -> Any:
+        """One renderer of ``glyph`` over ``columns``, with its legend entry.
+
+        The renderer is built directly (not through ``p.line``), so Bokeh derives its
+        non-selection and muted looks in the browser instead of holding two more glyph
+        models per series: a report has about a hundred series and every model costs.
+        """
+        from bokeh.core.properties import value
+        from bokeh.models import ColumnDataSource
+        from bokeh.models.annotations import LegendItem
+        from bokeh.models.renderers import GlyphRenderer
+
+        renderer = GlyphRenderer(
+            data_source=ColumnDataSource(data=columns), glyph=glyph, name=label or None
+        )
+        p.renderers.append(renderer)
+        if label:
+            key = (p.id, label)
+            item = self._items.get(key)
+            if item is None:
+                item = self._items[key] = LegendItem(label=value(label), renderers=[])
+                p.legend[0].items.append(item)  # type: ignore[arg-type]
+            item.renderers.append(renderer)
+        return renderer
+
     def line(self, p: Figure, t_s: F64, y: F64, label: str, color: str, **kw: Any) -> Any:
+        from bokeh.models import Line
+
         x, v = break_gaps(*minmax(self.x(t_s), y))
-        return p.line(_clean(x), _clean(v), legend_label=label, color=color, name=label, **kw)
+        glyph = Line(
+            x="x",
+            y="y",
+            line_color=color,
+            line_width=kw.get("line_width", 1.0),
+            line_alpha=kw.get("alpha", 1.0),
+            line_dash=kw.get("line_dash", "solid"),
+        )
+        return self.add(p, glyph, {"x": _clean(x), "y": _clean(v)}, label)
 
     def band(
         self, p: Figure, t_s: F64, lo: F64, hi: F64, label: str, color: str, alpha: float
     ) -> Any:
         x, a, b = break_gaps(*envelope(self.x(t_s), lo, hi))
-        return p.varea(
-            x=_clean(x),
-            y1=_clean(a),
-            y2=_clean(b),
-            fill_color=color,
-            fill_alpha=alpha,
-            legend_label=label,
-        )
+        return self._varea(p, x, a, b, label, color, alpha)
+
+    def _varea(
+        self, p: Figure, x: F64, lo: F64, hi: F64, label: str, color: str, alpha: float
+    ) -> Any:
+        from bokeh.models import VArea
+
+        glyph = VArea(x="x", y1="y1", y2="y2", fill_color=color, fill_alpha=alpha)
+        columns = {"x": _clean(x), "y1": _clean(lo), "y2": _clean(hi)}
+        return self.add(p, glyph, columns, label)
 
     def points(
         self,
@@ -148,6 +192,8 @@ class _Canvas:
         marker: str = "circle",
         alpha: float = 0.7,
     ) -> Any:
+        from bokeh.models import Scatter
+
         ok = np.isfinite(y)
         x, v = self.x(t_s[ok]), y[ok]
         n = x.shape[0]
@@ -155,25 +201,19 @@ class _Canvas:
             step = math.ceil(n / MAX_POINTS)
             bx, lo, hi = break_gaps(*envelope(x, v, v))
             label = f"{label} (1 in {step}; shaded: full range)"
-            p.varea(
-                x=_clean(bx),
-                y1=_clean(lo),
-                y2=_clean(hi),
-                fill_color=color,
-                fill_alpha=0.12,
-                legend_label=label,
-            )
+            self._varea(p, bx, lo, hi, label, color, 0.12)
             x, v = x[::step], v[::step]
-        return p.scatter(
-            x,
-            v,
+        glyph = Scatter(
+            x="x",
+            y="y",
             marker=marker,
             size=size,
-            color=color,
-            alpha=alpha,
-            legend_label=label,
-            name=label,
+            fill_color=color,
+            line_color=color,
+            fill_alpha=alpha,
+            line_alpha=alpha,
         )
+        return self.add(p, glyph, {"x": _clean(x), "y": _clean(v)}, label)
 
     def outages(self, p: Figure) -> None:
         from bokeh.models.annotations import BoxAnnotation
@@ -299,6 +339,7 @@ def interactive_figures(data: ReportData, clock: str = "elapsed") -> Iterator[In
 
 
 def _heights(cv: _Canvas) -> list[Figure]:
+    from bokeh.models.annotations import Span
 
     data = cv.data
     t = data.t_s
@@ -343,27 +384,31 @@ def _heights(cv: _Canvas) -> list[Figure]:
         p.y_range = _range(lim)
     cv.hover(p, hover, "m")
     plots = [p]
-    for name, label in HEIGHT_COLUMNS.items():
-        h = data.col(name)
-        if name == "baro_alt_m" or h is None or not fix.any():
-            continue
-        q = cv.plot(f"{label} \u2212 GPS (m)", height=170)
+    for names in minus_gps_panels(data):
+        one = len(names) == 1
+        title = HEIGHT_COLUMNS[names[0]] if one else "comparators"
+        q = cv.plot(f"{title} \u2212 GPS (m)", height=170)
         cv.outages(q)
-        d = h[fix] - gps[fix]
-        std = data.col({"h_zsb_m": "h_std_zsb_m", "h_smooth_m": "h_std_smooth_m"}.get(name, ""))
-        if std is not None:
-            gv = data.col("gps_var_m2")
-            total = std[fix] ** 2 + (gv[fix] if gv is not None else 0.0)
-            two = 2 * np.sqrt(total)
-            cv.band(
-                q, t[fix], -two, two, "\u00b12\u03c3 (height and GPS)", COLORS.get(name, C[0]), 0.15
-            )
-        r = cv.points(q, t[fix], d, f"{label} \u2212 GPS", COLORS.get(name, C[0]), size=2.5)
-        q.line(x=[cv.x_range.start, cv.x_range.end], y=[0, 0], color="black", line_width=0.6)
-        lim_d = robust_lim([d], min_span=1.0)
+        diffs: list[F64 | None] = []
+        rs = []
+        for name in names:
+            h = data.columns[name]
+            d = h[fix] - gps[fix]
+            diffs.append(d)
+            std_name = {"h_zsb_m": "h_std_zsb_m", "h_smooth_m": "h_std_smooth_m"}.get(name, "")
+            std = data.col(std_name)
+            if std is not None:
+                gv = data.col("gps_var_m2")
+                two = 2 * np.sqrt(std[fix] ** 2 + (gv[fix] if gv is not None else 0.0))
+                label = "\u00b12\u03c3 (height and GPS)"
+                cv.band(q, t[fix], -two, two, label, COLORS[name], 0.15)
+            label = f"{HEIGHT_COLUMNS[name]} \u2212 GPS"
+            rs.append(cv.points(q, t[fix], d, label, COLORS[name], size=2.5))
+        q.add_layout(Span(location=0, dimension="width", line_color="black", line_width=0.6))
+        lim_d = robust_lim(diffs, min_span=1.0)
         if lim_d is not None:
             q.y_range = _range(lim_d)
-        cv.hover(q, [r], "m")
+        cv.hover(q, rs, "m")
         plots.append(q)
     if truth is not None:
         q = cv.plot("height \u2212 truth (m)", height=200)

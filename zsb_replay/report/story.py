@@ -37,6 +37,7 @@ __all__ = [
     "baro_for_drawing",
     "flat_panels",
     "gap_rows",
+    "minus_gps_panels",
     "phase_rows",
     "robust_lim",
     "transient_end_s",
@@ -587,6 +588,26 @@ def baro_for_drawing(data: ReportData) -> tuple[F64, str]:
             sign = "\u2212" if offset > 0 else "+"
             label += f" {sign} {abs(offset):.1f} m (its offset from GPS)"
     return baro, label
+
+
+def minus_gps_panels(data: ReportData) -> list[list[str]]:
+    """The "height - GPS" panels of the heights page: the ZSB, the smoother, the comparators.
+
+    The ZSB and the smoothed height get a panel each (with the ±2 sigma of the difference);
+    the comparators (KF2, KF2 RTS, IMM) share one, each a series the legend can hide.
+
+    Args:
+        data: The report data.
+
+    Returns:
+        The height columns of each panel (none without a fix).
+    """
+    if not data.fix.any():
+        return []
+    present = [c for c in HEIGHT_COLUMNS if c != "baro_alt_m" and data.col(c) is not None]
+    panels = [[c] for c in present if c in ("h_zsb_m", "h_smooth_m")]
+    comparators = [c for c in present if c not in ("h_zsb_m", "h_smooth_m")]
+    return panels + ([comparators] if comparators else [])
 
 
 # --- helpers --------------------------------------------------------------------------------
