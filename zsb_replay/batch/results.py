@@ -246,7 +246,11 @@ class BatchResult:
                 f"; {len(self.stopped)} log(s) stopped mid-way (their unfinished outputs were "
                 f"removed) and {max(left, 0)} not started: the next run does them"
             )
-        return f"{head}{done} log(s): {parts} ({c['failed']} failed, {self.wall_s:.1f} s){tail}"
+        passed = len(self.rows) - c["failed"]
+        return (
+            f"{head}{done} log(s): {parts}; {passed} passed, {c['failed']} failed "
+            f"(a threshold or a crash fails a log as an error does), {self.wall_s:.1f} s{tail}"
+        )
 
 
 class BatchInterrupted(KeyboardInterrupt):
