@@ -54,10 +54,11 @@ LAYERS: dict[str, int] = {
     "zsb_replay.output": 4,
     "zsb_replay.pipeline": 5,
     "zsb_replay.simulate": 5,
-    "zsb_replay.report": 6,
-    "zsb_replay.batch": 6,
-    "zsb_replay.cli": 7,
-    "zsb_replay.__main__": 8,
+    "zsb_replay.validate": 6,
+    "zsb_replay.report": 7,
+    "zsb_replay.batch": 7,
+    "zsb_replay.cli": 8,
+    "zsb_replay.__main__": 9,
 }
 
 #: Import circles that remain (issue 14), as sorted module tuples. Each must go; when one is
