@@ -870,6 +870,13 @@ _HELP: dict[str, tuple[str, tuple[str, ...]]] = {
             "zsb-replay report flight.parquet -o flight.pdf --clock utc",
         ),
     ),
+    "validate": (
+        "Cut GPS outages into a log and score how every estimator bridges them.",
+        (
+            "zsb-replay validate flight.igc",
+            "zsb-replay validate flight.mcap --windows 5 --window-s 900 -o xval.json",
+        ),
+    ),
     "batch": (
         "Replay every log of a folder (parallel, incremental, CI thresholds).",
         (

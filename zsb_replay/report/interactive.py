@@ -334,6 +334,63 @@ def interactive_figures(data: ReportData, clock: str = "elapsed") -> Iterator[In
             "smoothing", "Forward versus smoothed", caption, _stack(cv, plots), notes
         )
 
+    validation = data.meta.get("validation")
+    if isinstance(validation, dict) and isinstance(validation.get("estimators"), dict):
+        model = _validation_plot(validation)
+        if model is not None:
+            caption = (
+                f"{validation.get('windows')} GPS outages of {validation.get('window_s')} s were "
+                "cut into the log and every estimator rerun: the RMS of its height minus the "
+                "withheld GPS against the time into the outage (README, Validation)."
+            )
+            yield InteractiveFigure("validation", "Outage validation", caption, model, [])
+
+
+def _validation_plot(validation: dict[str, Any]) -> Model | None:
+    """RMS of height - withheld GPS against the time into the outage, one line per estimator."""
+    from bokeh.layouts import column
+    from bokeh.models import ColumnDataSource
+    from bokeh.models.annotations import Legend, LegendItem
+    from bokeh.plotting import figure
+
+    from .validation import ESTIMATOR_LABELS
+
+    p = figure(
+        height=300,
+        sizing_mode="stretch_width",
+        tools=_TOOLS,
+        toolbar_location=None,
+        output_backend="canvas",
+    )
+    p.xaxis.axis_label = "time into the outage (s)"
+    p.yaxis.axis_label = "RMS of height \u2212 withheld GPS (m)"
+    palette = list(COLORS.values())
+    items = []
+    for i, (name, score) in enumerate(validation["estimators"].items()):
+        if not isinstance(score, dict):
+            continue
+        t = [float(x) for x in score.get("curve_t_s", [])]
+        y = [math.nan if v is None else float(v) for v in score.get("curve_rms_m", [])]
+        if not t or len(t) != len(y):
+            continue
+        baseline = name == "offset"
+        rms = score.get("rms_m")
+        rms_text = f"{rms:.2f} m" if isinstance(rms, int | float) and math.isfinite(rms) else "-"
+        source = ColumnDataSource({"t": t, "y": y})
+        r: Any = p.line(
+            "t", "y", source=source, line_width=1.6,
+            line_dash="dashed" if baseline else "solid",
+            color="black" if baseline else palette[i % len(palette)],
+        )  # fmt: skip
+        items.append(
+            LegendItem(label=f"{ESTIMATOR_LABELS.get(name, name)}: {rms_text}", renderers=[r])
+        )
+    if not items:
+        return None
+    p.add_layout(Legend(items=items, click_policy="hide", label_text_font_size="8pt"), "right")
+    model: Model = column(p, sizing_mode="stretch_width")
+    return model
+
 
 # --- figures ---------------------------------------------------------------------------------
 
