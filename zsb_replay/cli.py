@@ -256,6 +256,16 @@ def _reading_options(func: F) -> F:
     return func
 
 
+def _tune_option(func: F) -> F:
+    return click.option(
+        "--tune/--no-tune",
+        "tune",
+        default=None,
+        help="Learn the noise levels and GPS delay from the log first (default: the "
+        "config's [tune] enabled).",
+    )(func)
+
+
 def _config_options(func: F) -> F:
     func = click.option(
         "--set",
@@ -279,10 +289,17 @@ def _config_options(func: F) -> F:
 @click.version_option(__version__, prog_name="zsb-replay")
 @click.pass_context
 def main(ctx: click.Context, verbose: int, quiet: int) -> None:
-    """Replay UAV flight logs through the Zero-Scan-Back baro/GPS filter.
+    r"""Replay UAV flight logs through the Zero-Scan-Back baro/GPS filter.
 
     The main job: zsb-replay LOG -o OUT.parquet (the same as 'zsb-replay run').
-    LOG is an MCAP file, a ROS 1 bag, a ROS 2 bag directory or a CSV file.
+    LOG is an MCAP file, a ROS 1 bag, a ROS 2 bag directory, a CSV file, a PX4 ULog
+    (.ulg), an ArduPilot DataFlash log (.bin) or an IGC flight-recorder file (.igc).
+
+    \b
+    Examples:
+      zsb-replay inspect flight.ulg
+      zsb-replay flight.ulg -o flight.parquet --report flight.html
+      zsb-replay batch flights/ -o out/ --jobs 2
     """
     _setup_logging(verbose, quiet)
     ctx.meta["verbose"] = verbose > 0
@@ -312,6 +329,28 @@ def main(ctx: click.Context, verbose: int, quiet: int) -> None:
     metavar="FILE",
     help="Also build a report (.html or .pdf) from the written Parquet file.",
 )
+@_tune_option
+@click.option(
+    "--validate",
+    "validate_flag",
+    is_flag=True,
+    help="Also cut GPS outages into the log and store how every estimator bridged them "
+    "(the table of 'zsb-replay validate') in the metadata and the report.",
+)
+@click.option(
+    "--validate-windows",
+    type=click.IntRange(min=1),
+    default=5,
+    show_default=True,
+    help="With --validate: number of outages K.",
+)
+@click.option(
+    "--validate-window-s",
+    type=click.FloatRange(min=0.0, min_open=True),
+    default=600.0,
+    show_default=True,
+    help="With --validate: outage length W (s).",
+)
 @_config_options
 @_reading_options
 @_handle_errors
@@ -322,11 +361,15 @@ def run(
     smooth: bool,
     compare: str,
     report_path: Path | None,
+    tune: bool | None,
+    validate_flag: bool,
+    validate_windows: int,
+    validate_window_s: float,
     **kw: Any,
 ) -> None:
     """Replay LOG and write the compensated height to a Parquet file."""
     from .atomic import check_output_path
-    from .pipeline import parse_compare
+    from .pipeline import ReplayResult, parse_compare
     from .pipeline import run as run_pipeline
 
     if report_path is not None and same_path(report_path, output):
@@ -352,19 +395,26 @@ def run(
         from .report import check_report_output
 
         check_report_output(report_path, force=force, option="--report", inputs=inputs)
-    result = run_pipeline(log, output, config, options, force=force, smooth=smooth, compare=names)
+
+    def add_validation(result: ReplayResult) -> None:
+        from .validate import validate_result
+
+        table = validate_result(
+            result, count=validate_windows, width_s=validate_window_s, tune=tune
+        )
+        result.validation = table.to_dict()
+        if not click.get_current_context().find_root().meta.get("quiet"):
+            click.echo(table.format(), err=True)
+
+    result = run_pipeline(
+        log, output, config, options, force=force, smooth=smooth, compare=names, tune=tune,
+        before_write=add_validation if validate_flag else None,
+    )  # fmt: skip
+    _log_run_details(result)
     if not click.get_current_context().find_root().meta.get("quiet"):
-        counts = result.counts()
-        rejected = sum(counts.get("fixes_rejected", {}).values())
-        fin = result.final_estimates()
-        n_seg = result.flight.n_segments
-        segments = f"{n_seg} segments (logger gaps), " if n_seg > 1 else ""
         click.echo(
-            f"zsb-replay: wrote {escape_text(output)}: {result.flight.n_rows} rows, {segments}"
-            f"{result.flight.n_fixes} fixes used ({rejected} not used), "
-            f"a = {fin['a']:.4f} +- {fin['a_std']:.4f}, "
-            f"b = {fin['b_m']:.2f} +- {fin['b_std_m']:.2f} m, "
-            f"{len(result.warnings)} warning(s)",
+            f"zsb-replay: wrote {escape_text(output)}: {_success_counts(result)}"
+            + _tuning_text(result),
             err=True,
         )
     if report_path is not None:
@@ -374,6 +424,137 @@ def run(
         if not click.get_current_context().find_root().meta.get("quiet"):
             click.echo(f"zsb-replay: wrote {escape_text(report_path)}", err=True)
     _DONE.append(True)
+
+
+def _tuning_text(result: Any) -> str:
+    """``; tuned (ml-cv): ...`` for the success line, or "" without tuning."""
+    tuning = result.tuning
+    if tuning is None:
+        return ""
+    th = tuning.theta
+    return (
+        f"; tuned ({tuning.method}, {tuning.choice}): q_b x{th.q_b_scale:.3g}, "
+        f"q_a x{th.q_a_scale:.3g}, "
+        f"GPS var x{th.gps_scale:.3g}, tau {th.gps_tau_s:.3g} s, share {th.gps_share:.2f}, "
+        f"delay {th.gps_delay_s:.2f} s, log L {tuning.loglik:.1f} "
+        f"(default {tuning.loglik_default:.1f})"
+    )
+
+
+@main.command("validate")
+@click.argument("log", type=click.Path(path_type=Path))
+@click.option(
+    "--windows",
+    type=click.IntRange(min=1),
+    default=5,
+    show_default=True,
+    help="Number of GPS outages K cut into the log.",
+)
+@click.option(
+    "--window-s",
+    type=click.FloatRange(min=0.0, min_open=True),
+    default=600.0,
+    show_default=True,
+    help="Length W of each outage (s).",
+)
+@click.option("--json", "as_json", is_flag=True, help="Print the result as JSON on stdout.")
+@click.option(
+    "-o",
+    "--output",
+    type=click.Path(path_type=Path),
+    default=None,
+    help="Write the result to OUT.json (everything) or OUT.csv (the table).",
+)
+@click.option("--force", is_flag=True, help="Replace an existing output.")
+@_tune_option
+@_config_options
+@_reading_options
+@_handle_errors
+def validate_cmd(
+    log: Path,
+    windows: int,
+    window_s: float,
+    as_json: bool,
+    output: Path | None,
+    force: bool,
+    tune: bool | None,
+    **kw: Any,
+) -> None:
+    """Cut K GPS outages of W s into LOG and measure how every estimator bridges them.
+
+    The outages are evenly placed over the middle 70 % of the GPS span; forward ZSB,
+    smoothed ZSB, KF2, KF2 RTS, IMM and the interpolated-offset baseline run on the same
+    aligned table. Prints RMS and worst error inside the outages and the share of
+    withheld fixes inside +-2 sigma, per estimator.
+    """
+    from .validate import validate_log, write_validation
+
+    config = _config(kw)
+    options = _read_options(kw)
+    if output is not None:
+        from .atomic import check_output_path
+
+        if output.suffix.lower() not in (".json", ".csv"):
+            raise ConfigError(f"write .json or .csv, got {output.name!r}", key="--output")
+        config_path = kw.get("config_path")
+        check_output_path(
+            output, force=force, inputs=[log, *([Path(config_path)] if config_path else [])]
+        )
+    result = validate_log(log, config, options, count=windows, width_s=window_s, tune=tune)
+    if as_json:
+        click.echo(json.dumps(result.to_dict(), indent=2))
+    else:
+        click.echo(f"{log}: {result.format()}")
+    if output is not None:
+        write_validation(result, output, force=force, inputs=(log,))
+        if not click.get_current_context().find_root().meta.get("quiet"):
+            click.echo(f"zsb-replay: wrote {output}", err=True)
+
+
+def _success_counts(result: Any) -> str:
+    """The success line's figures, the same as the output's metadata ``counts``.
+
+    A fix the innovation gate rejected is not "used": the line says ``N fixes used (G
+    gated, R not used)`` with N = ``counts.fixes_used``, G = ``counts.fixes_gated`` and R
+    the fixes the alignment rejected (``counts.fixes_rejected``).
+    """
+    counts = result.counts()
+    rejected = sum(counts.get("fixes_rejected", {}).values())
+    gated = int(counts.get("fixes_gated", 0) or 0)
+    used = int(counts.get("fixes_used", result.flight.n_fixes - gated))
+    fin = result.final_estimates()
+    n_seg = result.flight.n_segments
+    segments = f"{n_seg} segments (logger gaps), " if n_seg > 1 else ""
+    not_used = f"{gated} gated, {rejected} not used" if gated else f"{rejected} not used"
+    return (
+        f"{result.flight.n_rows} rows, {segments}{used} fixes used ({not_used}), "
+        f"a = {fin['a']:.4f} +- {fin['a_std']:.4f}, "
+        f"b = {fin['b_m']:.2f} +- {fin['b_std_m']:.2f} m, "
+        f"{len(result.warnings)} warning(s)"
+    )
+
+
+def _log_run_details(result: Any) -> None:
+    """With -v: the channels used and why, the kernel, and the time of every stage."""
+    if not logger.isEnabledFor(logging.INFO):
+        return
+    source = result.source.to_dict()
+    for role in ("baro", "gps"):
+        channel = source.get(f"{role}_channel") or {}
+        if channel.get("topic"):
+            logger.info(
+                "%s channel: %s (%s, %s messages)",
+                role,
+                channel.get("topic"),
+                channel.get("msgtype") or "-",
+                channel.get("count", "?"),
+            )
+    for line in source.get("selection", []) or []:
+        logger.info("selection: %s", line)
+    logger.info("kernel: %s (ZSB loop)", result.kernel)
+    stages = ", ".join(f"{k.removesuffix('_s')} {v:.3f} s" for k, v in result.timings_s.items())
+    if stages:
+        logger.info("stage timings: %s", stages)
 
 
 def _fmt_time(t_ns: int | None) -> str:
@@ -409,6 +590,13 @@ def inspect(log: Path, as_json: bool, **kw: Any) -> None:
         except ChannelError as exc:
             chosen[role] = None
             problems.append(exc.detail)
+    if problems and reader.format == "csv":
+        # A CSV's channels are its columns: say what run would say (the columns seen, the
+        # roles found, --csv-column), not --baro-topic.
+        try:
+            reader.read()
+        except ZsbError as exc:
+            problems = [getattr(exc, "detail", str(exc))]
     header = reader.header()
     if as_json:
         doc = {
@@ -422,6 +610,7 @@ def inspect(log: Path, as_json: bool, **kw: Any) -> None:
             "problems": problems,
         }
         click.echo(json.dumps(doc, indent=2))
+        _exit_if_unusable(problems)
         return
     click.echo(f"{escape_text(log)}: {reader.format}, {len(channels)} channel(s)")
     for key, value in header.items():
@@ -449,6 +638,22 @@ def inspect(log: Path, as_json: bool, **kw: Any) -> None:
         click.echo(f"uses {escape_text(line)}")
     for line in problems:
         click.echo(f"problem: {escape_text(line)}")
+    _exit_if_unusable(problems)
+
+
+def _exit_if_unusable(problems: list[str]) -> None:
+    """Exit 3 (as ``run`` would) when a replay of the log would fail: no baro or GPS."""
+    if problems:
+        import re
+
+        from .errors import EXIT_LOG
+
+        what = "; ".join(re.split(r" \(|;|\. ", p, maxsplit=1)[0] for p in problems)
+        click.echo(
+            f"zsb-replay: error: a replay of this log would fail ({escape_text(what)})",
+            err=True,
+        )
+        click.get_current_context().exit(EXIT_LOG)
 
 
 @main.command("config")
@@ -612,12 +817,19 @@ def simulate(
     help="Report to write: .html (self-contained) or .pdf.",
 )
 @click.option("--force", is_flag=True, help="Replace an existing report.")
+@click.option(
+    "--clock",
+    type=click.Choice(["elapsed", "utc"]),
+    default="elapsed",
+    show_default=True,
+    help="Time axis: time since the first baro sample, or a UTC clock (logs with UTC times).",
+)
 @_handle_errors
-def report(parquet: Path, output: Path, force: bool) -> None:
+def report(parquet: Path, output: Path, force: bool, clock: str) -> None:
     """Build an HTML or PDF report from a Parquet file written by 'zsb-replay run'."""
     from .report import build_report
 
-    build_report(parquet, output, force=force)
+    build_report(parquet, output, force=force, clock=clock)
     if not click.get_current_context().find_root().meta.get("quiet"):
         click.echo(f"zsb-replay: wrote {escape_text(output)}", err=True)
 
@@ -625,6 +837,65 @@ def report(parquet: Path, output: Path, force: bool) -> None:
 from .batch.command import batch as _batch  # noqa: E402  (click and stdlib only)
 
 main.add_command(_batch)
+
+#: Each command's line in ``zsb-replay --help`` (whole, never cut with "...") and the
+#: examples its own ``--help`` ends with.
+_HELP: dict[str, tuple[str, tuple[str, ...]]] = {
+    "run": (
+        "Replay a log into a Parquet file (the default command).",
+        (
+            "zsb-replay run flight.mcap -o flight.parquet",
+            "zsb-replay flight.bin -o flight.parquet --smooth --compare kf2,imm --report f.html",
+        ),
+    ),
+    "inspect": (
+        "List a log's channels and the baro and GPS a replay would use.",
+        ("zsb-replay inspect flight.ulg", "zsb-replay inspect balloon.txt --json"),
+    ),
+    "config": (
+        "Print the default configuration, or check a file.",
+        ("zsb-replay config > zsb.toml", "zsb-replay config --check zsb.toml"),
+    ),
+    "simulate": (
+        "Write a simulated flight with its truth.",
+        (
+            "zsb-replay simulate -o sim.mcap --duration-s 1800 --outage 600:900",
+            "zsb-replay simulate --profile balloon -o balloon.csv",
+        ),
+    ),
+    "report": (
+        "Build an HTML or PDF report from a Parquet output.",
+        (
+            "zsb-replay report flight.parquet -o flight.html",
+            "zsb-replay report flight.parquet -o flight.pdf --clock utc",
+        ),
+    ),
+    "validate": (
+        "Cut GPS outages into a log and score how every estimator bridges them.",
+        (
+            "zsb-replay validate flight.igc",
+            "zsb-replay validate flight.mcap --windows 5 --window-s 900 -o xval.json",
+        ),
+    ),
+    "batch": (
+        "Replay every log of a folder (parallel, incremental, CI thresholds).",
+        (
+            "zsb-replay batch flights/ -o out/ --jobs 2",
+            "zsb-replay batch flights/ -o out/ --junit out/junit.xml --max-rms-m 3",
+        ),
+    ),
+}
+
+
+def _add_help() -> None:
+    for name, (short, examples) in _HELP.items():
+        command = main.commands[name]
+        command.short_help = short
+        lines = "\n".join(f"  {e}" for e in examples)
+        command.epilog = f"\b\nExamples:\n{lines}"
+
+
+_add_help()
 
 
 def entry() -> None:

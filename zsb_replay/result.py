@@ -17,6 +17,7 @@ from . import __version__
 from .align import AlignedFlight
 from .config import Config
 from .filter import RowEstimates, SmootherOutput, ZsbOutput, ZsbParams
+from .filter.tune import TuneResult
 from .schema import I64, SourceInfo
 
 __all__ = ["ReplayResult", "RowSource"]
@@ -48,6 +49,8 @@ class ReplayResult:
         kernel: The form of the ZSB loop that ran: ``"compiled"`` or ``"numpy"``.
         gps_share_loglik: For ``gps_correlated_share = "auto"``: the log-likelihood of each
             candidate share (the chosen one is ``params.gps_share``); empty otherwise.
+        tuning: What tuning found (``[tune] enabled``), else None.
+        validation: The outage validation table (``run --validate``), else None.
     """
 
     flight: AlignedFlight
@@ -62,6 +65,8 @@ class ReplayResult:
     timings_s: dict[str, float] = field(default_factory=dict)
     kernel: str = "numpy"
     gps_share_loglik: dict[float, float] = field(default_factory=dict)
+    tuning: TuneResult | None = None
+    validation: dict[str, Any] | None = None
 
     def rows_between(self, start: int, stop: int) -> tuple[RowEstimates, dict[str, RowEstimates]]:
         """The per-row estimates of rows ``start:stop`` (the ZSB's, the others' by name)."""
@@ -145,4 +150,6 @@ class ReplayResult:
             },
             "warnings": list(self.warnings),
             "completeness": self.source.completeness,
+            "tuning": None if self.tuning is None else self.tuning.to_dict(),
+            "validation": self.validation,
         }
