@@ -1,0 +1,265 @@
+"""Mutation testing of the core modules with mutmut, one module at a time (not in CI: slow).
+
+    python benchmarks/mutation.py                    # every module of MODULES
+    python benchmarks/mutation.py align smoother     # some of them
+    python benchmarks/mutation.py --list             # the modules and their test selection
+    python benchmarks/mutation.py --survivors align  # also print each surviving mutant's diff
+
+Each module runs in its own scratch copy of the repository (``/tmp/zsb-mutation/<module>``,
+reused on the next run so finished mutants are not run again; ``--fresh`` starts over),
+with a ``[tool.mutmut]`` section that mutates that module only and runs only the tests that
+exercise it, with ``ZSB_REPLAY_KERNEL=numpy`` (the compiled kernels are not mutated: mutmut's
+trampolines cannot enter numba code, and they are held to the numpy forms by their own tests).
+It prints, per module: mutants, killed, survived, timeouts and other outcomes, and the score
+killed / (killed + survived + timeouts) over the mutants that ran, then the survivors that
+are not in EQUIVALENT (the list of mutants judged equivalent, each with its reason, is kept
+in the README's "Mutation testing" section and in EQUIVALENT below).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import re
+import shutil
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+SCRATCH = Path(os.environ.get("ZSB_MUTATION_DIR", "/tmp/zsb-mutation"))
+
+#: module name -> (file to mutate, tests that exercise it)
+MODULES: dict[str, tuple[str, list[str]]] = {
+    "smoother": (
+        "zsb_replay/filter/smoother.py",
+        ["tests/test_filter_smoother_reference.py", "tests/test_filter_smoother.py"],
+    ),
+    "compensate": (
+        "zsb_replay/filter/compensate.py",
+        ["tests/test_filter_compensate.py", "tests/test_filter_kf2.py", "tests/test_filter_imm.py"],
+    ),
+    "zsb": (
+        "zsb_replay/filter/zsb.py",
+        ["tests/test_filter_zsb.py", "tests/test_filter_boundary.py"],
+    ),
+    "moving": ("zsb_replay/filter/moving.py", ["tests/test_filter_moving.py"]),
+    "kf2": ("zsb_replay/filter/kf2.py", ["tests/test_filter_kf2.py"]),
+    "imm": ("zsb_replay/filter/imm.py", ["tests/test_filter_imm.py"]),
+    "align": (
+        "zsb_replay/align.py",
+        ["tests/test_align.py", "tests/test_align_edges.py", "tests/test_segments.py"],
+    ),
+    "csv_reader": ("zsb_replay/readers/csv_reader.py", ["tests/test_csv_reader.py"]),
+    "runner": (
+        "zsb_replay/batch/runner.py",
+        ["tests/test_batch_signals.py", "tests/test_batch.py"],
+    ),
+    "worker": ("zsb_replay/batch/worker.py", ["tests/test_batch.py"]),
+    "parquet": (
+        "zsb_replay/output/parquet.py",
+        ["tests/test_parquet_row_groups.py", "tests/test_pipeline.py"],
+    ),
+}
+
+#: Mutants judged equivalent (no test can tell them apart from the original), by name as
+#: mutmut prints it, with the reason. Kept in step with the README.
+EQUIVALENT: dict[str, str] = {
+    "zsb_replay.filter.smoother.x_forward_states__mutmut_4": "numpy's default dtype (float64, int64 on Linux) or float64 inputs: the same array",
+    "zsb_replay.filter.smoother.x_forward_states__mutmut_6": "numpy's default dtype (float64, int64 on Linux) or float64 inputs: the same array",
+    "zsb_replay.filter.smoother.x_forward_states__mutmut_17": "numpy's default dtype (float64, int64 on Linux) or float64 inputs: the same array",
+    "zsb_replay.filter.smoother.x_forward_states__mutmut_20": "numpy's default dtype (float64, int64 on Linux) or float64 inputs: the same array",
+    "zsb_replay.filter.smoother.x_forward_states__mutmut_25": "numpy's default dtype (float64, int64 on Linux) or float64 inputs: the same array",
+    "zsb_replay.filter.smoother.x_forward_states__mutmut_27": "numpy's default dtype (float64, int64 on Linux) or float64 inputs: the same array",
+    "zsb_replay.filter.smoother.x__transitions__mutmut_11": "numpy's default dtype (float64, int64 on Linux) or float64 inputs: the same array",
+    "zsb_replay.filter.smoother.x__transitions__mutmut_13": "numpy's default dtype (float64, int64 on Linux) or float64 inputs: the same array",
+    "zsb_replay.filter.smoother.x__transitions__mutmut_16": "numpy's default dtype (float64, int64 on Linux) or float64 inputs: the same array",
+    "zsb_replay.filter.smoother.x__transitions__mutmut_18": "numpy's default dtype (float64, int64 on Linux) or float64 inputs: the same array",
+    "zsb_replay.filter.smoother.x_rts_gains__mutmut_3": "numpy's default dtype (float64, int64 on Linux) or float64 inputs: the same array",
+    "zsb_replay.filter.smoother.x_rts_gains__mutmut_5": "numpy's default dtype (float64, int64 on Linux) or float64 inputs: the same array",
+    "zsb_replay.filter.smoother.x_zsb_smooth__mutmut_36": "numpy's default dtype (float64, int64 on Linux) or float64 inputs: the same array",
+    "zsb_replay.filter.smoother.x_zsb_smooth__mutmut_38": "numpy's default dtype (float64, int64 on Linux) or float64 inputs: the same array",
+    "zsb_replay.filter.smoother.x_interpolate_rows__mutmut_3": "numpy's default dtype (float64, int64 on Linux) or float64 inputs: the same array",
+    "zsb_replay.filter.smoother.x_interpolate_rows__mutmut_5": "numpy's default dtype (float64, int64 on Linux) or float64 inputs: the same array",
+    "zsb_replay.filter.smoother.x_interpolate_rows__mutmut_33": "numpy's default dtype (float64, int64 on Linux) or float64 inputs: the same array",
+    "zsb_replay.filter.smoother.x_interpolate_rows__mutmut_35": "numpy's default dtype (float64, int64 on Linux) or float64 inputs: the same array",
+    "zsb_replay.filter.smoother.x_interpolate_rows__mutmut_122": "numpy's default dtype (float64, int64 on Linux) or float64 inputs: the same array",
+    "zsb_replay.filter.smoother.x_interpolate_rows__mutmut_124": "numpy's default dtype (float64, int64 on Linux) or float64 inputs: the same array",
+    "zsb_replay.filter.smoother.x_forward_states__mutmut_18": "copy=True dropped: s_f is never written, and the smoothed arrays are a copy of it",
+    "zsb_replay.filter.smoother.x_forward_states__mutmut_21": "copy=True dropped: s_f is never written, and the smoothed arrays are a copy of it",
+    "zsb_replay.filter.smoother.x_forward_states__mutmut_22": "copy=True dropped: s_f is never written, and the smoothed arrays are a copy of it",
+    "zsb_replay.filter.smoother.x_forward_states__mutmut_11": "and -> or: the moving form sets state_cov and gps_err_m together, the paper form neither",
+    "zsb_replay.filter.smoother.x__transitions__mutmut_26": "phi and Q_e for the paper form: its e has zero mean and variance, so the gain's e row and column are 0",
+    "zsb_replay.filter.smoother.x__transitions__mutmut_27": "phi and Q_e for the paper form: its e has zero mean and variance, so the gain's e row and column are 0",
+    "zsb_replay.filter.smoother.x__transitions__mutmut_28": "share >= 0 / tau >= 0: gps_split itself gives phi = 0 and s_e^2 = 0 there",
+    "zsb_replay.filter.smoother.x__transitions__mutmut_30": "share >= 0 / tau >= 0: gps_split itself gives phi = 0 and s_e^2 = 0 there",
+    "zsb_replay.filter.smoother.x_rts_gains__mutmut_30": "swapaxes(p, 2, 2), no symmetrisation: P_pred is symmetric to rounding, far below 1e-12",
+    "zsb_replay.filter.smoother.x_rts_gains__mutmut_34": "pinv's rcond 1e-13 -> numpy's 7e-16: differs only for a singular value between them, which no state has (Q_a > 0)",
+    "zsb_replay.filter.smoother.x_rts_gains__mutmut_37": "pinv's rcond 1e-13 -> numpy's 7e-16: differs only for a singular value between them, which no state has (Q_a > 0)",
+    "zsb_replay.filter.smoother.x_zsb_smooth__mutmut_17": "n >= 1 instead of n > 1: with one fix the backward loop is empty",
+    "zsb_replay.filter.smoother.x_zsb_smooth__mutmut_44": "cut as float zeros: 0.0/1.0 test like False/True",
+    "zsb_replay.filter.smoother.x_zsb_smooth__mutmut_46": "cut as float zeros: 0.0/1.0 test like False/True",
+    "zsb_replay.filter.smoother.x_zsb_smooth__mutmut_85": "clip when diag <= 0 or < 1: np.maximum(diag, 0) changes only negative entries",
+    "zsb_replay.filter.smoother.x_zsb_smooth__mutmut_86": "clip when diag <= 0 or < 1: np.maximum(diag, 0) changes only negative entries",
+    "zsb_replay.filter.smoother.x_interpolate_rows__mutmut_101": "clip bounds of lo: lo matters only for inner rows (0 <= k <= n-2); outer rows are overwritten",
+    "zsb_replay.filter.smoother.x_interpolate_rows__mutmut_102": "clip bounds of lo: lo matters only for inner rows (0 <= k <= n-2); outer rows are overwritten",
+    "zsb_replay.filter.smoother.x_interpolate_rows__mutmut_107": "clip bounds of lo: lo matters only for inner rows (0 <= k <= n-2); outer rows are overwritten",
+    "zsb_replay.filter.smoother.x_interpolate_rows__mutmut_108": "clip bounds of lo: lo matters only for inner rows (0 <= k <= n-2); outer rows are overwritten",
+    "zsb_replay.filter.smoother.x_interpolate_rows__mutmut_132": "the division's where: lam of outer rows is never used, no row lies in a zero-length interval",
+    "zsb_replay.filter.smoother.x_interpolate_rows__mutmut_134": "the division's where: lam of outer rows is never used, no row lies in a zero-length interval",
+    "zsb_replay.filter.smoother.x_interpolate_rows__mutmut_135": "the division's where: lam of outer rows is never used, no row lies in a zero-length interval",
+    "zsb_replay.filter.smoother.x_interpolate_rows__mutmut_139": "the clip of lam: a row inside interval k has t_k <= t_j < t_k+1, so lam is in [0, 1) already",
+    "zsb_replay.filter.smoother.x_interpolate_rows__mutmut_140": "the clip of lam: a row inside interval k has t_k <= t_j < t_k+1, so lam is in [0, 1) already",
+    "zsb_replay.filter.smoother.x_interpolate_rows__mutmut_145": "the clip of lam: a row inside interval k has t_k <= t_j < t_k+1, so lam is in [0, 1) already",
+    "zsb_replay.filter.smoother.x_interpolate_rows__mutmut_220": "np.where(None, ...) for a, b, cov: at an outer row lo = hi = the end fix, so the interpolation is the held value",
+    "zsb_replay.filter.smoother.x_interpolate_rows__mutmut_227": "np.where(None, ...) for a, b, cov: at an outer row lo = hi = the end fix, so the interpolation is the held value",
+    "zsb_replay.filter.smoother.x_interpolate_rows__mutmut_234": "np.where(None, ...) for a, b, cov: at an outer row lo = hi = the end fix, so the interpolation is the held value",
+}
+
+EXIT_STATUS = {
+    0: "survived",
+    1: "killed",
+    3: "killed",
+    -24: "timeout",
+    24: "timeout",
+    152: "timeout",
+    255: "timeout",
+    -11: "segfault",
+    -9: "killed",
+    33: "no_tests",
+    34: "skipped",
+    35: "suspicious",
+    36: "timeout",
+    37: "caught_by_type_check",
+    None: "not_checked",
+}
+
+
+def _prepare(name: str, fresh: bool) -> Path:
+    target, tests = MODULES[name]
+    work = SCRATCH / name
+    if fresh and work.exists():
+        shutil.rmtree(work)
+    work.mkdir(parents=True, exist_ok=True)
+    for sub in ("zsb_replay", "tests", "sample_logs"):
+        dst = work / sub
+        if dst.exists():
+            shutil.rmtree(dst)
+        shutil.copytree(
+            ROOT / sub, dst, ignore=shutil.ignore_patterns("__pycache__", "*.pyc", "*.nbi", "*.nbc")
+        )
+    text = (ROOT / "pyproject.toml").read_text(encoding="utf-8")
+    text = re.sub(r"\n\[tool\.mutmut\].*?(?=\n\[|\Z)", "\n", text, flags=re.S)
+    section = (
+        "\n[tool.mutmut]\n"
+        'source_paths = ["zsb_replay"]\n'
+        f"only_mutate = [{json.dumps(target)}]\n"
+        f"pytest_add_cli_args_test_selection = {json.dumps(tests)}\n"
+        'pytest_add_cli_args = ["-x", "-q", "-p", "no:cacheprovider"]\n'
+    )
+    (work / "pyproject.toml").write_text(text + section, encoding="utf-8")
+    # On PYTHONPATH before the interpreter starts: a folder missing then is skipped for good
+    # (and the editable install's unmutated code would be tested instead).
+    (work / "mutants").mkdir(exist_ok=True)
+    return work
+
+
+def _counts(work: Path) -> dict[str, int]:
+    out = subprocess.run(
+        [sys.executable, "-m", "mutmut", "results", "--all", "true"],
+        cwd=work,
+        capture_output=True,
+        text=True,
+        check=False,
+    ).stdout
+    counts: dict[str, int] = {}
+    for line in out.splitlines():
+        if ":" in line:
+            status = line.rsplit(":", 1)[1].strip()
+            counts[status] = counts.get(status, 0) + 1
+    return counts
+
+
+def _survivors(work: Path) -> list[str]:
+    out = subprocess.run(
+        [sys.executable, "-m", "mutmut", "results"],
+        cwd=work,
+        capture_output=True,
+        text=True,
+        check=False,
+    ).stdout
+    return [
+        line.rsplit(":", 1)[0].strip()
+        for line in out.splitlines()
+        if line.strip().endswith((": survived", ": timeout"))
+    ]
+
+
+def run_module(name: str, *, fresh: bool, show: bool, max_children: int) -> dict[str, int]:
+    work = _prepare(name, fresh)
+    env = dict(os.environ, ZSB_REPLAY_KERNEL="numpy", PYTHONPATH=str(work / "mutants"))
+    t0 = time.perf_counter()
+    proc = subprocess.run(
+        [sys.executable, "-m", "mutmut", "run", "--max-children", str(max_children)],
+        cwd=work,
+        env=env,
+        capture_output=True,
+        text=True,
+        check=False,
+    )
+    wall_s = time.perf_counter() - t0
+    if proc.returncode != 0:
+        print(proc.stdout[-3000:], proc.stderr[-3000:], sep="\n")
+    counts = _counts(work)
+    killed = counts.get("killed", 0) + counts.get("caught by type check", 0)
+    survived = counts.get("survived", 0)
+    timeouts = counts.get("timeout", 0)
+    survivors = _survivors(work)
+    equivalent = [s for s in survivors if s in EQUIVALENT]
+    live = [s for s in survivors if s not in EQUIVALENT]
+    ran = killed + survived + timeouts
+    judged = ran - len(equivalent)
+    score = 100.0 * (killed + timeouts) / judged if judged else float("nan")
+    print(
+        f"{name:<11} {sum(counts.values()):>5} mutants  killed {killed:>4}  survived {survived:>4}"
+        f"  timeout {timeouts:>3}  other {sum(counts.values()) - ran:>3}  equivalent "
+        f"{len(equivalent):>3}  score {score:5.1f} %  ({wall_s / 60:.1f} min)"
+    )
+    for s in live:
+        print(f"    survived: {s}")
+        if show:
+            diff = subprocess.run(
+                [sys.executable, "-m", "mutmut", "show", s],
+                cwd=work,
+                capture_output=True,
+                text=True,
+                check=False,
+            ).stdout
+            print("\n".join("      " + ln for ln in diff.splitlines()[1:]))
+    return counts
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("modules", nargs="*", help=f"any of {', '.join(MODULES)}")
+    parser.add_argument("--list", action="store_true", help="print the modules and tests")
+    parser.add_argument("--fresh", action="store_true", help="discard earlier results")
+    parser.add_argument("--survivors", action="store_true", help="print survivors' diffs")
+    parser.add_argument("--max-children", type=int, default=1, help="parallel mutants")
+    args = parser.parse_args()
+    if args.list:
+        for name, (target, tests) in MODULES.items():
+            print(f"{name:<11} {target}  <-  {' '.join(tests)}")
+        return 0
+    unknown = [m for m in args.modules if m not in MODULES]
+    if unknown:
+        parser.error(f"unknown module(s) {unknown}; use --list")
+    for name in args.modules or list(MODULES):
+        run_module(name, fresh=args.fresh, show=args.survivors, max_children=args.max_children)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
