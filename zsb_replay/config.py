@@ -32,11 +32,13 @@ __all__ = [
     "IsaConfig",
     "MeasurementConfig",
     "ProcessNoiseConfig",
+    "TuneConfig",
     "load_config",
     "parse_override",
 ]
 
 TimeSource = Literal["header", "log"]
+TuneMethod = Literal["ml", "cv", "ml-cv"]
 FilterForm = Literal["moving", "paper"]
 
 
@@ -158,6 +160,37 @@ class AlignmentConfig:
 
 
 @dataclass(frozen=True)
+class TuneConfig:
+    """Learning the noise levels and GPS delay from the log (algorithm.md §9, §10).
+
+    Attributes:
+        enabled: Tune before the replay (``--tune`` / ``--no-tune``).
+        method: ``"ml"`` (maximum likelihood), ``"cv"`` (internal outage cross-validation)
+            or ``"ml-cv"`` (the cross-validated choice among the defaults, the ML fit and
+            their midpoint).
+        max_fixes: At most this many fixes are used for tuning (every k-th).
+        max_evals: Budget of filter runs of each search.
+        cv_windows: Internal cross-validation windows.
+        cv_window_s: Their length (s), shrunk to fit short flights.
+        fit_delay: Also fit the GPS delay (start value from the baro/GPS vertical rates).
+        min_span_s: Flights whose GPS span is shorter are not tuned (too short to hold
+            cross-validation outages); the configured values are used.
+        cv_margin: ``ml-cv`` keeps the defaults unless another candidate's cross-validation
+            RMS is lower by this share.
+    """
+
+    enabled: bool = True
+    method: TuneMethod = "ml-cv"
+    max_fixes: int = 1200
+    max_evals: int = 30
+    cv_windows: int = 4
+    cv_window_s: float = 600.0
+    fit_delay: bool = True
+    min_span_s: float = 300.0
+    cv_margin: float = 0.05
+
+
+@dataclass(frozen=True)
 class IsaConfig:
     """Reference values of the ISA pressure-altitude formula (algorithm.md §1).
 
@@ -186,6 +219,7 @@ class Config:
     measurement: MeasurementConfig = field(default_factory=MeasurementConfig)
     init: InitConfig = field(default_factory=InitConfig)
     alignment: AlignmentConfig = field(default_factory=AlignmentConfig)
+    tune: TuneConfig = field(default_factory=TuneConfig)
     isa: IsaConfig = field(default_factory=IsaConfig)
 
     def to_dict(self) -> dict[str, dict[str, Any]]:
@@ -296,6 +330,21 @@ class Config:
             fail("alignment.time_source", "must be 'header' or 'log'")
         if not self.alignment.max_gap_s > 0:
             fail("alignment.max_gap_s", f"must be positive, got {self.alignment.max_gap_s}")
+        tune = self.tune
+        if tune.method not in ("ml", "cv", "ml-cv"):
+            fail("tune.method", f"must be 'ml', 'cv' or 'ml-cv', got {tune.method!r}")
+        if tune.max_fixes < 10:
+            fail("tune.max_fixes", f"must be at least 10, got {tune.max_fixes}")
+        if tune.max_evals < 1:
+            fail("tune.max_evals", f"must be at least 1, got {tune.max_evals}")
+        if tune.cv_windows < 1:
+            fail("tune.cv_windows", f"must be at least 1, got {tune.cv_windows}")
+        if not tune.cv_window_s > 0:
+            fail("tune.cv_window_s", "must be positive (s)")
+        if tune.min_span_s < 0:
+            fail("tune.min_span_s", "cannot be negative (s)")
+        if not 0.0 <= tune.cv_margin < 1.0:
+            fail("tune.cv_margin", f"must be in [0, 1), got {tune.cv_margin}")
         isa = self.isa
         for name in ("p0_pa", "t0_k", "lapse_k_per_m", "r_j_per_kg_k", "g_m_per_s2"):
             if not getattr(isa, name) > 0:
@@ -370,6 +419,7 @@ _SECTION_TYPES: dict[str, type[Any]] = {
     "measurement": MeasurementConfig,
     "init": InitConfig,
     "alignment": AlignmentConfig,
+    "tune": TuneConfig,
     "isa": IsaConfig,
 }
 
@@ -564,6 +614,23 @@ max_vertical_speed_m_s = 150.0
 # in each from its first fix. A GPS outage (baro logged, no fix) never splits. 10 minutes:
 # longer than any pause within a flight, and b drifts by about 3 m (q_b_per_s) meanwhile.
 max_gap_s = 600.0
+
+[tune]
+# Learn the noise levels (q_b, q_a, the GPS noise scale, tau, the correlated share) and the
+# GPS delay from the log before the replay (docs/algorithm.md §9, §10; README "Tuning").
+# "ml-cv": the cross-validated choice among the defaults, the maximum-likelihood fit and
+# their midpoint (the default, chosen by measurement on the real flights: README "Tuning");
+# "ml": the maximum-likelihood fit; "cv": the values that bridge GPS outages withheld
+# inside the data best.
+enabled = true
+method = "ml-cv"
+max_fixes = 1200     # tuning runs on at most this many fixes (every k-th)
+max_evals = 30       # filter runs per search
+cv_windows = 4       # internal cross-validation outages ...
+cv_window_s = 600.0  # ... of this length (s), shrunk to fit short flights
+fit_delay = true     # also fit alignment.gps_delay_s, within [-1, 2] s
+min_span_s = 300.0   # flights with a shorter GPS span are not tuned
+cv_margin = 0.05     # ml-cv keeps the defaults unless a fit bridges 5 % better
 
 [isa]
 # ISA troposphere: H = (t0 / L) * (1 - (P / p0) ** (R * L / g))
