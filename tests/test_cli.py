@@ -365,3 +365,18 @@ def test_real_subprocess_on_a_sample_log(tmp_path):
     )
     assert proc.returncode == EXIT_OUTPUT
     assert "Traceback" not in proc.stderr
+
+
+def test_inspect_into_a_closed_pipe_is_no_internal_error(tmp_path):
+    """`zsb-replay inspect LOG | head -1`: the pipe closes early; exit 141, no traceback."""
+    sample = Path(__file__).resolve().parents[1] / "sample_logs" / "flight.mcap"
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "zsb_replay", "inspect", str(sample)],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+    )
+    assert proc.stdout is not None and proc.stderr is not None
+    proc.stdout.close()  # the reader is gone before the first line is written
+    err = proc.stderr.read().decode()
+    assert proc.wait(timeout=120) == 141
+    assert "internal error" not in err and "Traceback" not in err

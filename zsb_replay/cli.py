@@ -110,6 +110,10 @@ def _setup_logging(verbose: int, quiet: int) -> None:
     root.propagate = False
 
 
+#: Exit code when the output pipe closes early: 128 + SIGPIPE, as a shell reports it.
+EXIT_BROKEN_PIPE = 141
+
+
 def _handle_errors(func: F) -> F:
     """Turn ZsbError into one line and its exit code; bugs into exit 70."""
 
@@ -126,6 +130,13 @@ def _handle_errors(func: F) -> F:
             ctx.exit(EXIT_INTERRUPTED)
         except (click.exceptions.Exit, click.ClickException, click.Abort):
             raise
+        except BrokenPipeError:
+            # The reader of our output went away (`zsb-replay inspect LOG | head`): not a
+            # bug. Point stdout at /dev/null so the interpreter's final flush cannot fail too,
+            # and exit as a shell does for SIGPIPE.
+            devnull = os.open(os.devnull, os.O_WRONLY)
+            os.dup2(devnull, sys.stdout.fileno())
+            ctx.exit(EXIT_BROKEN_PIPE)
         except Exception as exc:
             if logger.isEnabledFor(logging.DEBUG) or ctx.find_root().meta.get("verbose"):
                 traceback.print_exc()
