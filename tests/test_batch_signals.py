@@ -16,6 +16,7 @@ A few in-process tests check the pool's own clean-up paths alone.
 
 from __future__ import annotations
 
+import contextlib
 import os
 import re
 import signal
@@ -23,6 +24,7 @@ import subprocess
 import sys
 import textwrap
 import time
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
@@ -123,6 +125,18 @@ class Batch:
             time.sleep(0.02)
 
 
+@pytest.fixture
+def batches() -> Iterator[list[Batch]]:
+    """The batches a test starts; any still running at the end (a failed test) is killed."""
+    started: list[Batch] = []
+    yield started
+    for batch in started:
+        if batch.proc.poll() is None:
+            with contextlib.suppress(ProcessLookupError):
+                os.killpg(batch.proc.pid, signal.SIGKILL)
+            batch.proc.wait()
+
+
 def _start(
     tmp_path: Path, archive: Path, jobs: int, err_path: Path
 ) -> tuple[subprocess.Popen[str], Path, Path]:
@@ -178,9 +192,16 @@ def _summary(out: Path) -> dict[str, str]:
     ids=["sigint-j2", "sigterm-j2", "sigint-twice-j1", "sigterm-twice-j2"],
 )
 def test_real_signal_stops_the_batch_cleanly(
-    tmp_path: Path, archive: Path, jobs: int, signum: int, times: int, to_group: bool
+    tmp_path: Path,
+    archive: Path,
+    batches: list[Batch],
+    jobs: int,
+    signum: int,
+    times: int,
+    to_group: bool,
 ) -> None:
     batch = Batch(tmp_path, archive, jobs)
+    batches.append(batch)
     out = batch.out
     batch.wait_for(batch.ready.is_file, "the held log to start")
     worker_pid = int(batch.ready.read_text())
@@ -207,8 +228,11 @@ def test_real_signal_stops_the_batch_cleanly(
 
 
 @pytest.mark.parametrize("jobs", [1, 2])
-def test_worker_killed_mid_log_the_rest_go_on(tmp_path: Path, archive: Path, jobs: int) -> None:
+def test_worker_killed_mid_log_the_rest_go_on(
+    tmp_path: Path, archive: Path, batches: list[Batch], jobs: int
+) -> None:
     batch = Batch(tmp_path, archive, jobs)
+    batches.append(batch)
     out = batch.out
     batch.wait_for(batch.ready.is_file, "the held log to start")
     worker_pid = int(batch.ready.read_text())
