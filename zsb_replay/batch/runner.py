@@ -15,13 +15,12 @@ parent to fork from, preloaded with the pipeline), else ``spawn``.
 from __future__ import annotations
 
 import contextlib
-import importlib
 import logging
 import multiprocessing
 import os
 import time
 from collections import deque
-from collections.abc import Callable, Iterator, Sequence
+from collections.abc import Iterator, Sequence
 from dataclasses import dataclass, field
 from multiprocessing.connection import Connection, wait
 from pathlib import Path
@@ -41,6 +40,7 @@ from .worker import (
     process_log,
     remove_temporaries,
     remove_uncommitted,
+    report_builder,
     run_key,
     worker_signals,
 )
@@ -76,24 +76,6 @@ def default_jobs() -> int:
         return max(1, os.cpu_count() or 1)
 
 
-def report_builder() -> Callable[..., None]:
-    """``zsb_replay.report.build_report(parquet, output, *, force=False)``.
-
-    Raises:
-        ConfigError: The report module (or a dependency of it) is not installed.
-    """
-    try:
-        module = importlib.import_module("zsb_replay.report")
-        build: Callable[..., None] = module.build_report
-    except (ImportError, AttributeError) as exc:
-        raise ConfigError(
-            f"reports need zsb_replay.report.build_report, which this installation cannot "
-            f"load ({exc}); use --report none",
-            key="--report",
-        ) from None
-    return build
-
-
 @dataclass(frozen=True)
 class BatchOptions:
     """How a batch replays its logs.
@@ -118,6 +100,7 @@ class BatchOptions:
         allow_empty: An archive without logs passes (exit 0) instead of failing.
         start_method: multiprocessing start method of the pool (None: ``forkserver``
             where available, else ``spawn``).
+        validate: (K, W): also cut K GPS outages of W s into every log (``--validate``).
     """
 
     config: Config = field(default_factory=Config)
@@ -135,6 +118,7 @@ class BatchOptions:
     junit: Path | None = None
     allow_empty: bool = False
     start_method: str | None = None
+    validate: tuple[int, float] | None = None
 
 
 class BatchProgress(Protocol):
@@ -460,6 +444,7 @@ def _plan(
                 force=options.force,
                 key=key,
                 log_level=capture,
+                validate=options.validate,
             )
         )
     return tasks, early
@@ -618,7 +603,11 @@ def run_batch(
     if junit is not None:
         reserved.add(junit)
     key = run_key(
-        options.config, options.read_options, smooth=options.smooth, compare=options.compare
+        options.config,
+        options.read_options,
+        smooth=options.smooth,
+        compare=options.compare,
+        validate=options.validate,
     )
     tasks, early = _plan(found.logs, outdir_abs, options, key, reserved)
     by_rel = {t.rel: t for t in tasks}

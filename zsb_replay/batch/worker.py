@@ -27,7 +27,9 @@ from __future__ import annotations
 
 import contextlib
 import datetime as dt
+import functools
 import hashlib
+import importlib
 import json
 import logging
 import math
@@ -35,14 +37,14 @@ import os
 import threading
 import time
 import traceback
-from collections.abc import Iterator, Mapping
+from collections.abc import Callable, Iterator, Mapping
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import Any, Literal
 
 from .. import __version__
 from ..config import Config
-from ..errors import OutputError, ZsbError
+from ..errors import ConfigError, OutputError, ZsbError
 from ..readers.base import ReadOptions
 from ..safety import check_not_input
 
@@ -54,6 +56,7 @@ __all__ = [
     "figures_from_summary",
     "log_size",
     "process_log",
+    "report_builder",
     "run_key",
 ]
 
@@ -99,6 +102,14 @@ FIGURE_COLUMNS: dict[str, tuple[str, str]] = {
         f"rms_truth_{short}_m": ("float", f"RMS of ({col} - truth) over all rows (m)")
         for col, short in RMS_COLUMNS.items()
     },
+    **{
+        f"xval_{kind}_{short}_m" if kind == "rms" else f"xval_{kind}_{short}": ("float", text)
+        for short in ("zsb", "smooth", "kf2", "kf2_smooth", "imm", "offset")
+        for kind, text in (
+            ("rms", f"--validate: RMS of ({short} - withheld GPS) inside the outages (m)"),
+            ("cover", f"--validate: share of withheld fixes inside {short}'s +-2 sigma"),
+        )
+    },
     "nis_mean": ("float", "mean NIS over the fixes"),
     "nis_inside_95": ("float", "share of fixes with NIS inside the 95 % chi-square(1) bound"),
     "completeness": ("float", "share of the log's bytes read (below 1: truncated)"),
@@ -129,6 +140,7 @@ class LogTask:
         key: The run key (:func:`run_key`) of config and options.
         log_level: Level at which the worker captures the zsb_replay log records to send
             back (None: warnings and above). They are never printed by the worker.
+        validate: (K, W): also cut K GPS outages of W s into the log (``--validate``).
     """
 
     rel: str
@@ -145,6 +157,7 @@ class LogTask:
     force: bool
     key: str
     log_level: int | None = None
+    validate: tuple[int, float] | None = None
 
 
 @dataclass
@@ -197,6 +210,7 @@ def run_key(
     *,
     smooth: bool,
     compare: tuple[str, ...],
+    validate: tuple[int, float] | None = None,
 ) -> str:
     """SHA-256 of everything besides the log's bytes that decides the Parquet output.
 
@@ -215,6 +229,8 @@ def run_key(
         "smooth": bool(smooth),
         "compare": sorted(set(compare)),
     }
+    if validate is not None:
+        doc["validate"] = [int(validate[0]), float(validate[1])]
     text = json.dumps(doc, sort_keys=True, default=str)
     return hashlib.sha256(text.encode()).hexdigest()
 
@@ -230,6 +246,24 @@ def _nan_to_none(value: Any) -> Any:
     if isinstance(value, float) and not math.isfinite(value):
         return None
     return value
+
+
+def report_builder() -> Callable[..., None]:
+    """``zsb_replay.report.build_report(parquet, output, *, force=False)``.
+
+    Raises:
+        ConfigError: The report module (or a dependency of it) is not installed.
+    """
+    try:
+        module = importlib.import_module("zsb_replay.report")
+        build: Callable[..., None] = module.build_report
+    except (ImportError, AttributeError) as exc:
+        raise ConfigError(
+            f"reports need zsb_replay.report.build_report, which this installation cannot "
+            f"load ({exc}); use --report none",
+            key="--report",
+        ) from None
+    return build
 
 
 def figures_from_summary(summary: Any) -> dict[str, Any]:
@@ -263,6 +297,18 @@ def figures_from_summary(summary: Any) -> dict[str, Any]:
         figures[f"rms_gps_{short}_m"] = s.rms_vs_gps_m.get(col)
         figures[f"rms_truth_{short}_m"] = s.rms_vs_truth_m.get(col)
     return {name: _nan_to_none(figures.get(name)) for name in FIGURE_COLUMNS}
+
+
+def figures_from_validation(validation: Any) -> dict[str, Any]:
+    """The ``xval_*`` figures from a replay's ``validation`` metadata (empty without one)."""
+    if not isinstance(validation, dict) or not isinstance(validation.get("estimators"), dict):
+        return {}
+    out: dict[str, Any] = {}
+    for short, score in validation["estimators"].items():
+        if isinstance(score, dict):
+            out[f"xval_rms_{short}_m"] = _nan_to_none(score.get("rms_m"))
+            out[f"xval_cover_{short}"] = _nan_to_none(score.get("cover_2sigma"))
+    return {k: v for k, v in out.items() if k in FIGURE_COLUMNS}
 
 
 # --- log capture -------------------------------------------------------------------------
@@ -416,7 +462,6 @@ def _unchanged(prev: Mapping[str, Any], task: LogTask, path: Path) -> bool:
 
 
 def _build_report(task: LogTask) -> None:
-    from .runner import report_builder
 
     assert task.report_path is not None
     report_builder()(Path(task.output), Path(task.report_path), force=True)
@@ -467,6 +512,7 @@ def _replay(task: LogTask, path: Path, t0: float) -> LogOutcome:
         force=True,
         smooth=task.smooth,
         compare=task.compare,
+        before_write=None if task.validate is None else functools.partial(_validate, task),
     )
     schema = pq.read_schema(output)
     meta = json.loads((schema.metadata or {})[METADATA_KEY])
@@ -478,12 +524,14 @@ def _replay(task: LogTask, path: Path, t0: float) -> LogOutcome:
         _prepare_parent(report, Path(task.outdir))
         _build_report(task)
     source = meta.get("source", {})
+    figures = figures_from_summary(summary)
+    figures.update(figures_from_validation(meta.get("validation")))
     return LogOutcome(
         rel=task.rel,
         status="ok",
         result="ok",
         format=source.get("format"),
-        figures=figures_from_summary(summary),
+        figures=figures,
         warnings=list(summary.warnings),
         sha256=source.get("sha256"),
         processed_at=_now(),
@@ -491,6 +539,26 @@ def _replay(task: LogTask, path: Path, t0: float) -> LogOutcome:
         has_output=True,
         has_report=report is not None and report.is_file(),
     )
+
+
+def _validate(task: LogTask, result: Any) -> None:
+    """``--validate``: the outage validation into the result before it is written.
+
+    A log too short for the windows keeps its replay; the validation is then missing
+    (its figures empty) and a warning says why.
+    """
+    from ..errors import DataError
+    from ..validate import validate_result
+
+    assert task.validate is not None
+    try:
+        table = validate_result(result, count=task.validate[0], width_s=task.validate[1])
+    except DataError as exc:
+        line = f"--validate: {exc.detail}"
+        logger.warning("%s: %s", task.rel, line)
+        result.warnings.append(line)
+        return
+    result.validation = table.to_dict()
 
 
 def _sidecar_doc(task: LogTask, out: LogOutcome, size: int | None) -> dict[str, Any]:
@@ -508,6 +576,7 @@ def _sidecar_doc(task: LogTask, out: LogOutcome, size: int | None) -> dict[str, 
             "read_options": asdict(task.read_options),
             "smooth": task.smooth,
             "compare": list(task.compare),
+            "validate": None if task.validate is None else list(task.validate),
         },
         "result": out.result,
         "message": out.message,
