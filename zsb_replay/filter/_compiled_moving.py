@@ -30,7 +30,7 @@ import numpy as np
 from numba import njit
 from numpy.typing import NDArray
 
-from .moving import finish_moving_output, node_offsets
+from .moving import finish_moving_output, moving_buffers, node_offsets
 from .zsb import F64, FixInputs, ZsbOutput, ZsbParams, check_fixes, process_noise
 
 __all__ = ["first_call", "moving_filter_compiled"]
@@ -368,16 +368,7 @@ def moving_filter_compiled(params: ZsbParams, fixes: FixInputs) -> ZsbOutput:
     q_a, q_b = process_noise(params, fixes.dt_s, fixes.dl_m)
     q_a, q_b = _f64(q_a), _f64(q_b)
     xi = _f64(node_offsets(m, params.node_span))
-    means = np.empty((n, 3), dtype=np.float64)
-    covs = np.empty((n, 3, 3), dtype=np.float64)
-    inn = np.empty(n, dtype=np.float64)
-    inn_var = np.empty(n, dtype=np.float64)
-    loglik = np.empty(n, dtype=np.float64)
-    n_eff = np.empty(n, dtype=np.float64)
-    alpha = np.empty((n, m), dtype=np.float64)
-    node_a = np.empty((n, m), dtype=np.float64)
-    gated = np.zeros(n, dtype=np.bool_)
-    reacq = np.zeros(n, dtype=np.bool_)
+    means, covs, inn, inn_var, loglik, n_eff, alpha, node_a, gated, reacq = moving_buffers(n, m)
     reacquire = int(params.reacquire_fixes)
     status = _moving_loop(
         xi,

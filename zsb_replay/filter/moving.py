@@ -71,6 +71,7 @@ __all__ = [
     "finish_moving_output",
     "gps_split",
     "initial_moving_state",
+    "moving_buffers",
     "moving_filter",
     "moving_step",
     "node_offsets",
@@ -446,16 +447,7 @@ def moving_filter(params: ZsbParams, fixes: FixInputs) -> ZsbOutput:
     n, m = len(fixes), params.m
     q_a, q_b = process_noise(params, fixes.dt_s, fixes.dl_m)
     xi = node_offsets(m, params.node_span)
-    means = np.empty((n, 3), dtype=np.float64)
-    covs = np.empty((n, 3, 3), dtype=np.float64)
-    inn = np.empty(n, dtype=np.float64)
-    inn_var = np.empty(n, dtype=np.float64)
-    loglik = np.empty(n, dtype=np.float64)
-    n_eff = np.empty(n, dtype=np.float64)
-    alpha = np.empty((n, m), dtype=np.float64)
-    node_a = np.empty((n, m), dtype=np.float64)
-    gated = np.zeros(n, dtype=bool)
-    reacq = np.zeros(n, dtype=bool)
+    means, covs, inn, inn_var, loglik, n_eff, alpha, node_a, gated, reacq = moving_buffers(n, m)
     state = initial_moving_state()
     for k in range(n):
         state, out = moving_step(
@@ -510,6 +502,31 @@ def choose_gps_share(
         scores[share] = float(np.nansum(out.loglik)) if out.loglik is not None else -math.inf
     best = max(scores, key=lambda s: scores[s])
     return best, scores
+
+
+#: The per-fix arrays a moving-form loop fills, in :func:`finish_moving_output`'s order.
+MovingBuffers = tuple[F64, F64, F64, F64, F64, F64, F64, F64, NDArray[np.bool_], NDArray[np.bool_]]
+
+
+def moving_buffers(n: int, m: int) -> MovingBuffers:
+    """Empty per-fix outputs for ``n`` fixes and ``m`` nodes, shared by both loop forms.
+
+    Returns:
+        (means (n, 3), covs (n, 3, 3), innovation, its variance, loglik, n_eff, alpha
+        (n, m), node_a (n, m), gated, reacquired), as :func:`finish_moving_output` takes them.
+    """
+    return (
+        np.empty((n, 3), dtype=np.float64),
+        np.empty((n, 3, 3), dtype=np.float64),
+        np.empty(n, dtype=np.float64),
+        np.empty(n, dtype=np.float64),
+        np.empty(n, dtype=np.float64),
+        np.empty(n, dtype=np.float64),
+        np.empty((n, m), dtype=np.float64),
+        np.empty((n, m), dtype=np.float64),
+        np.zeros(n, dtype=np.bool_),
+        np.zeros(n, dtype=np.bool_),
+    )
 
 
 def finish_moving_output(
