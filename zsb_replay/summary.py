@@ -9,6 +9,7 @@ it, and NIS consistency (mean, share inside the 95 % chi-square(1) bound).
 from __future__ import annotations
 
 import math
+from collections.abc import Callable, Collection
 from dataclasses import asdict, dataclass, field
 from typing import TYPE_CHECKING, Any
 
@@ -27,6 +28,7 @@ __all__ = [
     "find_outages",
     "find_segment_outages",
     "summarize",
+    "summarize_columns",
 ]
 
 #: 95 % quantile of the chi-square distribution with one degree of freedom.
@@ -219,28 +221,74 @@ def summarize(table: pa.Table, meta: dict[str, Any]) -> Summary:
     Returns:
         The summary.
     """
-    t_s = _col(table, "t_s")
-    gps = _col(table, "gps_alt_m")
-    at_fix = np.isfinite(gps)
     names = table.column_names
+    alpha_null = None
+    if "alpha" in names:
+        alpha_null = np.asarray(table.column("alpha").is_null().to_numpy(zero_copy_only=False))
+    segment = None
+    if "segment" in names:
+        segment = np.asarray(table.column("segment").to_numpy(zero_copy_only=False))
+    return summarize_columns(
+        lambda name: _col(table, name),
+        names,
+        meta,
+        rows=int(table.num_rows),
+        alpha_null=alpha_null,
+        segment=segment,
+    )
+
+
+def summarize_columns(
+    column: Callable[[str], F64],
+    names: Collection[str],
+    meta: dict[str, Any],
+    *,
+    rows: int,
+    alpha_null: np.ndarray[Any, Any] | None = None,
+    segment: np.ndarray[Any, Any] | None = None,
+    rms_vs_truth_m: dict[str, float] | None = None,
+) -> Summary:
+    """Summary figures from an output's columns (every row, or a subset that keeps them).
+
+    A subset of the rows gives the same figures as every row when it holds every row with
+    a fix, the first and last row, and both rows at every segment boundary, and the RMS
+    against the truth (over every row) is given (:mod:`zsb_replay.report.stream`).
+
+    Args:
+        column: A column by name, as float64 (one value per row of the subset).
+        names: The columns present.
+        meta: The ``zsb_replay`` metadata.
+        rows: Rows of the output (the baro samples).
+        alpha_null: Rows without hypothesis probabilities (None: no ``alpha`` column).
+        segment: Segment of each row (None: no ``segment`` column, one segment).
+        rms_vs_truth_m: RMS of (h - truth) over every row, by height column, when the
+            columns are a subset; None computes it from the columns.
+
+    Returns:
+        The summary.
+    """
+    t_s = column("t_s")
+    gps = column("gps_alt_m")
+    at_fix = np.isfinite(gps)
     # A baro logged relative to the ground is compared on the GPS datum.
     datum = float(meta.get("baro_datum_m", 0.0) or 0.0)
 
     def height(col: str) -> F64:
-        values = _col(table, col)
+        values = column(col)
         return values + datum if col == "baro_alt_m" else values
 
     rms_truth: dict[str, float] = {}
-    if "h_true_m" in names:
-        truth = _col(table, "h_true_m")
+    if rms_vs_truth_m is not None:
+        rms_truth = dict(rms_vs_truth_m)
+    elif "h_true_m" in names:
+        truth = column("h_true_m")
         rms_truth = {col: _rms(height(col) - truth) for col in HEIGHT_COLUMNS if col in names}
     # Fixes the innovation gate rejected (a fix on the row but no alpha) are not part of
     # the filter's consistency figures.
-    gated = np.zeros(table.num_rows, dtype=bool)
-    if "alpha" in names:
-        alpha_null = table.column("alpha").is_null().to_numpy(zero_copy_only=False)
+    gated = np.zeros(t_s.shape[0], dtype=bool)
+    if alpha_null is not None:
         gated = at_fix & np.asarray(alpha_null, dtype=bool)
-    nis = _col(table, "nis")
+    nis = column("nis")
     nis = nis[np.isfinite(nis) & ~gated]
     # Accuracy at the fixes the filter used: a gated fix is one the filter judged an outlier
     # (its count is in the summary beside it).
@@ -252,9 +300,8 @@ def summarize(table: pa.Table, meta: dict[str, Any]) -> Summary:
     fix_t = t_s[at_fix]
     end_s = float(t_s[-1]) if t_s.shape[0] else 0.0
     logger_gaps: list[Outage] = []
-    if "segment" in names and t_s.shape[0]:
-        segment = np.asarray(table.column("segment").to_numpy(zero_copy_only=False))
-        outages, logger_gaps = find_segment_outages(t_s, at_fix, segment)
+    if segment is not None and t_s.shape[0]:
+        outages, logger_gaps = find_segment_outages(t_s, at_fix, np.asarray(segment))
     else:
         outages = find_outages(fix_t, end_s)
     return Summary(
@@ -263,7 +310,7 @@ def summarize(table: pa.Table, meta: dict[str, Any]) -> Summary:
         baro_channel=(source.get("baro_channel") or {}).get("topic"),
         gps_channel=(source.get("gps_channel") or {}).get("topic"),
         duration_s=end_s - (float(t_s[0]) if t_s.shape[0] else 0.0),
-        baro_samples=int(table.num_rows),
+        baro_samples=rows,
         fixes_used=int(counts.get("fixes_used", int(np.count_nonzero(at_fix)))),
         fixes_rejected={str(k): int(v) for k, v in counts.get("fixes_rejected", {}).items()},
         outages=outages,

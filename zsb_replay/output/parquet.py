@@ -24,11 +24,21 @@ from ..errors import LogError
 from ..schema import AUX_COLUMNS, ESTIMATOR_COLUMNS, F64, OUTPUT_COLUMNS
 
 if TYPE_CHECKING:
+    from collections.abc import Sequence
+
     import pyarrow as pa
+    import pyarrow.parquet as pq
 
     from ..result import ReplayResult
 
-__all__ = ["METADATA_KEY", "ROW_GROUP_ROWS", "build_table", "read_output", "write_parquet"]
+__all__ = [
+    "METADATA_KEY",
+    "ROW_GROUP_ROWS",
+    "build_table",
+    "open_output",
+    "read_output",
+    "write_parquet",
+]
 
 #: The Parquet schema metadata key holding the run's JSON metadata.
 METADATA_KEY = b"zsb_replay"
@@ -227,11 +237,14 @@ def write_parquet(result: ReplayResult, path: Path, *, force: bool = False) -> N
             del part  # not alive while the next group is built: one group's table at a time
 
 
-def read_output(path: Path) -> tuple[pa.Table, dict[str, Any]]:
+def read_output(
+    path: Path, columns: Sequence[str] | None = None
+) -> tuple[pa.Table, dict[str, Any]]:
     """Read a zsb-replay Parquet file and its metadata, checking it is one.
 
     Args:
         path: A file written by :func:`write_parquet`.
+        columns: Read only these of its columns (those it has); None reads every one.
 
     Returns:
         The table and the decoded ``zsb_replay`` metadata.
@@ -246,10 +259,42 @@ def read_output(path: Path) -> tuple[pa.Table, dict[str, Any]]:
     if not path.exists():
         raise LogError(path, "no such file; give a Parquet file written by zsb-replay")
     try:
-        table = pq.read_table(path, memory_map=True)  # less copying: ~15 % less CPU
+        schema = pq.read_schema(path, memory_map=True) if columns is not None else None
+        if schema is not None:
+            columns = [c for c in columns or () if c in schema.names]
+        table = pq.read_table(path, memory_map=True, columns=columns)  # mapped: less copying
     except (pa.ArrowException, OSError) as exc:
         raise LogError(path, f"not a readable Parquet file ({exc})") from None
-    raw = (table.schema.metadata or {}).get(METADATA_KEY)
+    return table, _output_meta(path, table.schema if schema is None else schema)
+
+
+def open_output(path: Path) -> tuple[pq.ParquetFile, dict[str, Any]]:
+    """Open a zsb-replay Parquet file to read it a row group at a time, checking it is one.
+
+    Args:
+        path: A file written by :func:`write_parquet`.
+
+    Returns:
+        The open file and the decoded ``zsb_replay`` metadata.
+
+    Raises:
+        LogError: As :func:`read_output`.
+    """
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    if not path.exists():
+        raise LogError(path, "no such file; give a Parquet file written by zsb-replay")
+    try:
+        pf = pq.ParquetFile(path)  # not mapped: the pages read would count in its RSS
+    except (pa.ArrowException, OSError) as exc:
+        raise LogError(path, f"not a readable Parquet file ({exc})") from None
+    return pf, _output_meta(path, pf.schema_arrow)
+
+
+def _output_meta(path: Path, schema: pa.Schema) -> dict[str, Any]:
+    """The decoded metadata of an output's (whole) schema; its contract columns checked."""
+    raw = (schema.metadata or {}).get(METADATA_KEY)
     if raw is None:
         raise LogError(
             path,
@@ -257,15 +302,13 @@ def read_output(path: Path) -> tuple[pa.Table, dict[str, Any]]:
             "zsb-replay LOG -o OUT.parquet",
         )
     try:
-        meta = json.loads(raw)
+        meta: dict[str, Any] = json.loads(raw)
     except ValueError:
         raise LogError(path, "the 'zsb_replay' metadata is not valid JSON") from None
     # ``segment`` came later than the other columns: outputs without it are one segment.
-    missing = [
-        c.name for c in OUTPUT_COLUMNS if c.name not in table.column_names and c.name != "segment"
-    ]
+    missing = [c.name for c in OUTPUT_COLUMNS if c.name not in schema.names and c.name != "segment"]
     if missing:
         raise LogError(
             path, f"not a complete zsb-replay output: missing column(s) {', '.join(missing)}"
         )
-    return table, meta
+    return meta

@@ -19,7 +19,8 @@ from pathlib import Path
 
 from ..atomic import atomic_output, check_output_path
 from ..errors import ConfigError
-from .data import ReportData, load_report_data, report_data
+from .data import ReportData, report_data
+from .stream import load_report_data
 
 __all__ = [
     "CLOCKS",

@@ -1,10 +1,10 @@
 """What a report draws: the columns of one zsb-replay Parquet file as numpy arrays.
 
-:func:`load_report_data` reads the file with :func:`zsb_replay.output.parquet.read_output`
-(which checks it is a zsb-replay output), checks the metadata and the types of the columns
-the report uses, and computes the summary figures once with
-:func:`zsb_replay.summary.summarize`. The plot functions of :mod:`zsb_replay.report.figures`
-take the resulting :class:`ReportData`.
+:func:`report_data` takes a table of an output (read by
+:func:`zsb_replay.report.stream.load_report_data`: every row, or for a long output the rows
+the figures show), checks the metadata and the types of the columns the report uses, and
+computes the summary figures once with :func:`zsb_replay.summary.summarize`. The plot
+functions of :mod:`zsb_replay.report.figures` take the resulting :class:`ReportData`.
 """
 
 from __future__ import annotations
@@ -19,14 +19,30 @@ from numpy.typing import NDArray
 
 from ..errors import LogError
 from ..schema import AUX_COLUMNS, ESTIMATOR_COLUMNS, F64, OUTPUT_COLUMNS
-from ..summary import Summary, summarize
+from ..summary import Summary, summarize_columns
 
 if TYPE_CHECKING:
     import pyarrow as pa
 
-__all__ = ["FLOAT_COLUMNS", "ReportData", "load_report_data", "report_data"]
+__all__ = [
+    "FLOAT_COLUMNS",
+    "REPORT_COLUMNS",
+    "SAMPLE_ROWS",
+    "AlphaRows",
+    "ReportData",
+    "alpha_rows",
+    "assemble",
+    "check_meta",
+    "first_time_ns",
+    "report_data",
+]
 
 logger = logging.getLogger(__name__)
+
+#: Outputs of at most this many rows are read whole; robust y limits take at most this many
+#: values of a series (evenly strided), and a longer output is read for drawing
+#: (:mod:`zsb_replay.report.stream`).
+SAMPLE_ROWS = 200_000
 
 #: The float columns a report may draw (contract, truth, estimators, autopilot).
 FLOAT_COLUMNS: tuple[str, ...] = tuple(
@@ -34,6 +50,10 @@ FLOAT_COLUMNS: tuple[str, ...] = tuple(
     for c in (*OUTPUT_COLUMNS, *AUX_COLUMNS, *ESTIMATOR_COLUMNS)
     if c.dtype in ("float64", "float32")
 )
+
+#: Every column a report reads (the float ones, the probabilities, the first timestamp and
+#: the segments); the output's other columns are not read.
+REPORT_COLUMNS: tuple[str, ...] = (*FLOAT_COLUMNS, "alpha", "alpha_a", "timestamp", "segment")
 
 
 @dataclass
@@ -61,6 +81,13 @@ class ReportData:
         notes: Problems met while preparing the report (shown with the warnings).
         clock: The figures' time axis: ``"elapsed"`` or ``"utc"`` (a UTC clock, used only
             when ``time_is_utc``).
+        file_rows: Rows of the output; more than ``t_s`` holds when a long output was read
+            for drawing (:mod:`zsb_replay.report.stream`), None when every row was read.
+        sample_rows: With ``file_rows``: the rows held that a stride over every row picks
+            (the values robust y limits are taken from), else None.
+        phase: With ``file_rows``: each held row's flight phase, worked out on every row.
+        phase_time: With ``file_rows``: rows and seconds of each flight phase over every
+            row (:func:`zsb_replay.report.story.phase_time`).
     """
 
     name: str
@@ -79,6 +106,10 @@ class ReportData:
     time_is_utc: bool = False
     notes: list[str] = field(default_factory=list)
     clock: str = "elapsed"
+    file_rows: int | None = None
+    sample_rows: NDArray[np.bool_] | None = None
+    phase: NDArray[np.int8] | None = None
+    phase_time: dict[int, tuple[int, float]] | None = None
     # Which columns hold a finite value, and the row times on the time axis: asked for
     # dozens of times per report, each an O(rows) pass.
     _finite: dict[str, bool] = field(default_factory=dict, repr=False, compare=False)
@@ -147,7 +178,12 @@ def _fail(path: Path, what: str) -> LogError:
     return LogError(path, f"{what}; regenerate it with zsb-replay LOG -o OUT.parquet")
 
 
-def _check_meta(path: Path, meta: Any) -> dict[str, Any]:
+def check_meta(path: Path, meta: Any) -> dict[str, Any]:
+    """The ``zsb_replay`` metadata, checked for the types the report relies on.
+
+    Raises:
+        LogError: A field has the wrong type.
+    """
     if not isinstance(meta, dict):
         raise _fail(path, "the 'zsb_replay' metadata is not a JSON object")
     for key in ("source", "counts", "final"):
@@ -181,19 +217,24 @@ def _float_column(path: Path, table: pa.Table, name: str) -> F64:
     return np.asarray(col.to_numpy(zero_copy_only=False), dtype=np.float64)
 
 
-def _alpha(
-    path: Path, table: pa.Table, name: str = "alpha"
-) -> tuple[NDArray[np.bool_], NDArray[np.float32], int]:
-    """The rows with hypothesis probabilities (or node a) and their values, chunk by chunk."""
+#: Rows with hypothesis probabilities (or node a), their values (one row each) and m.
+AlphaRows = tuple[NDArray[np.bool_], NDArray[np.float32], int]
+
+
+def alpha_rows(path: Path, col: pa.ChunkedArray | pa.Array, name: str = "alpha") -> AlphaRows:
+    """The rows with hypothesis probabilities (or node a) and their values, chunk by chunk.
+
+    Raises:
+        LogError: The column is not a fixed-size list of floats.
+    """
     import pyarrow as pa
 
-    col = table.column(name)
     if not pa.types.is_fixed_size_list(col.type) or not pa.types.is_floating(col.type.value_type):
         raise _fail(path, f"column '{name}' is {col.type}, not a fixed-size list of floats")
     m = int(col.type.list_size)
     valid_parts: list[NDArray[np.bool_]] = []
     value_parts: list[NDArray[np.float32]] = []
-    for chunk in col.chunks:
+    for chunk in col.chunks if isinstance(col, pa.ChunkedArray) else [col]:
         valid = np.asarray(chunk.is_valid().to_numpy(zero_copy_only=False), dtype=bool)
         flat = chunk.values.slice(chunk.offset * m, len(chunk) * m)
         vals = np.asarray(flat.to_numpy(zero_copy_only=False), dtype=np.float32)
@@ -231,18 +272,73 @@ def report_data(table: pa.Table, meta: dict[str, Any], parquet: Path) -> ReportD
         LogError: The table has no rows, a column has the wrong type, or the metadata is
             malformed.
     """
-    meta = _check_meta(parquet, meta)
+    meta = check_meta(parquet, meta)
     if table.num_rows == 0:
         raise LogError(parquet, "the output has no rows; nothing to report")
     names = set(table.column_names)
     columns = {n: _float_column(parquet, table, n) for n in FLOAT_COLUMNS if n in names}
+    segment = None
+    if "segment" in names:
+        segment = np.asarray(table.column("segment").to_numpy(zero_copy_only=False))
+    return assemble(
+        parquet,
+        meta,
+        columns,
+        alpha_rows(parquet, table.column("alpha")),
+        alpha_rows(parquet, table.column("alpha_a"), "alpha_a") if "alpha_a" in names else None,
+        segment=segment,
+        start_ns=first_time_ns(table.column("timestamp")),
+    )
+
+
+def first_time_ns(timestamp: pa.ChunkedArray) -> int | None:
+    """The first time of a ``timestamp`` column (ns), None when it has nulls or no times."""
+    import pyarrow as pa
+
+    if pa.types.is_timestamp(timestamp.type) and timestamp.null_count == 0 and len(timestamp):
+        return int(timestamp.cast(pa.int64())[0].as_py())
+    return None
+
+
+def assemble(
+    parquet: Path,
+    meta: dict[str, Any],
+    columns: dict[str, F64],
+    alpha: AlphaRows,
+    alpha_a: AlphaRows | None,
+    *,
+    segment: NDArray[Any] | None,
+    start_ns: int | None,
+    rows: int | None = None,
+    rms_vs_truth_m: dict[str, float] | None = None,
+) -> ReportData:
+    """The report data from an output's float columns, probabilities and segments.
+
+    Args:
+        parquet: The file they came from.
+        meta: Its metadata (checked).
+        columns: The float columns, one value per row held.
+        alpha: The ``alpha`` column on those rows (:func:`alpha_rows`).
+        alpha_a: The ``alpha_a`` column on those rows, if the file has one.
+        segment: The ``segment`` column on those rows, if the file has one.
+        start_ns: The first row's time (ns), or None.
+        rows: Rows of the output when the columns hold some of them (None: all).
+        rms_vs_truth_m: With ``rows``: the RMS against the truth over every row.
+
+    Returns:
+        The report data, with the summary figures.
+
+    Raises:
+        LogError: A column has the wrong type, the rows are not in time order, or the
+            metadata cannot be summarised.
+    """
     t_s = columns["t_s"]
     if not np.isfinite(t_s).all() or (np.diff(t_s) < 0).any():
         raise _fail(parquet, "column 't_s' is not finite and ascending")
-    valid, alpha, m = _alpha(parquet, table)
+    valid, probabilities, m = alpha
     alpha_nodes: NDArray[np.float32] | None = None
-    if "alpha_a" in names:
-        node_valid, nodes, node_m = _alpha(parquet, table, "alpha_a")
+    if alpha_a is not None:
+        node_valid, nodes, node_m = alpha_a
         if node_m == m and node_valid.shape == valid.shape and (node_valid == valid).all():
             alpha_nodes = nodes
     notes: list[str] = []
@@ -255,16 +351,18 @@ def report_data(table: pa.Table, meta: dict[str, Any], parquet: Path) -> ReportD
         )
         grid = np.arange(m, dtype=np.float64)
     try:
-        summary = summarize(table, meta)
+        summary = summarize_columns(
+            columns.__getitem__,
+            columns.keys(),
+            meta,
+            rows=t_s.shape[0] if rows is None else rows,
+            alpha_null=~valid,
+            segment=segment,
+            rms_vs_truth_m=rms_vs_truth_m,
+        )
     except (TypeError, ValueError, AttributeError, KeyError) as exc:
         raise _fail(parquet, f"the metadata cannot be summarised ({exc})") from None
     source = meta.get("source", {})
-    ts = table.column("timestamp")
-    start_ns: int | None = None
-    import pyarrow as pa
-
-    if pa.types.is_timestamp(ts.type) and ts.null_count == 0:
-        start_ns = int(ts.cast(pa.int64())[0].as_py())
     src_path = str(source.get("path") or "")
     name = Path(src_path).name if src_path else parquet.name
     return ReportData(
@@ -276,40 +374,12 @@ def report_data(table: pa.Table, meta: dict[str, Any], parquet: Path) -> ReportD
         columns=columns,
         alpha_row=valid,
         alpha_t_s=t_s[valid],
-        alpha=alpha,
+        alpha=probabilities,
         grid=grid,
         grid_known=grid_known,
         alpha_nodes=alpha_nodes,
         start_ns=start_ns,
         time_is_utc=bool(source.get("time_is_utc", False)),
         notes=notes,
+        file_rows=rows,
     )
-
-
-def load_report_data(parquet: Path) -> ReportData:
-    """Read a zsb-replay Parquet file for a report.
-
-    Args:
-        parquet: A file written by ``zsb-replay LOG -o OUT.parquet``.
-
-    Returns:
-        The report data.
-
-    Raises:
-        LogError: Missing, not Parquet, not a zsb-replay output, missing or mistyped
-            columns, malformed metadata, no rows.
-    """
-    from ..output.parquet import read_output
-
-    if parquet.is_dir():
-        raise LogError(parquet, "is a directory; give a Parquet file written by zsb-replay")
-    table, meta = read_output(parquet)
-    data = report_data(table, meta, parquet)
-    logger.debug(
-        "%s: %d rows, %d fixes with probabilities, %d candidates",
-        parquet,
-        data.t_s.shape[0],
-        data.alpha_t_s.shape[0],
-        data.grid.shape[0],
-    )
-    return data

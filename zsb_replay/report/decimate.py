@@ -42,6 +42,9 @@ DRAW_BINS = 1500
 #: Time bins of the hypothesis heat map.
 HEATMAP_BINS = 400
 
+#: Fixes :func:`node_heatmap` works on at once.
+HEATMAP_BLOCK_FIXES = 1 << 15
+
 
 # While a report is drawn (:func:`reuse_bins`): the bins of the last few time arrays. A
 # report reduces some fifty series, most of them on the same 1.8 M row times.
@@ -223,15 +226,29 @@ def node_heatmap(
         (n_a, k) (rows: a, columns: time; NaN before the first fix).
     """
     t = data.alpha_t_s
-    alpha = data.alpha.astype(np.float64)
-    if data.alpha_nodes is not None:
-        nodes = data.alpha_nodes.astype(np.float64)
-    else:
-        nodes = np.broadcast_to(data.grid, alpha.shape)
-    weighted = nodes[alpha > 1e-3]
+    n_fix = t.shape[0]
+    blocks = range(0, n_fix, HEATMAP_BLOCK_FIXES)
+
+    def block(i: int) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        alpha = data.alpha[i : i + HEATMAP_BLOCK_FIXES].astype(np.float64)
+        if data.alpha_nodes is not None:
+            nodes = data.alpha_nodes[i : i + HEATMAP_BLOCK_FIXES].astype(np.float64)
+        else:
+            nodes = np.broadcast_to(data.grid, alpha.shape)
+        return alpha, nodes
+
+    # A block of fixes at a time: the (fix x node) temporaries of a 100-hour flight would
+    # be a dozen arrays of 43 MB each.
+    parts = []
+    for i in blocks:
+        alpha, nodes = block(i)
+        parts.append(nodes[alpha > 1e-3])
+    weighted = np.concatenate(parts) if parts else np.zeros(0)
+    del parts
     if weighted.shape[0] == 0:
-        weighted = nodes.reshape(-1)
+        weighted = np.concatenate([block(i)[1].reshape(-1) for i in blocks])
     lo, hi = (float(x) for x in np.quantile(weighted, [0.001, 0.999]))
+    del weighted
     a = data.col("a_zsb")
     if a is not None:
         lo, hi = min(lo, float(np.nanmin(a))), max(hi, float(np.nanmax(a)))
@@ -241,41 +258,45 @@ def node_heatmap(
     a_edges = np.linspace(lo - pad, hi + pad, n_a + 1)
     t0 = float(t[0])
     t_end = max(float(data.end_s), float(t[-1]))
-    k = max(1, min(n_t, t.shape[0]))
+    k = max(1, min(n_t, n_fix))
     t_edges = np.linspace(t0, t_end if t_end > t0 else t0 + 1.0, k + 1)
-    t_ids = np.minimum(((t - t0) / (t_edges[-1] - t0) * k).astype(np.int64), k - 1)
-    # Each node's weight is spread evenly over its cell (half-way to its neighbours), so
-    # a few nodes cover the a axis as a density would, not as stripes.
-    if nodes.shape[1] < 2 or bool((nodes[:, 1:] >= nodes[:, :-1]).all()):
-        sorted_nodes, sorted_alpha = nodes, alpha  # the usual case: nodes ascend already
-    else:
-        order = np.argsort(nodes, axis=1)
-        sorted_nodes = np.take_along_axis(nodes, order, axis=1)
-        sorted_alpha = np.take_along_axis(alpha, order, axis=1)
-    if nodes.shape[1] > 1:
-        mids = 0.5 * (sorted_nodes[:, 1:] + sorted_nodes[:, :-1])
-        lower = np.concatenate([2 * sorted_nodes[:, :1] - mids[:, :1], mids], axis=1)
-        upper = np.concatenate([mids, 2 * sorted_nodes[:, -1:] - mids[:, -1:]], axis=1)
-    else:
-        lower = upper = sorted_nodes
+    t_ids_all = np.minimum(((t - t0) / (t_edges[-1] - t0) * k).astype(np.int64), k - 1)
     width = a_edges[1] - a_edges[0]
-    first = np.clip(np.floor((lower - a_edges[0]) / width), 0, n_a - 1).astype(np.int64)
-    last = np.clip(np.floor((upper - a_edges[0]) / width), 0, n_a - 1).astype(np.int64)
-    covered = (last - first + 1).astype(np.float64)
-    share = np.where(np.isfinite(sorted_alpha), sorted_alpha, 0.0) / covered
-    row = t_ids[:, None] * (n_a + 1)
-    steps = np.bincount(
-        (row + first).reshape(-1), weights=share.reshape(-1), minlength=k * (n_a + 1)
-    )
-    steps -= np.bincount(
-        (row + last + 1).reshape(-1), weights=share.reshape(-1), minlength=k * (n_a + 1)
-    )
+    steps = np.zeros(k * (n_a + 1))
+    for i in blocks:
+        alpha, nodes = block(i)
+        t_ids = t_ids_all[i : i + HEATMAP_BLOCK_FIXES]
+        # Each node's weight is spread evenly over its cell (half-way to its neighbours),
+        # so a few nodes cover the a axis as a density would, not as stripes.
+        if nodes.shape[1] < 2 or bool((nodes[:, 1:] >= nodes[:, :-1]).all()):
+            sorted_nodes, sorted_alpha = nodes, alpha  # the usual case: nodes ascend already
+        else:
+            order = np.argsort(nodes, axis=1)
+            sorted_nodes = np.take_along_axis(nodes, order, axis=1)
+            sorted_alpha = np.take_along_axis(alpha, order, axis=1)
+        if nodes.shape[1] > 1:
+            mids = 0.5 * (sorted_nodes[:, 1:] + sorted_nodes[:, :-1])
+            lower = np.concatenate([2 * sorted_nodes[:, :1] - mids[:, :1], mids], axis=1)
+            upper = np.concatenate([mids, 2 * sorted_nodes[:, -1:] - mids[:, -1:]], axis=1)
+        else:
+            lower = upper = sorted_nodes
+        first = np.clip(np.floor((lower - a_edges[0]) / width), 0, n_a - 1).astype(np.int64)
+        last = np.clip(np.floor((upper - a_edges[0]) / width), 0, n_a - 1).astype(np.int64)
+        covered = (last - first + 1).astype(np.float64)
+        share = np.where(np.isfinite(sorted_alpha), sorted_alpha, 0.0) / covered
+        row = t_ids[:, None] * (n_a + 1)
+        steps += np.bincount(
+            (row + first).reshape(-1), weights=share.reshape(-1), minlength=k * (n_a + 1)
+        )
+        steps -= np.bincount(
+            (row + last + 1).reshape(-1), weights=share.reshape(-1), minlength=k * (n_a + 1)
+        )
     sums = np.cumsum(steps.reshape(k, n_a + 1), axis=1)[:, :n_a]
-    counts = np.bincount(t_ids, minlength=k).astype(np.float64)
+    counts = np.bincount(t_ids_all, minlength=k).astype(np.float64)
     out = np.full((k, n_a), np.nan)
     has = counts > 0
     out[has] = sums[has] / counts[has, None]
-    last = np.maximum.accumulate(np.where(has, np.arange(k), -1))
-    held = np.where(last >= 0, last, 0)
-    out = np.where((last >= 0)[:, None], out[held], np.nan)
+    held = np.maximum.accumulate(np.where(has, np.arange(k), -1))
+    at = np.where(held >= 0, held, 0)
+    out = np.where((held >= 0)[:, None], out[at], np.nan)
     return t_edges, a_edges, out.T

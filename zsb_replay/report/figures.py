@@ -307,6 +307,7 @@ def plot_heights(ax: Axes, data: ReportData) -> None:
         q=0.001,
         pad=0.05,
         min_span=2.0,
+        sample=data.sample_rows,
     )
     _line(ax, data, t, baro, _clip_label(baro_label, baro, lim), **STYLE["baro_alt_m"])
     if gps is not None:
@@ -372,7 +373,7 @@ def plot_height_minus_gps(ax: Axes, data: ReportData, *names: str) -> None:
         diffs.append(d)
         drawn.append(HEIGHT_COLUMNS[name])
     ax.axhline(0.0, color="black", lw=0.6)
-    _set_ylim(ax, robust_lim(diffs, min_span=1.0))
+    _set_ylim(ax, robust_lim(diffs, min_span=1.0, sample=data.sample_rows))
     title = drawn[0] if len(drawn) == 1 else "comparators"
     _style(ax, data, f"{title} \u2212 GPS (m)", xlabel=False)
     _legend(ax)
@@ -440,6 +441,7 @@ def plot_innovations(ax: Axes, data: ReportData) -> None:
         [r[fix][used], None if band is None else band[used], None if band is None else -band[used]],
         settled[used],
         min_span=1.0,
+        sample=data.sample_rows,
     )
     _set_ylim(ax, lim)
     _style(ax, data, "innovation (m)", xlabel=False)
@@ -620,7 +622,9 @@ def plot_estimates(ax_a: Axes | None, ax_b: Axes, data: ReportData) -> None:
                 _band(ax, data, t, px4 - std, px4 + std, "PX4 ±1\u03c3", color="C5", alpha=0.15)
             _line(ax, data, t, px4, "PX4 estimator_baro_bias", **STYLE["px4"])
         min_span = (2.0 * step if data.grid_known else 1e-3) if kind == "a" else 1.0
-        lim = robust_lim(focus, data.t_s >= transient_end_s(data), min_span=min_span)
+        lim = robust_lim(
+            focus, data.t_s >= transient_end_s(data), min_span=min_span, sample=data.sample_rows
+        )
         for label, a_col, b_col, h_col in _COMPARATOR_AB:
             values = data.col(a_col if kind == "a" else b_col)
             if values is not None:

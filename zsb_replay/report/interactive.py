@@ -452,7 +452,7 @@ def _heights(cv: _Canvas) -> list[Figure]:
             label = f"{HEIGHT_COLUMNS[name]} \u2212 GPS"
             rs.append(cv.points(q, t[fix], d, label, COLORS[name], size=2.5))
         q.add_layout(Span(location=0, dimension="width", line_color="black", line_width=0.6))
-        lim_d = robust_lim(diffs, min_span=1.0)
+        lim_d = robust_lim(diffs, min_span=1.0, sample=data.sample_rows)
         if lim_d is not None:
             q.y_range = _range(lim_d)
         cv.hover(q, rs, "m")
@@ -475,7 +475,7 @@ def _heights(cv: _Canvas) -> list[Figure]:
             cv.line(
                 q, t, h - truth, label, COLORS[name], line_width=1.2 if name == "h_zsb_m" else 0.7
             )
-        lim_e = robust_lim(errs[-2:], min_span=1.0)
+        lim_e = robust_lim(errs[-2:], min_span=1.0, sample=data.sample_rows)
         if lim_e is not None:
             q.y_range = _range(lim_e)
         plots.append(q)
@@ -506,7 +506,10 @@ def _residuals(cv: _Canvas) -> list[Figure]:
         )
     p.add_layout(Span(location=0, dimension="width", line_color="black", line_width=0.6))
     lim = robust_lim(
-        [np.where(used, r, np.nan), two, None if two is None else -two], settled, min_span=1.0
+        [np.where(used, r, np.nan), two, None if two is None else -two],
+        settled,
+        min_span=1.0,
+        sample=data.sample_rows,
     )
     if lim is not None:
         p.y_range = _range(lim)
@@ -525,7 +528,7 @@ def _residuals(cv: _Canvas) -> list[Figure]:
         res = gps[ok] - h[ok]
         res_all.append(res)
         hov.append(cv.points(q, t[ok], res, f"GPS \u2212 {HEIGHT_COLUMNS[name]}", color, size=2.5))
-    lim = robust_lim(res_all, min_span=1.0)
+    lim = robust_lim(res_all, min_span=1.0, sample=data.sample_rows)
     if lim is not None:
         q.y_range = _range(lim)
     cv.hover(q, hov, "m")
@@ -654,7 +657,9 @@ def _estimates(cv: _Canvas, flat: dict[str, str]) -> list[Figure]:
         if kind == "b" and (px4 := data.col("b_px4_m")) is not None:
             focus.append(px4)
             cv.line(p, t, px4, "PX4 estimator_baro_bias", C[5])
-        lim = robust_lim(focus, settled, min_span=1e-4 if kind == "a" else 1.0)
+        lim = robust_lim(
+            focus, settled, min_span=1e-4 if kind == "a" else 1.0, sample=data.sample_rows
+        )
         if lim is not None:
             p.y_range = _range(lim)
         cv.hover(p, hov, unit if unit != "\u2212" else "")
@@ -690,6 +695,7 @@ def _smoothing(cv: _Canvas, flat: dict[str, str]) -> list[Figure]:
             [diff, sd, None if sd is None else -sd],
             t >= transient_end_s(data),
             min_span=1e-4 if quantity == "a" else 0.5,
+            sample=data.sample_rows,
         )
         if lim is not None:
             p.y_range = _range(lim)
@@ -724,6 +730,7 @@ def _height_lim(data: ReportData, baro: F64) -> tuple[float, float] | None:
         q=0.001,
         pad=0.05,
         min_span=2.0,
+        sample=data.sample_rows,
     )
 
 

@@ -28,7 +28,7 @@ import numpy as np
 
 from ..schema import F64
 from ..summary import CHI2_1_95, HEIGHT_COLUMNS
-from .data import ReportData
+from .data import SAMPLE_ROWS, ReportData
 
 __all__ = [
     "MARKS",
@@ -53,6 +53,9 @@ PHASE_SPEED_M_S = 0.5
 
 #: Window of the vertical speed (s): the ZSB height's change over it.
 PHASE_WINDOW_S = 10.0
+
+#: Rows :func:`flight_phase` works on at once.
+PHASE_BLOCK_ROWS = 1 << 16
 
 #: A scale factor that moves less than this over the flight is pinned (not estimated).
 PINNED_A = 1e-9
@@ -351,19 +354,23 @@ def phase_rows(data: ReportData) -> list[list[str]]:
     if h is None:
         return []
     t = data.t_s
-    phase = flight_phase(t, h)
+    if data.phase is not None and data.phase_time is not None:
+        phase, time_in = data.phase, data.phase_time  # worked out on every row at load
+    else:
+        phase = flight_phase(t, h)
+        time_in = phase_time(t, phase)
     gps = data.columns["gps_alt_m"]
     nis = data.col("nis")
     fix = data.fix & ~data.gated
     heights = [c for c in HEIGHT_COLUMNS if c != "baro_alt_m" and data.col(c) is not None]
     total = max(float(t[-1] - t[0]), 1e-9)
-    dt = np.diff(t, append=t[-1])
     rows: list[list[str]] = []
     for code, name in ((1, "climb"), (0, "cruise / level"), (-1, "descent")):
         sel = phase == code
-        if not sel.any():
+        n_rows, seconds = time_in.get(code, (0, 0.0))
+        if not n_rows:
             continue
-        share = 100.0 * float(dt[sel].sum()) / total
+        share = 100.0 * seconds / total
         at = sel & fix
         row = [name, f"{share:.0f}", str(int(at.sum()))]
         for c in heights:
@@ -404,14 +411,38 @@ def flight_phase(t_s: F64, h_m: F64) -> np.ndarray[Any, np.dtype[np.int8]]:
         return phase
     half = PHASE_WINDOW_S / 2
     tt, hh = t_s[ok], h_m[ok]
-    ahead = np.interp(np.minimum(t_s + half, tt[-1]), tt, hh)
-    behind = np.interp(np.maximum(t_s - half, tt[0]), tt, hh)
-    span = np.minimum(t_s + half, tt[-1]) - np.maximum(t_s - half, tt[0])
-    with np.errstate(divide="ignore", invalid="ignore"):
-        vz = np.where(span > 0, (ahead - behind) / span, 0.0)
-    phase[vz > PHASE_SPEED_M_S] = 1
-    phase[vz < -PHASE_SPEED_M_S] = -1
+    # In blocks of rows: a 100-hour flight's temporaries would be six row-long arrays.
+    for i in range(0, t_s.shape[0], PHASE_BLOCK_ROWS):
+        t = t_s[i : i + PHASE_BLOCK_ROWS]
+        ahead = np.interp(np.minimum(t + half, tt[-1]), tt, hh)
+        behind = np.interp(np.maximum(t - half, tt[0]), tt, hh)
+        span = np.minimum(t + half, tt[-1]) - np.maximum(t - half, tt[0])
+        with np.errstate(divide="ignore", invalid="ignore"):
+            vz = np.where(span > 0, (ahead - behind) / span, 0.0)
+        block = phase[i : i + PHASE_BLOCK_ROWS]
+        block[vz > PHASE_SPEED_M_S] = 1
+        block[vz < -PHASE_SPEED_M_S] = -1
     return phase
+
+
+def phase_time(t_s: F64, phase: np.ndarray[Any, np.dtype[np.int8]]) -> dict[int, tuple[int, float]]:
+    """Rows and time (s) in each flight phase (a row lasts until the next one).
+
+    Args:
+        t_s: Row times (s), ascending.
+        phase: The phase of every row (:func:`flight_phase`).
+
+    Returns:
+        For each phase code present, its row count and its time (s).
+    """
+    dt = np.diff(t_s, append=t_s[-1])
+    out: dict[int, tuple[int, float]] = {}
+    for code in (1, 0, -1):
+        sel = phase == code
+        n = int(np.count_nonzero(sel))
+        if n:
+            out[code] = (n, float(dt[sel].sum()))
+    return out
 
 
 #: Headings of :func:`validation_rows`.
@@ -511,8 +542,22 @@ def transient_end_s(data: ReportData) -> float:
     Returns:
         A time (s); the first row's time when there are no innovation variances.
     """
-    s = data.col("innovation_var_m2")
-    t0 = float(data.t_s[0])
+    return settle_time_s(data.t_s, data.col("innovation_var_m2"))
+
+
+def settle_time_s(t_s: F64, innovation_var_m2: F64 | None) -> float:
+    """:func:`transient_end_s` from the row times and the innovation variances (m^2).
+
+    Args:
+        t_s: Row times (s), ascending (every row with a fix among them).
+        innovation_var_m2: The innovation variance of those rows (NaN off the fixes), or
+            None.
+
+    Returns:
+        A time (s).
+    """
+    s = innovation_var_m2
+    t0 = float(t_s[0])
     if s is None:
         return t0
     ok = np.isfinite(s)
@@ -523,11 +568,11 @@ def transient_end_s(data: ReportData) -> float:
     settled = np.flatnonzero(sd <= limit)
     if settled.shape[0] == 0:
         return t0
-    return float(data.t_s[ok][settled[0]])
+    return float(t_s[ok][settled[0]])
 
 
 #: The most values of one series :func:`robust_lim` takes its quantiles from.
-ROBUST_SAMPLES = 200_000
+ROBUST_SAMPLES = SAMPLE_ROWS
 
 
 def robust_lim(
@@ -537,6 +582,7 @@ def robust_lim(
     q: float = 0.005,
     pad: float = 0.15,
     min_span: float = 0.0,
+    sample: np.ndarray[Any, np.dtype[np.bool_]] | None = None,
 ) -> tuple[float, float] | None:
     """Y limits from robust quantiles of some series (a spike or a transient is clipped).
 
@@ -546,6 +592,8 @@ def robust_lim(
         q: Quantile cut at each end.
         pad: Margin, as a share of the span.
         min_span: Smallest span.
+        sample: For the rows of a long output (:attr:`ReportData.sample_rows`): those a
+            stride over every row picks; a series of that length takes its values there.
 
     Returns:
         (low, high), or None when no finite value counts.
@@ -556,10 +604,15 @@ def robust_lim(
             continue
         # At most ROBUST_SAMPLES evenly strided values per series: the quantiles of a
         # 1.8 M-row flight move by far less than a pixel, and they cost a sort's worth.
-        step = -(-a.shape[0] // ROBUST_SAMPLES)
-        v = a[::step]
-        if keep is not None and keep.shape == a.shape:
-            v = v[keep[::step]]
+        if sample is not None and sample.shape == a.shape:
+            v = a[sample]
+            if keep is not None and keep.shape == a.shape:
+                v = v[keep[sample]]
+        else:
+            step = -(-a.shape[0] // ROBUST_SAMPLES)
+            v = a[::step]
+            if keep is not None and keep.shape == a.shape:
+                v = v[keep[::step]]
         v = v[np.isfinite(v)]
         if v.shape[0]:
             parts.append(v)
