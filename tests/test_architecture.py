@@ -196,6 +196,8 @@ def test_graph_sees_the_package() -> None:
     assert len(GRAPH) > 40
     assert "zsb_replay.filter.dispatch" in GRAPH["zsb_replay.filter.smoother"]
     assert "zsb_replay.result" in GRAPH["zsb_replay.output.parquet"]  # a TYPE_CHECKING import
+    # Batch builds reports: a plain import inside a function (no importlib), so it is seen.
+    assert "zsb_replay.report" in GRAPH["zsb_replay.batch.worker"]
 
 
 def test_every_module_has_a_layer() -> None:

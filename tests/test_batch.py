@@ -676,18 +676,10 @@ def test_cli_report_option(archive: Path, tmp_path: Path) -> None:
 def test_cli_report_unavailable_fails_clearly(
     archive: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
-    import importlib
+    import sys
 
-    from zsb_replay.batch import worker
-
-    real = importlib.import_module
-
-    def no_report(name: str, package: str | None = None) -> Any:
-        if name == "zsb_replay.report":
-            raise ImportError("No module named 'matplotlib'")
-        return real(name, package)
-
-    monkeypatch.setattr(worker.importlib, "import_module", no_report)
+    # The report package cannot be imported (as when matplotlib is missing).
+    monkeypatch.setitem(sys.modules, "zsb_replay.report", None)
     res = _cli("batch", str(archive), "-o", str(tmp_path / "out"), "--report", "pdf")
     assert res.exit_code == 2
     assert "zsb_replay.report.build_report" in res.stderr and "--report none" in res.stderr

@@ -17,7 +17,7 @@ import pytest
 
 from zsb_replay.output.parquet import METADATA_KEY
 from zsb_replay.pipeline import run as run_pipeline
-from zsb_replay.report import build_report, load_report_data, report_data, stream, story
+from zsb_replay.report import build_report, load_report_data, report_data, story, stream
 from zsb_replay.report.decimate import envelope, minmax, node_heatmap
 from zsb_replay.report.stream import drawn_series
 from zsb_replay.report.tables import summary_tables

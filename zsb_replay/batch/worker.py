@@ -29,7 +29,6 @@ import contextlib
 import datetime as dt
 import functools
 import hashlib
-import importlib
 import json
 import logging
 import math
@@ -265,15 +264,14 @@ def report_builder() -> Callable[..., None]:
         ConfigError: The report module (or a dependency of it) is not installed.
     """
     try:
-        module = importlib.import_module("zsb_replay.report")
-        build: Callable[..., None] = module.build_report
-    except (ImportError, AttributeError) as exc:
+        from ..report import build_report  # here, not at the top: matplotlib and bokeh
+    except ImportError as exc:
         raise ConfigError(
             f"reports need zsb_replay.report.build_report, which this installation cannot "
             f"load ({exc}); use --report none",
             key="--report",
         ) from None
-    return build
+    return build_report
 
 
 def figures_from_summary(summary: Any) -> dict[str, Any]:
