@@ -269,3 +269,25 @@ def test_batch_summary_carries_the_tuning(sim_log: Path, tmp_path: Path) -> None
     assert row["tune_choice"] == meta["tuning"]["choice"]
     assert float(row["tune_q_b_scale"]) == pytest.approx(meta["tuning"]["theta"]["q_b_scale"])
     assert float(row["tune_loglik_default"]) == pytest.approx(meta["tuning"]["loglik_default"])
+
+
+def test_each_estimators_band_uses_the_gps_variance_it_ran_with(
+    sim_log: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """The ZSB forms are scored with the tuned R (the replay's gps_var_m2), KF2 with its own."""
+    from zsb_replay import validate
+    from zsb_replay.filter.tune import Theta, TuneResult
+
+    config = Config()
+    flight = _flight(sim_log, config)
+    untuned = validate_flight(flight, config, count=2, width_s=100.0, tune=False)
+    default = Theta(gps_tau_s=config.measurement.gps_tau_s, gps_share=0.0)
+    small_r = dataclasses.replace(default, gps_scale=0.01)  # R / 100: a 0.25 m GPS sigma
+    monkeypatch.setattr(
+        validate, "tune_flight", lambda *a, **k: TuneResult("ml", small_r, default, 0.0, 0.0)
+    )
+    tuned = validate_flight(flight, config, count=2, width_s=100.0, tune=True)
+    assert untuned.scores["smooth"].cover_2sigma > 0.9
+    # With the configured R the band would still be >= 2 x 2.5 m wide and cover as much.
+    assert tuned.scores["smooth"].cover_2sigma < 0.6
+    assert tuned.scores["kf2_smooth"].cover_2sigma == untuned.scores["kf2_smooth"].cover_2sigma

@@ -223,7 +223,10 @@ def validate_flight(
     scores: dict[str, BridgeScore] = {}
     for name in VALIDATE_ESTIMATORS[:-1]:
         h, sd = heights[name]
-        scores[name] = score_bridging(name, _with_var(series, base), windows, h, sd)
+        # Each estimator's band uses the GPS variance it ran with: the tuned one for the
+        # ZSB forms and the IMM (the replay's gps_var_m2), the configured one for KF2.
+        scored = _with_var(series, base) if name in ("kf2", "kf2_smooth") else series
+        scores[name] = score_bridging(name, scored, windows, h, sd)
     scores["offset"] = score_bridging(
         "offset", base, windows, offset_baseline(base, windows, ~held), None
     )
@@ -240,7 +243,7 @@ def validate_flight(
 
 
 def _with_var(series: FixSeries, base: FixSeries) -> FixSeries:
-    """``series`` with the GPS variance the fixes report (the configured scale)."""
+    """``series`` with the GPS variance of ``base``."""
     return FixSeries(series.t_s, series.z_baro_m, series.z_ref_m, base.r_ref_m2, series.dl_m)
 
 
