@@ -291,3 +291,17 @@ def test_each_estimators_band_uses_the_gps_variance_it_ran_with(
     # With the configured R the band would still be >= 2 x 2.5 m wide and cover as much.
     assert tuned.scores["smooth"].cover_2sigma < 0.6
     assert tuned.scores["kf2_smooth"].cover_2sigma == untuned.scores["kf2_smooth"].cover_2sigma
+
+
+def test_validate_reads_the_kernel_from_the_environment(
+    sim_log: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    monkeypatch.setenv("ZSB_REPLAY_KERNEL", "fastest")
+    res = CliRunner().invoke(
+        main, ["validate", str(sim_log), "--windows", "2", "--window-s", "100", "--no-tune"]
+    )
+    assert res.exit_code == EXIT_CONFIG, res.output
+    assert "ZSB_REPLAY_KERNEL='fastest' is not a kernel" in res.output
+    monkeypatch.setenv("ZSB_REPLAY_KERNEL", "numpy")
+    res = invoke("validate", sim_log, "--windows", 2, "--window-s", 100, "--no-tune")
+    assert res.exit_code == 0, res.output

@@ -158,7 +158,7 @@ def validate_flight(
     width_s: float = 600.0,
     tune: bool | None = None,
     data: TuneData | None = None,
-    kernel: str = "auto",
+    kernel: str | None = None,
 ) -> Validation:
     """Cut K outages of W s into an aligned flight and score every estimator (§10).
 
@@ -170,7 +170,8 @@ def validate_flight(
         tune: Tune on the fixes outside the windows first (None: ``[tune] enabled``).
         data: The flight's tuning arrays when not those of ``flight`` under ``config``
             (a replay's flight with a tuned GPS variance).
-        kernel: Kernel of the ZSB loop.
+        kernel: Kernel of the ZSB, IMM and KF2 loops; None reads ``ZSB_REPLAY_KERNEL``
+            (as a replay does).
 
     Returns:
         The validation.
@@ -190,8 +191,9 @@ def validate_flight(
         data = tune_data(flight, config)
     params0 = make_params(config, flight.h0_m)
     from .filter.dispatch import estimator_of
-    from .kernel import select_kernel
+    from .kernel import kernel_from_env, select_kernel
 
+    kernel = kernel_from_env() if kernel is None else kernel
     for estimator in dict.fromkeys((estimator_of(params0), "moving", "imm", "kf2", "kf2_rts")):
         select_kernel(kernel, estimator)  # compiled kernels loaded behind the compile lock
     base = data.series(default_theta(config, params0))
