@@ -302,19 +302,58 @@ def test_missing_output_folder(mcap_log, tmp_path):
     )
 
 
-@pytest.mark.skipif(
-    hasattr(os, "geteuid") and os.geteuid() == 0,
-    reason="runs as root, who may write into a read-only folder; run the suite unprivileged",
-)
-def test_read_only_output_folder(mcap_log, tmp_path):
-    ro = tmp_path / "ro"
+def _read_only_case(log: Path, folder: Path) -> None:
+    """The read-only-folder case itself: a clean error, nothing written into the folder."""
+    ro = folder / "ro"
     ro.mkdir()
     ro.chmod(0o500)
     try:
-        assert_clean_error(invoke(mcap_log, "-o", ro / "o.parquet"), EXIT_OUTPUT, "not writable")
+        assert_clean_error(invoke(log, "-o", ro / "o.parquet"), EXIT_OUTPUT, "not writable")
         assert list(ro.iterdir()) == []
     finally:
         ro.chmod(0o700)
+
+
+def _unprivileged(case, *args) -> None:
+    """Run ``case(*args)`` in a forked child that has dropped root to ``nobody`` (65534).
+
+    Root may write into a read-only folder, so as root the case runs as nobody; the child's
+    exit status carries the result (an assertion's text goes to stderr).
+    """
+    pid = os.fork()
+    if pid == 0:  # the child: never returns into pytest
+        code = 1
+        try:
+            os.setgroups([])
+            os.setgid(65534)
+            os.setuid(65534)
+            case(*args)
+            code = 0
+        except BaseException as exc:  # noqa: BLE001 - reported through the exit status
+            sys.stderr.write(f"unprivileged case failed: {exc!r}\n")
+        finally:
+            os._exit(code)
+    _, status = os.waitpid(pid, 0)
+    assert os.waitstatus_to_exitcode(status) == 0, "the case failed as user nobody (see stderr)"
+
+
+def test_read_only_output_folder(mcap_log, tmp_path):
+    if not (hasattr(os, "geteuid") and os.geteuid() == 0):
+        _read_only_case(mcap_log, tmp_path)
+        return
+    # As root: nobody must read the log and enter the folder (pytest's tmp_path is 0700).
+    import shutil
+    import tempfile
+
+    shared = Path(tempfile.mkdtemp(prefix="zsb-ro-"))
+    try:
+        shared.chmod(0o777)
+        log = shared / "flight.mcap"
+        shutil.copyfile(mcap_log, log)
+        log.chmod(0o644)
+        _unprivileged(_read_only_case, log, shared)
+    finally:
+        shutil.rmtree(shared, ignore_errors=True)
 
 
 def test_bad_config(mcap_log, tmp_path):
