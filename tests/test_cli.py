@@ -329,7 +329,7 @@ def _unprivileged(case, *args) -> None:
             os.setuid(65534)
             case(*args)
             code = 0
-        except BaseException as exc:  # noqa: BLE001 - reported through the exit status
+        except BaseException as exc:  # reported through the exit status
             sys.stderr.write(f"unprivileged case failed: {exc!r}\n")
         finally:
             os._exit(code)
