@@ -340,8 +340,9 @@ class Config:
         share = meas.gps_correlated_share
         if share != "auto" and not 0.0 <= share < 1.0:
             fail("measurement.gps_correlated_share", 'must be in [0, 1) or "auto"')
-        if self.filter.form not in ("moving", "paper"):
-            fail("filter.form", f"must be 'moving' or 'paper', got {self.filter.form!r}")
+        form: str = self.filter.form  # a Literal by type, any string when read from TOML
+        if form not in ("moving", "paper"):
+            fail("filter.form", f"must be 'moving' or 'paper', got {form!r}")
         if not self.filter.node_span > 0:
             fail("filter.node_span", "must be positive (standard deviations of a)")
         if self.init.p_a != "auto" and not self.init.p_a >= 0:
@@ -350,13 +351,15 @@ class Config:
             fail("init.p_b", "is a variance and cannot be negative")
         if not self.init.a > -1.0:
             fail("init.a", f"must be above -1 (1 + a > 0), got {self.init.a}")
-        if self.alignment.time_source not in ("header", "log"):
+        time_source: str = self.alignment.time_source  # as form above
+        if time_source not in ("header", "log"):
             fail("alignment.time_source", "must be 'header' or 'log'")
         if not self.alignment.max_gap_s > 0:
             fail("alignment.max_gap_s", f"must be positive, got {self.alignment.max_gap_s}")
         tune = self.tune
-        if tune.method not in ("ml", "cv", "ml-cv"):
-            fail("tune.method", f"must be 'ml', 'cv' or 'ml-cv', got {tune.method!r}")
+        method: str = tune.method  # as form above
+        if method not in ("ml", "cv", "ml-cv"):
+            fail("tune.method", f"must be 'ml', 'cv' or 'ml-cv', got {method!r}")
         if tune.max_fixes < 10:
             fail("tune.max_fixes", f"must be at least 10, got {tune.max_fixes}")
         if tune.max_evals < 1:

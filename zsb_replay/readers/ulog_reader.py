@@ -187,7 +187,8 @@ def _median_interval_ns(times_us: array[int]) -> int | None:
     """The median interval between consecutive messages (ns), or None below two."""
     if len(times_us) < 2:
         return None
-    return int(np.median(np.diff(np.frombuffer(times_us, dtype=np.int64)))) * 1000
+    steps_us = np.diff(np.frombuffer(times_us, dtype=np.int64)).astype(np.float64)
+    return int(np.median(steps_us)) * 1000
 
 
 def _scan_ulog(path: Path) -> _Scan:
