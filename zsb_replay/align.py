@@ -1,5 +1,8 @@
 """From a reader's raw :class:`~zsb_replay.schema.SensorLog` to the time-aligned table.
 
+One file on purpose: all the cleaning and alignment, for every format alike (listed below),
+in the order it runs.
+
 This is the one place where data are cleaned, for every format alike:
 
 * baro: pressure-only samples are converted to ISA altitude (algorithm.md §1); samples

@@ -1,5 +1,8 @@
 """Configuration: defaults, TOML loading, validation, and the commented default file.
 
+One file on purpose: the dataclasses, their TOML loading and validation and the commented
+default file describe the same keys; split, each key would be spread over three files.
+
 The configuration is a small tree of frozen dataclasses. It is read from a TOML file
 (``--config FILE``), optionally patched with ``--set section.key=value`` overrides, and
 validated as a whole: an unknown key, a wrong type or an impossible value raises

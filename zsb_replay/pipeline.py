@@ -1,5 +1,8 @@
 """The whole job: read a log, align it, run the ZSB filter, compensate every baro sample.
 
+One file on purpose: the replay's stages in the order they run (read, align, tune,
+estimate, the per-row estimates, write), read in one sitting.
+
 >>> from zsb_replay.pipeline import replay, run
 >>> result = replay("flight.mcap")                          # doctest: +SKIP
 >>> run("flight.mcap", "flight.parquet")                    # doctest: +SKIP

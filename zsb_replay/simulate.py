@@ -1,5 +1,8 @@
 """A simulated flight from the paper's barometer error model (algorithm.md §1).
 
+One file on purpose: the trajectory profiles and the baro and GPS error models share the
+parameters of :class:`SimulationParams` and one random generator.
+
 :func:`simulate_flight` makes a complete :class:`~zsb_replay.writers.streams.FlightStreams`
 (baro pressure, GPS fixes, and the truth) that any log writer can turn into a file:
 

@@ -1,5 +1,8 @@
 """One log of a batch: the task a worker process (or a Dask worker) runs.
 
+One file on purpose: the whole life of one log in a batch (skip check, replay, summary,
+report, sidecar), the one picklable task a worker runs.
+
 :func:`process_log` takes a :class:`LogTask` (everything it needs, picklable, absolute
 paths) and returns a :class:`LogOutcome`; it never raises for a problem with the log.
 

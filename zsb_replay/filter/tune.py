@@ -1,5 +1,8 @@
 """Learning a flight's noise levels and GPS delay from the log itself (algorithm.md §9, §10).
 
+One file on purpose: the two objectives, the optimiser and the methods that combine them,
+all over one theta.
+
 theta = (q_b scale, q_a scale, GPS noise scale, tau, correlated share, GPS delay):
 
 * the scales multiply both parts of the configured random-walk intensities

@@ -1,5 +1,8 @@
 """The Zero-Scan-Back recursion (algorithm.md §2), pure numpy.
 
+One file on purpose: the three forms of one recursion and the one :func:`_epoch` they call,
+the numpy reference the compiled kernel is held to.
+
 The filter carries three numbers between GPS epochs: the collapsed scale-factor error
 ``a`` (dimensionless), the collapsed bias ``b`` (m) and its variance ``P`` (m^2). At every
 epoch each of the m fixed candidates ``a_i`` runs one scalar Kalman update of the bias, the

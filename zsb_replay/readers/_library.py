@@ -1,5 +1,8 @@
 """The libraries' own reading path for the ROS containers (``ReadOptions.engine="library"``).
 
+One file on purpose: the library engine for all three containers behind one switch, so
+everything after the scan is shared.
+
 Beside zsb-replay's fast column-wise walkers (:mod:`~zsb_replay.readers.mcap_reader`,
 :mod:`~zsb_replay.readers._rosbag1`, :mod:`~zsb_replay.readers._rosdb3`) this module reads
 the same files through the libraries the formats come with, into the same

@@ -1,5 +1,8 @@
 """What every ROS container reader shares once the raw messages are collected.
 
+One file on purpose: what every ROS container reader shares after collecting (the
+:class:`Scan` and :func:`build_sensor_log`).
+
 A container reader (MCAP, ROS 1 bag, ROS 2 bag) produces a :class:`Scan`: every channel with
 its counts and time span, the raw payloads of the channels that could be needed (see
 :func:`wanted_channel`), the message definitions the log carries, and what went wrong while

@@ -1,5 +1,8 @@
 """Shared ROS message logic: type names, roles, typestores and column-wise decoding.
 
+One file on purpose: the message layouts and the column-wise decoder and encoder that use
+them (sections: typestores, layouts, raw payloads, decoding, encoding).
+
 Readers of ROS containers (MCAP, ROS 1 bags, ROS 2 bags) collect the raw payload bytes of
 the channels they need into a :class:`RawMessages` (one concatenated byte buffer plus
 start/length/log-time columns) and decode the fields they need column-wise with

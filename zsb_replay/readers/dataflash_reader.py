@@ -1,5 +1,8 @@
 """ArduPilot DataFlash (``.bin``) reader: pymavlink's index, numpy decoding.
 
+One file on purpose: one format's reader (pymavlink's index, the formats, the column
+decoding and the channel choice), read top to bottom.
+
 pymavlink's :class:`~pymavlink.DFReader.DFReader_binary` builds, with its compiled
 indexer, the byte offset of every message per message type and parses the ``FMT``
 messages. Decoding message by message through it costs tens of microseconds each, so

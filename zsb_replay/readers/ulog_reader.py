@@ -1,5 +1,8 @@
 """PX4 ULog (``.ulg``) reader, through pyulog.
 
+One file on purpose: one format's reader, its channel choice and its decoding (listed
+below), read top to bottom.
+
 Channels and what is read from them
 -----------------------------------
 Every ULog topic instance is a channel named ``<message>`` for multi-instance 0 and

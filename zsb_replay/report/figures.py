@@ -1,5 +1,8 @@
 """The report's plots: functions that draw into the axes they are given, and the figures.
 
+One file on purpose: the PDF's panels and the figures assembled from them, the matplotlib
+counterpart of :mod:`zsb_replay.report.interactive`.
+
 Every ``plot_*`` function takes matplotlib axes and a :class:`~zsb_replay.report.data.ReportData`
 and draws one panel (the evo style): they can be reused in a notebook or another layout.
 :func:`iter_figures` assembles them into the report's figures, leaving out what the file

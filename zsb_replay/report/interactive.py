@@ -1,5 +1,8 @@
 """The HTML report's figures: interactive Bokeh plots (zoom, pan, hover, linked time axes).
 
+One file on purpose: every Bokeh figure of the HTML report and the canvas they share; the
+only module that imports Bokeh.
+
 Every figure of the report is a column of Bokeh plots sharing one time range, so zooming
 one zooms all of them, on every page. A legend click hides a series. The same content as
 the PDF's matplotlib figures (:mod:`zsb_replay.report.figures`): the decisions (limits,

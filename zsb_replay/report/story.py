@@ -1,5 +1,8 @@
 """What a report says about a flight, before any figure: the verdict, the tables, the notes.
 
+One file on purpose: every decision a report states in words (verdict, tables, left-out
+panels, y limits), shared by the HTML and the PDF layouts.
+
 The HTML (Bokeh) and the PDF (matplotlib) reports draw the same content; what they say and
 which panels they leave out is decided here once:
 
