@@ -39,8 +39,8 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 SCRATCH = Path(os.environ.get("ZSB_MUTATION_DIR", "/tmp/zsb-mutation"))
 
-#: module name -> (file to mutate, tests that exercise it)
-MODULES: dict[str, tuple[str, list[str]]] = {
+#: module name -> (file(s) to mutate, tests that exercise them)
+MODULES: dict[str, tuple[str | list[str], list[str]]] = {
     "smoother": (
         "zsb_replay/filter/smoother.py",
         ["tests/test_filter_smoother_reference.py", "tests/test_filter_smoother.py"],
@@ -65,7 +65,11 @@ MODULES: dict[str, tuple[str, list[str]]] = {
             "tests/test_segments.py",
         ],
     ),
-    "csv_reader": ("zsb_replay/readers/csv_reader.py", ["tests/test_csv_reader.py"]),
+    "csv_reader": (
+        # the reader and the parts it was split into (roles, sniffing, parsing, time)
+        ["zsb_replay/readers/csv_reader.py", "zsb_replay/readers/_csv_*.py"],
+        ["tests/test_csv_reader.py"],
+    ),
     "runner": (
         "zsb_replay/batch/runner.py",
         ["tests/test_batch_signals.py", "tests/test_batch.py"],
@@ -220,6 +224,7 @@ EXIT_STATUS = {
 
 def _prepare(name: str, fresh: bool) -> Path:
     target, tests = MODULES[name]
+    targets = [target] if isinstance(target, str) else target
     work = SCRATCH / name
     if fresh and work.exists():
         shutil.rmtree(work)
@@ -236,7 +241,7 @@ def _prepare(name: str, fresh: bool) -> Path:
     section = (
         "\n[tool.mutmut]\n"
         'source_paths = ["zsb_replay"]\n'
-        f"only_mutate = [{json.dumps(target)}]\n"
+        f"only_mutate = {json.dumps(targets)}\n"
         f"pytest_add_cli_args_test_selection = {json.dumps(tests)}\n"
         'pytest_add_cli_args = ["-x", "-q", "-p", "no:cacheprovider"]\n'
     )
@@ -397,7 +402,8 @@ def main() -> int:
     args = parser.parse_args()
     if args.list:
         for name, (target, tests) in MODULES.items():
-            print(f"{name:<11} {target}  <-  {' '.join(tests)}")
+            files = target if isinstance(target, str) else " ".join(target)
+            print(f"{name:<11} {files}  <-  {' '.join(tests)}")
         return 0
     unknown = [m for m in args.modules if m not in MODULES]
     if unknown:
