@@ -749,3 +749,132 @@ def test_without_an_accuracy_column_the_default_variance_is_named(tmp_path):
     rows_std = "".join(f"{t},{100 + t},{130 + t},1.5\n" for t in range(20))
     with_std = _write(tmp_path, "time_s,baro_alt_m,gps_alt_m,gps_alt_std\n" + rows_std, "s.csv")
     assert not any("vertical accuracy" in w for w in replay(with_std).warnings)
+
+
+# --- the parts: delimiter names, line layout, untimed rows, inspect's view ----------------
+
+
+@pytest.mark.parametrize(
+    ("option", "char"),
+    [("tab", "\t"), ("TAB", "\t"), ("\\t", "\t"), ("comma", ","), ("Semicolon", ";"),
+     ("space", " "), ("|", "|")],
+)  # fmt: skip
+def test_delimiter_option_by_name(tmp_path, option, char):
+    text = char.join(["t_s", "baro_alt_m", "gps_alt_m"]) + "\n" + char.join(["1", "2", "3"]) + "\n"
+    log = _read(_write(tmp_path, text), delimiter=option)
+    assert log.baro.alt_m.tolist() == [2.0]
+    assert log.gps.alt_m.tolist() == [3.0]
+
+
+@pytest.mark.parametrize("option", ["\n", "\r", '"', "", "tabs", ",,"])
+def test_delimiter_option_that_cannot_be_one_names_the_option(tmp_path, option):
+    path = _write(tmp_path, "time_s,pressure,gps_alt\n1,2,3\n")
+    with pytest.raises(ConfigError, match="delimiter must be one character") as info:
+        _read(path, delimiter=option)
+    assert info.value.key == "--csv-delimiter"
+
+
+def _plain_layout(data: bytes, delimiter: bytes) -> tuple[list[int], list[int], list[int]]:
+    """Start, content end and field count of each line, one character at a time."""
+    starts, ends, fields = [], [], []
+    quoted, start, delims = False, 0, 0
+    for pos in range(len(data) + 1):
+        ch = data[pos : pos + 1]
+        if ch == b'"':
+            quoted = not quoted
+        elif ch == delimiter and not quoted:
+            delims += 1
+        elif (ch == b"\n" and not quoted) or (ch == b"" and pos > start):
+            end = pos - 1 if pos > start and data[pos - 1 : pos] == b"\r" else pos
+            starts.append(start)
+            ends.append(end)
+            fields.append(delims + 1 if end > start else 0)
+            start, delims = pos + 1, 0
+    return starts, ends, fields
+
+
+@pytest.mark.parametrize(
+    "data",
+    [
+        b"",
+        b"\n",
+        b"1,2\n",
+        b'a,"b,c",d\r\n"x\ny",2\n\n1,2,3',  # quoted delimiter and newline, CRLF, no last LF
+        b'1,"2"\r\n\r\n"",,\n3',
+        b"\r\n5\r",
+        b'p;"q;r""s;t";u\n;;\n',
+    ],
+)
+def test_line_layout_matches_a_plain_scan(data):
+    from zsb_replay.readers._csv_parse import _line_layout
+
+    delimiter = b";" if b";" in data else b","
+    starts, ends, fields = _line_layout(np.frombuffer(data, dtype=np.uint8), delimiter[0])
+    assert (starts.tolist(), ends.tolist(), fields.tolist()) == _plain_layout(data, delimiter)
+
+
+def test_widest_row_of_a_file(tmp_path):
+    from zsb_replay.readers._csv_parse import widest_row
+    from zsb_replay.readers._csv_sniff import Sniff
+
+    sniff = Sniff(";", False, [], 1, 0, "utf-8", ".", [], True)
+    assert widest_row(_write(tmp_path, b'1;2\n"3;4";5;6;7\r\n8\n', "a.csv"), sniff) == 4
+    assert widest_row(_write(tmp_path, b"", "empty.csv"), sniff) == 0
+
+
+def test_headerless_rows_wider_than_the_sample_are_found(tmp_path):
+    # A numbered column beyond the first rows' width: the whole file's widest row is used.
+    text = "1,100000\n" * 3 + '2,100001,"x,y",50\n'
+    log = _read(_write(tmp_path, text), columns={"time": "1", "baro_pressure": "2", "gps_alt": "4"})
+    assert log.gps.alt_m.tolist() == [50.0]
+    assert log.baro.t_ns.tolist() == [1_000_000_000] * 3 + [2_000_000_000]
+
+
+def _untimed(t: list[int]) -> tuple[list[int], list[bool], int]:
+    from zsb_replay.readers.csv_reader import interpolate_untimed
+
+    t_ns = np.array([max(v, 0) for v in t], dtype=np.int64)
+    out_t, out_v, filled = interpolate_untimed(t_ns, np.array([v >= 0 for v in t]))
+    times = [int(v) if ok else -1 for v, ok in zip(out_t, out_v, strict=True)]
+    return times, out_v.tolist(), filled
+
+
+def test_untimed_rows_bridge_up_to_three_typical_periods():
+    # -1: no time. Adjacent timed rows are 10 ns apart; a run at 30 ns a row (3 x) is
+    # bridged, one at 31 ns is not, and nothing is filled before or after the timed rows.
+    assert _untimed([-1, 0, 10, -1, 70, 80, -1])[0] == [-1, 0, 10, 40, 70, 80, -1]
+    assert _untimed([0, 10, -1, 72, 82])[0] == [0, 10, -1, 72, 82]
+    t, valid, filled = _untimed([0, 10, 20, -1, -1, 50, -1, 100, 110])
+    assert t == [0, 10, 20, 30, 40, 50, 75, 100, 110] and all(valid) and filled == 3
+    # The typical period is that of adjacent timed rows (10 ns here), not of the runs (35).
+    assert _untimed([0, 10, -1, 80, -1, 150, -1, 220])[2] == 0
+    # Without adjacent timed rows the median of the runs' periods is the typical one (20).
+    t, _, filled = _untimed([0, -1, 20, -1, -1, -1, 100, -1, 1000])
+    assert t == [0, 10, 20, 40, 60, 80, 100, -1, 1000] and filled == 4
+    # A time that does not increase across a run: not bridged, nor is anything later
+    # skipped for it.
+    assert _untimed([0, 10, 20, -1, 20, 30, -1, 50])[0] == [0, 10, 20, -1, 20, 30, 40, 50]
+    # Fewer than two timed rows: nothing to interpolate between.
+    assert _untimed([-1, 5, -1]) == ([-1, 5, -1], [False, True, False], 0)
+    assert _untimed([-1, -1])[2] == 0
+
+
+def test_untimed_rows_at_one_nanosecond_a_row():
+    # The smallest period (1 ns a row) is a period, not a zero; epoch stamps stay exact.
+    assert _untimed([0, 1, 2, -1, 4, 5])[0] == [0, 1, 2, 3, 4, 5]
+    assert _untimed([0, -1, 2])[0] == [0, 1, 2]
+    epoch = [T0 + 1, T0 + 4, -1, -1, T0 + 13, -1, T0 + 17]
+    assert _untimed(epoch)[0] == [T0 + 1, T0 + 4, T0 + 7, T0 + 10, T0 + 13, T0 + 15, T0 + 17]
+
+
+def test_columns_seen_with_and_without_a_header(tmp_path):
+    with_header = CsvReader(_write(tmp_path, "t_s,baro_alt_m\n1,2\n3,4\n", "h.csv"), ReadOptions())
+    assert with_header.columns_seen() == (["t_s", "baro_alt_m"], [["1", "2"], ["3", "4"]], True)
+    bare = CsvReader(_write(tmp_path, "1,2,3\n4,5,6\n", "b.csv"), ReadOptions())
+    assert bare.columns_seen() == (["", "", ""], [["1", "2", "3"], ["4", "5", "6"]], False)
+    forced = CsvReader(
+        _write(tmp_path, "t_s,baro_alt_m\n1,2\n", "f.csv"),
+        ReadOptions(csv=CsvOptions(header=False)),
+    )
+    names, rows, header = forced.columns_seen()
+    assert (names, header) == (["", ""], False) and rows[0] == ["t_s", "baro_alt_m"]

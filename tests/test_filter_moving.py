@@ -21,11 +21,14 @@ import pytest
 from zsb_replay.filter import FixInputs, ZsbParams, compensate, zsb_filter, zsb_smooth
 from zsb_replay.filter.moving import (
     MovingFilter,
+    _agree,
     choose_gps_share,
+    gps_split,
     moving_filter,
     node_offsets,
 )
 from zsb_replay.filter.smoother import smooth_rows
+from zsb_replay.filter.zsb import ZsbOutput
 
 # --------------------------------------------------------------------------- scenarios
 
@@ -189,6 +192,7 @@ SCENARIOS = {
     "white": {},
     "correlated": {"gps_share": 0.7, "gps_tau_s": 20.0},
     "b_given_m21": {"b_init_m": 10.0, "a_grid": ZsbParams.make_grid(-0.05, 0.05, 21)},
+    "b_given_zero": {"b_init_m": 0.0},  # a given 0 m is not "auto"
     "gated": {"nis_gate": 4.0},
     "narrow_bounds": {"a_grid": ZsbParams.make_grid(0.0, 0.03, 9), "p_a_init": 1e-3},
 }
@@ -471,3 +475,61 @@ def test_agreeing_gated_fixes_reacquire_the_bias() -> None:
     # Gate off: no re-acquisition, the step is absorbed slowly.
     off = moving_filter(dataclasses.replace(params, nis_gate=0.0), fixes)
     assert off.reacquired is not None and not off.reacquired.any()
+
+
+# --------------------------------------------------------------------------- small parts
+
+
+def test_gps_split_is_white_without_a_share_or_a_time_constant() -> None:
+    # algorithm.md §8: no correlated part (share 0, or tau 0) is white noise, phi = 0.
+    for share, tau in ((0.0, 20.0), (0.7, 0.0), (0.0, 0.0)):
+        params = _params(gps_share=share, gps_tau_s=tau)
+        assert gps_split(params, 6.25, 1.0) == (0.0, 6.25, 0.0)
+    for tau in (20.0, 0.5):  # any positive time constant, short ones too
+        s_e2, s_n2, phi = gps_split(_params(gps_share=0.7, gps_tau_s=tau), 6.25, 2.0)
+        assert (s_e2, s_n2) == pytest.approx((0.7 * 6.25, 0.3 * 6.25), rel=1e-15)
+        assert phi == pytest.approx(math.exp(-2.0 / tau), rel=1e-15)
+    # A share without a time constant runs as the white form, fix for fix.
+    fixes, *_ = _flight(12, _params(), n=80)
+    white = moving_filter(_params(), fixes)
+    no_tau = moving_filter(_params(gps_share=0.7, gps_tau_s=0.0), fixes)
+    assert no_tau.state_cov is not None and white.state_cov is not None
+    np.testing.assert_array_equal(no_tau.b_m, white.b_m)
+    np.testing.assert_array_equal(no_tau.state_cov, white.state_cov)
+
+
+def test_gated_fixes_agree_within_three_sigma_of_their_mean() -> None:
+    # Two implied biases 6 m apart with sd 1 m: each is 3 sigma from the mean, the bound.
+    assert _agree((0.0, 6.0), (1.0, 1.0))
+    assert not _agree((0.0, 7.0), (1.0, 1.0))  # 3.5 sigma
+    assert _agree((0.0, 12.0), (4.0, 4.0))  # sd 2 m: 3 sigma again
+    assert not _agree((0.0, 12.5, 6.0), (4.0, 4.0, 4.0))
+
+
+def test_choose_gps_share_scores_every_fix_whatever_the_gate() -> None:
+    params = _params(gps_tau_s=30.0)
+    fixes, *_ = _flight(13, params, n=200)
+    ref = fixes.z_ref_m.copy()
+    ref[100] += 40.0  # a fix the gate would reject
+    fixes = dataclasses.replace(fixes, z_ref_m=ref)
+    gated = dataclasses.replace(params, nis_gate=4.0)
+    assert moving_filter(dataclasses.replace(gated, gps_share=0.8), fixes).gated[100]  # type: ignore[index]
+    share, scores = choose_gps_share(gated, fixes)
+    for s in (0.0, 0.8):
+        ungated = moving_filter(dataclasses.replace(params, gps_share=s), fixes)
+        assert ungated.loglik is not None and np.all(np.isfinite(ungated.loglik))
+        assert scores[s] == float(np.sum(ungated.loglik))
+    assert share == max(scores, key=lambda s: scores[s])
+
+
+def test_choose_gps_share_ranks_a_run_without_likelihood_last() -> None:
+    params = _params(gps_tau_s=30.0)
+    fixes, *_ = _flight(14, params, n=60)
+
+    def run(p: ZsbParams, f: FixInputs) -> ZsbOutput:
+        out = moving_filter(p, f)
+        return dataclasses.replace(out, loglik=None) if p.gps_share == 0.0 else out
+
+    share, scores = choose_gps_share(params, fixes, run=run)
+    assert share == 0.8
+    assert scores[0.0] == -math.inf and math.isfinite(scores[0.8])
