@@ -201,6 +201,14 @@ EQUIVALENT: dict[str, str] = {
     "zsb_replay.align.x__clean_baro__mutmut_38": "errstate invalid: a finite factor times any float sets no invalid flag (NaN stays NaN quietly)",
     "zsb_replay.align.x__clean_baro__mutmut_40": "errstate invalid: a finite factor times any float sets no invalid flag (NaN stays NaN quietly)",
     "zsb_replay.align.x__clean_baro__mutmut_198": "from_pressure=None: tested for truth, None is False",
+    "zsb_replay.filter.moving.x__initial_mean_cov__mutmut_16": "numpy's default dtype (float64) for float inputs: the same array",
+    "zsb_replay.filter.moving.x__initial_mean_cov__mutmut_18": "numpy's default dtype (float64) for float inputs: the same array",
+    "zsb_replay.filter.moving.x__initial_mean_cov__mutmut_21": "numpy's default dtype (float64) for float inputs: the same array",
+    "zsb_replay.filter.moving.x__update__mutmut_14": "sqrt(Saa) for Saa <= 0: Saa is a sum of w da^2 plus Q_a >= 0, and sqrt(0) is 0",
+    "zsb_replay.filter.moving.x__update__mutmut_16": "Saa >= 0 for > 0: sqrt(0) is the 0 of the else branch",
+    "zsb_replay.filter.moving.x__update__mutmut_63": "beta = 1 when Saa = 0: then Sab = Sae = 0 (a PSD covariance) and every a_i - a0 is 0",
+    "zsb_replay.filter.moving.x__update__mutmut_38": "a_i >= -1 for > -1: ZsbParams needs a_min > -1, and a node below a_min is outside anyway",
+    "zsb_replay.filter.moving.x__update__mutmut_40": "a_i > -2 for > -1: ZsbParams needs a_min > -1, and a node below a_min is outside anyway",
 }
 
 EXIT_STATUS = {

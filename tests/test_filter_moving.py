@@ -95,6 +95,7 @@ def _reference(params: ZsbParams, fixes: FixInputs) -> dict[str, list[float]]:
     a_lo, a_hi = float(params.a_grid[0]), float(params.a_grid[-1])
     out: dict[str, list[float]] = {k: [] for k in ("a", "b", "e", "saa", "sbb", "sab", "see")}
     out.update({"nis": [], "loglik": [], "gated": []})
+    nodes_out: dict[str, list[list[float]]] = {"node_a": [], "alpha": []}
     x: list[float] = []
     c: list[list[float]] = []
     for k in range(len(fixes)):
@@ -130,6 +131,8 @@ def _reference(params: ZsbParams, fixes: FixInputs) -> dict[str, list[float]]:
         if k > 0 and params.nis_gate > 0.0 and r * r > params.nis_gate * s:
             out["gated"].append(1.0)
             out["loglik"].append(math.nan)
+            nodes_out["node_a"].append([math.nan] * m)
+            nodes_out["alpha"].append([math.nan] * m)
         else:
             out["gated"].append(0.0)
             sd = math.sqrt(c[0][0])
@@ -159,6 +162,8 @@ def _reference(params: ZsbParams, fixes: FixInputs) -> dict[str, list[float]]:
             w = [math.exp(v - top) for v in logw]
             tot = sum(w)
             w = [v / tot for v in w]
+            nodes_out["node_a"].append([nd[0] for nd in nodes])
+            nodes_out["alpha"].append(w)
             lps = [nd[1] for nd in nodes]
             norm = math.log(sum(math.exp(v) for v in lps))
             dens = sum(
@@ -185,7 +190,7 @@ def _reference(params: ZsbParams, fixes: FixInputs) -> dict[str, list[float]]:
             strict=True,
         ):
             out[key].append(val)
-    return out
+    return {**out, **nodes_out}  # type: ignore[dict-item]
 
 
 SCENARIOS = {
@@ -195,6 +200,14 @@ SCENARIOS = {
     "b_given_zero": {"b_init_m": 0.0},  # a given 0 m is not "auto"
     "gated": {"nis_gate": 4.0},
     "narrow_bounds": {"a_grid": ZsbParams.make_grid(0.0, 0.03, 9), "p_a_init": 1e-3},
+    # The first fix's outer nodes exactly on a_min and a_max: a node on a bound is inside.
+    "nodes_on_bounds": {
+        "a_grid": ZsbParams.make_grid(
+            0.01 * float(node_offsets(9, 4.0)[0]), 0.01 * float(node_offsets(9, 4.0)[-1]), 9
+        ),
+        "p_a_init": 1e-4,  # sd 0.01
+        "a_init": 0.0,
+    },
 }
 
 
@@ -208,7 +221,7 @@ def test_numpy_form_equals_the_plain_loop_reference(name: str) -> None:
     pairs = {
         "a": got.a, "b": got.b_m, "e": got.gps_err_m, "saa": got.a_var, "sbb": got.p_b_m2,
         "sab": got.cov_ab_m, "see": got.state_cov[:, 2, 2], "nis": got.nis,
-        "loglik": got.loglik,
+        "loglik": got.loglik, "node_a": got.node_a, "alpha": got.alpha,
     }  # fmt: skip
     for key, arr in pairs.items():
         np.testing.assert_allclose(arr, ref[key], rtol=1e-12, atol=1e-12, err_msg=key)
@@ -533,3 +546,18 @@ def test_choose_gps_share_ranks_a_run_without_likelihood_last() -> None:
     share, scores = choose_gps_share(params, fixes, run=run)
     assert share == 0.8
     assert scores[0.0] == -math.inf and math.isfinite(scores[0.8])
+
+
+def test_a_known_scale_factor_stays_put_inside_wide_bounds() -> None:
+    # p_a = 0 and Q_a = 0: every node is a itself, even where the bounds would let nodes
+    # spread (a unit spread would put several nodes inside [-0.9, 0.9]).
+    params = _params(
+        q_a_per_s=0.0, q_a_per_m=0.0, p_a_init=0.0, a_init=0.013,
+        a_grid=ZsbParams.make_grid(-0.9, 0.9, 9),
+    )  # fmt: skip
+    fixes, *_ = _flight(15, params, n=40, a0=0.013)
+    out = moving_filter(params, fixes)
+    assert out.node_a is not None
+    for arr in (out.a, out.node_a):  # to the rounding of the weighted sums
+        np.testing.assert_allclose(arr, 0.013, rtol=0, atol=1e-15)
+    np.testing.assert_allclose(out.a_var, 0.0, rtol=0, atol=1e-30)
