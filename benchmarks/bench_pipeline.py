@@ -25,7 +25,9 @@ one run, prints every figure beside the target the performance issue sets for it
    import none of pandas, matplotlib, numba (``sys.modules`` of a fresh interpreter).
 
 The exit code is 1 when a target is missed. Run it on a quiet machine; the figures are
-best-of ``--repeat``.
+best-of ``--repeat``. The package's ``.pyc`` files are written first (as a wheel install
+does; an editable install under ``PYTHONDONTWRITEBYTECODE=1`` would otherwise compile every
+module from source in every process).
 
 3b. Memory bounded by the fixes: a 100-hour flight at 10 Hz baro / 1 Hz GPS (3.6 M rows,
    0.36 M fixes) and the 10-hour flight at the same rates, end to end, one run each: the
@@ -206,6 +208,21 @@ def zsb_command() -> list[str]:
     """The installed console command (else ``python -m zsb_replay``, the same entry)."""
     exe = shutil.which("zsb-replay")
     return [exe] if exe else [sys.executable, "-m", "zsb_replay"]
+
+
+def byte_compile_package() -> None:
+    """Write the package's ``.pyc`` files, as installing a wheel does.
+
+    An editable install (``pip install -e``) has none until an import writes them, and
+    with ``PYTHONDONTWRITEBYTECODE=1`` no import ever does: every process then compiles
+    all ~40 modules a replay imports from source (0.18 s on the benchmark machine), a cost
+    an installed package does not have.
+    """
+    import compileall
+
+    import zsb_replay
+
+    compileall.compile_dir(Path(zsb_replay.__file__).parent, quiet=1)
 
 
 # A small launcher: it starts the command and reports the command's wall time and the peak
@@ -634,6 +651,7 @@ def main() -> int:
         "--only-e2e", action="store_true", help="only the end-to-end figures (section 1)"
     )
     args = ap.parse_args()
+    byte_compile_package()
     # The in-process parts replay the flight too: its grid-pinning warning is expected.
     logging.getLogger("zsb_replay").setLevel(logging.ERROR)
 

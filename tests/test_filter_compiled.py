@@ -574,21 +574,30 @@ def test_private_temp_folder_refuses_a_shared_one(
 
 BLAS_RUN = (
     "import json, sys\n"
+    "cov_before = 'coverage' in sys.modules\n"
     "import zsb_replay.kernel as K\n"
     "K.SKIP_NUMBA_BLAS_CHECK = {skip}\n"
     "from zsb_replay.pipeline import replay\n"
     "r = replay({log!r})\n"
     "loaded = 'scipy.linalg' in sys.modules\n"
+    "cov = 'coverage' in sys.modules\n"
     "import scipy.linalg\n"
+    "try:\n"
+    "    import coverage\n"
+    "    cov_name = coverage.__name__\n"
+    "except ImportError:\n"
+    "    cov_name = None\n"
     "print(json.dumps({{'kernel': r.kernel, 'loaded': loaded, 'b': float(r.zsb.b_m[-1]),\n"
-    "                  'linalg': scipy.linalg.__name__}}))\n"
+    "                  'linalg': scipy.linalg.__name__, 'cov_before': cov_before,\n"
+    "                  'cov': cov, 'cov_name': cov_name}}))\n"
 )
 
 
-def test_console_command_skips_numbas_blas_check(small_log: Path) -> None:
-    """numba's start-up imports scipy.linalg to look for a BLAS; the console command hides
-    it during the kernel's first call (the kernels use none): same kernel, same numbers,
-    and scipy.linalg still imports afterwards."""
+def test_console_command_skips_numbas_optional_imports(small_log: Path) -> None:
+    """numba's start-up imports scipy.linalg to look for a BLAS, and coverage to report
+    compiled lines; the console command hides both while numba starts (the kernels use no
+    BLAS; a running measurement has imported coverage already, and it is then not hidden):
+    same kernel, same numbers, and both still import afterwards."""
     pytest.importorskip("scipy")
     default = _python(BLAS_RUN.format(skip=False, log=str(small_log)), {})
     if not default["loaded"]:
@@ -598,6 +607,10 @@ def test_console_command_skips_numbas_blas_check(small_log: Path) -> None:
     assert skipped["kernel"] == default["kernel"] == "compiled"
     assert skipped["b"] == default["b"]
     assert skipped["linalg"] == "scipy.linalg"
+    if default["cov_name"] is not None and default["cov"] and not default["cov_before"]:
+        # coverage is installed, numba imported it, and no measurement had loaded it
+        assert skipped["cov"] is skipped["cov_before"]
+        assert skipped["cov_name"] == "coverage"
 
 
 def test_entry_sets_the_blas_skip(monkeypatch: pytest.MonkeyPatch) -> None:

@@ -64,7 +64,8 @@ LOCK_NAME = "zsb-replay-compile.lock"
 _FILTER_DIR = Path(__file__).resolve().parent / "filter"
 
 #: Set by the console command (:func:`zsb_replay.cli.entry`), which owns its process: numba's
-#: start-up then skips its check for a BLAS (see :func:`_numba_start_up`).
+#: start-up then skips its check for a BLAS and its coverage support (see
+#: :func:`_numba_start_up`).
 SKIP_NUMBA_BLAS_CHECK = False
 
 _CHOICES = ("auto", "compiled", "numpy")
@@ -243,30 +244,38 @@ def compile_once(estimator: str, first_call: Callable[[], None]) -> None:
 
 @contextlib.contextmanager
 def _numba_start_up() -> Iterator[None]:
-    """Around a kernel's first call: numba's start-up without its BLAS check, if allowed.
+    """Around a kernel's import and first call: numba's start-up without two optional looks.
 
-    The first call loads numba's lowering registries; one of them checks for a BLAS by
-    importing ``scipy.linalg`` when SciPy is installed (with ``numpy.f2py``: 0.1-0.45 s on
-    the 2-core benchmark machine, a tenth of a one-hour replay). The kernels use no BLAS.
-    With :data:`SKIP_NUMBA_BLAS_CHECK` set and neither module loaded yet, ``scipy.linalg``
-    is hidden during that call: numba then runs without a BLAS in this process (numba code
+    * The first call loads numba's lowering registries; one of them checks for a BLAS by
+      importing ``scipy.linalg`` when SciPy is installed (with ``numpy.f2py``: 0.1-0.45 s
+      on the 2-core benchmark machine, a tenth of a one-hour replay). The kernels use no
+      BLAS.
+    * ``import numba`` imports ``coverage`` when it is installed (0.15-0.18 s there) to
+      tell a running measurement which lines of compiled code ran. A measurement that runs
+      has imported ``coverage`` already; then it is not hidden.
+
+    With :data:`SKIP_NUMBA_BLAS_CHECK` set, whichever of the two is not loaded yet is hidden
+    (import -> ImportError) while numba starts (for ``scipy.linalg``: only before numba's
+    registries are loaded): numba then runs without a BLAS in this process (numba code
     calling ``np.dot`` or ``np.linalg`` would fail here, which is why only the console
-    command, whose process is only a replay, sets it), and ``scipy.linalg`` imports
-    normally afterwards.
+    command, whose process is only a replay, sets it) and without coverage support, and
+    both modules import normally afterwards.
     """
-    hide = (
-        SKIP_NUMBA_BLAS_CHECK
-        and "scipy.linalg" not in sys.modules
-        and "numba.np.arraymath" not in sys.modules
-    )
-    if hide:
-        sys.modules["scipy.linalg"] = None  # type: ignore[assignment]  # import -> ImportError
+    hide: list[str] = []
+    if SKIP_NUMBA_BLAS_CHECK:
+        if "scipy.linalg" not in sys.modules and "numba.np.arraymath" not in sys.modules:
+            hide.append("scipy.linalg")
+        if "coverage" not in sys.modules and "numba" not in sys.modules:
+            hide.append("coverage")
+    for name in hide:
+        sys.modules[name] = None  # type: ignore[assignment]  # import -> ImportError
     try:
         yield
     finally:
-        placeholder: object = sys.modules.get("scipy.linalg", sys)
-        if hide and placeholder is None:
-            del sys.modules["scipy.linalg"]
+        for name in hide:
+            placeholder: object = sys.modules.get(name, sys)
+            if placeholder is None:
+                del sys.modules[name]
 
 
 def select_kernel(kernel: str | None = None, estimator: str = "zsb") -> str:
