@@ -676,6 +676,8 @@ def replay(
             model_choice[0],
             ", ".join(f"{k:g}: {v:.1f}" for k, v in model_choice[1].items()),
         )
+    if do_tune or smooth:  # tuning and --smooth run the smoother's backward pass
+        select_kernel(wanted, "zsb_rts")  # loaded behind the compile lock
     tuning: TuneResult | None = None
     if do_tune:
         t = time.perf_counter()

@@ -192,7 +192,8 @@ def validate_flight(
     from .filter.dispatch import estimator_of
     from .kernel import select_kernel
 
-    for estimator in dict.fromkeys((estimator_of(params0), "moving", "imm", "kf2", "kf2_rts")):
+    estimators = (estimator_of(params0), "moving", "zsb_rts", "imm", "kf2", "kf2_rts")
+    for estimator in dict.fromkeys(estimators):
         select_kernel(kernel, estimator)  # compiled kernels loaded behind the compile lock
     base = data.series(default_theta(config, params0))
     try:

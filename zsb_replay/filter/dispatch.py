@@ -16,7 +16,11 @@ This is the one place that decides it. Estimators with a compiled (numba) form, 
   :func:`~zsb_replay.filter._compiled_kf2.kf2_filter_compiled` and
   :func:`~zsb_replay.filter.kf2.kf2_rts` /
   :func:`~zsb_replay.filter._compiled_kf2.kf2_rts_compiled` (one module, loaded and
-  warmed separately: a run without ``--smooth`` never loads the smoother).
+  warmed separately: a run without ``--smooth`` never loads the smoother);
+* ``"zsb_rts"``: the backward pass of the ZSB's RTS smoother (algorithm.md §7, either
+  form), :func:`~zsb_replay.filter.rts.rts_backward` /
+  :func:`~zsb_replay.filter._compiled_rts.rts_backward_compiled` (tuning smooths once per
+  cross-validation fold and candidate).
 
 :func:`run_zsb_filter` runs the form ``params.form`` names (:func:`estimator_of`).
 
@@ -42,10 +46,14 @@ from __future__ import annotations
 from collections.abc import Callable
 from typing import Any
 
+import numpy as np
+from numpy.typing import NDArray
+
 from .imm import ImmOutput, imm_filter
 from .kf2 import Kf2Output, kf2_filter, kf2_rts
 from .moving import moving_filter
-from .zsb import FixInputs, ZsbOutput, ZsbParams, zsb_filter
+from .rts import rts_backward
+from .zsb import F64, FixInputs, ZsbOutput, ZsbParams, zsb_filter
 
 __all__ = [
     "COMPILED",
@@ -60,6 +68,7 @@ __all__ = [
     "run_imm_filter",
     "run_kf2_filter",
     "run_kf2_rts",
+    "run_rts_backward",
     "run_zsb_filter",
     "use_compiled",
 ]
@@ -74,6 +83,7 @@ COMPILED = {
     "imm": "_compiled_imm",
     "kf2": "_compiled_kf2",
     "kf2_rts": "_compiled_kf2",
+    "zsb_rts": "_compiled_rts",
 }
 
 #: The first call of a compiled form: compiles it, or loads it from numba's cache.
@@ -105,6 +115,10 @@ def _import(estimator: str) -> tuple[Callable[..., Any], FirstCall]:
         from . import _compiled_imm
 
         return _compiled_imm.imm_filter_compiled, _compiled_imm.first_call
+    if estimator == "zsb_rts":
+        from . import _compiled_rts
+
+        return _compiled_rts.rts_backward_compiled, _compiled_rts.first_call
     from . import _compiled_kf2
 
     if estimator == "kf2":
@@ -235,6 +249,38 @@ def run_zsb_filter(params: ZsbParams, fixes: FixInputs, kernel: str = "auto") ->
         moved: ZsbOutput = _run("moving", kernel, moving_filter, params, fixes)
         return moved
     out: ZsbOutput = _run("zsb", kernel, zsb_filter, params, fixes)
+    return out
+
+
+def run_rts_backward(
+    x_f: F64,
+    s_f: F64,
+    gain: F64,
+    p_pred: F64,
+    f: F64,
+    cut: NDArray[np.bool_],
+    kernel: str = "auto",
+) -> tuple[F64, F64]:
+    """The ZSB smoother's backward pass (:func:`~zsb_replay.filter.rts.rts_backward`).
+
+    Both kernels give the same outputs to rounding (tested to 1e-12 at every fix).
+
+    Args:
+        x_f: (n, 3) forward means of (a, b, e).
+        s_f: (n, 3, 3) forward covariances.
+        gain: (n-1, 3, 3) RTS gains.
+        p_pred: (n-1, 3, 3) one-step predictions.
+        f: (n, 3) diagonal of F at each fix.
+        cut: (n,) re-acquisition fixes (not smoothed across).
+        kernel: One of :data:`KERNELS`.
+
+    Returns:
+        (x_s (n, 3), s_s (n, 3, 3)).
+
+    Raises:
+        ValueError: An unknown kernel name, or ``"compiled"`` when it cannot be loaded.
+    """
+    out: tuple[F64, F64] = _run("zsb_rts", kernel, rts_backward, x_f, s_f, gain, p_pred, f, cut)
     return out
 
 

@@ -192,7 +192,7 @@ def bridge_heights(
             r = compensate(params, zsb, *grid)
             out["zsb"] = (r.h_m, r.h_std_m)
         if "smooth" in estimators:
-            sm = zsb_smooth(params, fixes, zsb)
+            sm = zsb_smooth(params, fixes, zsb, kernel=kernel)
             r = smooth_rows(params, sm, *grid)
             out["smooth"] = (r.h_m, r.h_std_m)
     if "kf2" in estimators or "kf2_smooth" in estimators:

@@ -1,5 +1,8 @@
 """RTS smoothing of the ZSB's collapsed joint Gaussian (algorithm.md §7), pure numpy.
 
+(The backward pass itself is :func:`~zsb_replay.filter.rts.rts_backward`, run through
+:func:`~zsb_replay.filter.dispatch.run_rts_backward`: compiled when it loads.)
+
 The forward pass (either form) leaves, after every fix k, the mean x_k of (a, b, e) and its
 covariance S_k (the moving form carries the full 3 x 3; for the paper form it is built from
 a_var, cov_ab and P with e = 0). The dynamics are random walks in a and b and a
@@ -30,7 +33,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .compensate import I64, RowEstimates, interpolate_rows
-from .dispatch import run_zsb_filter
+from .dispatch import run_rts_backward, run_zsb_filter
 from .moving import gps_split
 from .zsb import F64, FixInputs, ZsbOutput, ZsbParams, process_noise
 
@@ -143,7 +146,9 @@ def zsb_smooth(
         fixes: The fixes in time order.
         forward: The forward run of the filter if already computed.
         kernel: Which form of the forward loop runs when ``forward`` is None (see
-            :func:`~zsb_replay.filter.dispatch.run_zsb_filter`).
+            :func:`~zsb_replay.filter.dispatch.run_zsb_filter`), and of the backward pass
+            (:func:`~zsb_replay.filter.dispatch.run_rts_backward`): ``"numpy"`` the numpy
+            form, otherwise the compiled one when it loads.
 
     Returns:
         The smoothed estimates; at the last fix exactly the forward ones.
@@ -157,7 +162,6 @@ def zsb_smooth(
     elif len(forward) != n:
         raise ValueError(f"zsb_smooth: forward has {len(forward)} epochs, fixes have {n}")
     x_f, s_f = forward_states(forward)
-    x_s, s_s = x_f.copy(), s_f.copy()
     if n > 1:
         phi, q = _transitions(params, fixes, forward.state_cov is not None)
         gain, p_pred = rts_gains(s_f, phi, q)
@@ -166,17 +170,10 @@ def zsb_smooth(
         cut = np.zeros(n, dtype=bool)
         if forward.reacquired is not None:
             cut[:] = forward.reacquired
-        for k in range(n - 2, -1, -1):
-            if cut[k + 1]:
-                continue  # the forward prior was discarded at k+1: keep the forward estimate
-            g = gain[k]
-            x_s[k] = x_f[k] + g @ (x_s[k + 1] - f[k + 1] * x_f[k])
-            s_k = s_f[k] + g @ (s_s[k + 1] - p_pred[k]) @ g.T
-            s_k = 0.5 * (s_k + s_k.T)
-            diag = np.diagonal(s_k)
-            if np.any(diag < 0.0):  # rounding around a zero variance (a pinned a, dt = 0)
-                s_k[np.diag_indices(3)] = np.maximum(diag, 0.0)
-            s_s[k] = s_k
+        backward = "numpy" if kernel == "numpy" else "auto"
+        x_s, s_s = run_rts_backward(x_f, s_f, gain, p_pred, f, cut, backward)
+    else:
+        x_s, s_s = x_f.copy(), s_f.copy()
     return SmootherOutput(
         a=x_s[:, 0].copy(),
         a_var=s_s[:, 0, 0].copy(),
