@@ -11,6 +11,7 @@ and smaller). Readable directly by pandas, polars and DuckDB.
 from __future__ import annotations
 
 import json
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -217,14 +218,20 @@ def write_parquet(result: ReplayResult, path: Path, *, force: bool = False) -> N
             use_byte_stream_split=floats,
             write_statistics=True,
         ) as writer,
+        ThreadPoolExecutor(max_workers=1, thread_name_prefix="zsb-replay-write") as pool,
     ):
-        writer.write_table(first, row_group_size=ROW_GROUP_ROWS)
+        # Each group is encoded and compressed (pyarrow, without the GIL) in the pool's one
+        # thread while the next is built here: at most two groups' tables are alive, and
+        # the writer sees one call at a time, in order.
+        pending = pool.submit(writer.write_table, first, row_group_size=ROW_GROUP_ROWS)
         del first
         for start in bounds[1:]:
             stop = min(n, start + ROW_GROUP_ROWS)
             part = build_table(result, start, stop, meta=meta)
-            writer.write_table(part, row_group_size=ROW_GROUP_ROWS)
-            del part  # not alive while the next group is built: one group's table at a time
+            pending.result()  # the previous group is written (its error raised here)
+            pending = pool.submit(writer.write_table, part, row_group_size=ROW_GROUP_ROWS)
+            del part  # the pool holds it until written
+        pending.result()
 
 
 def read_output(path: Path) -> tuple[pa.Table, dict[str, Any]]:
