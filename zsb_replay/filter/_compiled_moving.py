@@ -47,6 +47,12 @@ _LOG_2PI = math.log(2.0 * math.pi)
 _SQRT_2PI = math.sqrt(2.0 * math.pi)
 
 
+@njit(cache=True, nogil=True, inline="always")
+def _nodes(m: int) -> range:  # pragma: no cover  (compiled)
+    """range(m) with unsigned indices: no negative-index wrap-around, so the loops vectorise."""
+    return range(np.uint64(0), np.uint64(m))
+
+
 @njit(cache=True, nogil=True, error_model="numpy")
 def _log_norm(log_prior: F64) -> float:  # pragma: no cover  (compiled)
     """The log of sum_i exp(log_prior_i), as the numpy form computes it."""
@@ -96,7 +102,7 @@ def _moving_loop(
 ) -> int:  # pragma: no cover  (compiled: coverage cannot see inside)
     """Every fix of the moving form; fills the output arrays (see ``moving_filter``).
 
-    ``work``: (13, max(m, reacquire, 1)) float64 scratch.
+    ``work``: (14, max(m, reacquire, 1)) float64 scratch.
 
     Returns:
         -1 on success, else the index of the first fix with a non-positive S_i.
@@ -117,8 +123,9 @@ def _moving_loop(
     log_w = work[8, :m]
     w = work[9, :m]
     s_i = work[10, :m]
-    run_y = work[11, :keep]  # the gated run's implied biases and their variances: the
-    run_r = work[12, :keep]  # last ``keep`` of them
+    root_s = work[11, :m]  # sqrt(2 pi S_i)
+    run_y = work[12, :keep]  # the gated run's implied biases and their variances: the
+    run_r = work[13, :keep]  # last ``keep`` of them
     for i in range(m):
         prior0[i] = -0.5 * xi[i] * xi[i]
     norm_all = _log_norm(prior0)
@@ -230,26 +237,31 @@ def _moving_loop(
                 gated[k] = True
                 continue
         run = 0
-        # The node update and collapse (moving._update).
+        # The node update and collapse (moving._update). The elementwise work over nodes
+        # runs in loops without a branch or a running sum, so that they vectorise; the sums
+        # run left to right in loops of their own (the same operations, in the same order,
+        # as one loop per node would do them).
         a0 = x_p[0]
         b0 = x_p[1]
         e0 = x_p[2]
         saa = cov_p[0, 0]
         sd_a = math.sqrt(saa) if saa > 0.0 else 0.0
-        any_inside = False
-        for i in range(m):
-            a_i[i] = a0 + sd_a * xi[i]
-            if a_i[i] >= a_min and a_i[i] <= a_max and a_i[i] > -1.0:
-                any_inside = True
-        all_inside = True
-        for i in range(m):
-            inside = a_i[i] >= a_min and a_i[i] <= a_max and a_i[i] > -1.0
-            if any_inside and not inside:
-                log_prior[i] = neg_inf
-                all_inside = False
-            else:
+        n_inside = 0
+        for i in _nodes(m):
+            ai = a0 + sd_a * xi[i]
+            a_i[i] = ai
+            n_inside += (ai >= a_min) & (ai <= a_max) & (ai > -1.0)
+        all_inside = n_inside == m
+        if all_inside or n_inside == 0:
+            for i in _nodes(m):
                 log_prior[i] = prior0[i]
-        log_norm = norm_all if all_inside else _log_norm(log_prior)
+            log_norm = norm_all
+        else:
+            for i in _nodes(m):
+                ai = a_i[i]
+                inside = ai >= a_min and ai <= a_max and ai > -1.0
+                log_prior[i] = prior0[i] if inside else neg_inf
+            log_norm = _log_norm(log_prior)
         if saa > 0.0:
             beta_b = cov_p[0, 1] / saa
             beta_e = cov_p[0, 2] / saa
@@ -259,8 +271,7 @@ def _moving_loop(
         p_bb = cov_p[1, 1] - beta_b * cov_p[0, 1]
         p_be = cov_p[1, 2] - beta_b * cov_p[0, 2]
         p_ee = cov_p[2, 2] - beta_e * cov_p[0, 2]
-        w_max = neg_inf
-        for i in range(m):
+        for i in _nodes(m):
             da = a_i[i] - a0
             bi = b0 + beta_b * da
             ei = e0 + beta_e * da
@@ -270,8 +281,6 @@ def _moving_loop(
             ph_e = p_be - gi * p_ee
             r_meas = r_o + gi * gi * s_n2
             si = (ph_b - gi * ph_e) + r_meas
-            if not si > 0.0:
-                return k
             k_b = ph_b / si
             k_e = ph_e / si
             b_post[i] = bi + k_b * ri
@@ -280,24 +289,29 @@ def _moving_loop(
             pbe_i[i] = p_be - k_b * k_e * si
             pee_i[i] = p_ee - k_e * k_e * si
             s_i[i] = si
-            lw = log_prior[i] - 0.5 * (ri * ri / si)
-            log_w[i] = lw
-            w_max = max(w_max, lw)
+            log_w[i] = log_prior[i] - 0.5 * (ri * ri / si)
+            root_s[i] = _SQRT_2PI * math.sqrt(si)
+        w_max = neg_inf
+        for i in _nodes(m):
+            if not s_i[i] > 0.0:
+                return k
+            w_max = max(w_max, log_w[i])
         w_sum = 0.0
         dens = 0.0
-        for i in range(m):
+        for i in _nodes(m):
             wi = math.exp(log_w[i] - w_max)
             w[i] = wi
             w_sum += wi
-            dens += wi / (_SQRT_2PI * math.sqrt(s_i[i]))
+            dens += wi / root_s[i]
         loglik = w_max + math.log(dens) - log_norm
+        for i in _nodes(m):
+            w[i] = w[i] / w_sum
         a = 0.0
         b = 0.0
         e = 0.0
         sq = 0.0
-        for i in range(m):
-            wi = w[i] / w_sum
-            w[i] = wi
+        for i in _nodes(m):
+            wi = w[i]
             a += wi * a_i[i]
             b += wi * b_post[i]
             e += wi * e_post[i]
@@ -308,7 +322,7 @@ def _moving_loop(
         c11 = 0.0
         c12 = 0.0
         c22 = 0.0
-        for i in range(m):
+        for i in _nodes(m):
             wi = w[i]
             da = a_i[i] - a
             db = b_post[i] - b
@@ -319,7 +333,8 @@ def _moving_loop(
             c11 += wi * (pbb_i[i] + db * db)
             c12 += wi * (pbe_i[i] + db * de)
             c22 += wi * (pee_i[i] + de * de)
-            alpha[k, i] = wi
+        for i in _nodes(m):
+            alpha[k, i] = w[i]
             node_a[k, i] = a_i[i]
         x[0] = a
         x[1] = b
@@ -401,7 +416,7 @@ def moving_filter_compiled(params: ZsbParams, fixes: FixInputs) -> ZsbOutput:
         node_a,
         gated,
         reacq,
-        np.empty((13, max(m, reacquire, 1)), dtype=np.float64),
+        np.empty((14, max(m, reacquire, 1)), dtype=np.float64),
     )
     if status >= 0:
         raise ValueError(
