@@ -548,9 +548,22 @@ class _Path:
 
 
 def _gather(data: _U8, offsets: _I64, size: int) -> _U8:
-    """Bytes ``[offsets[i], offsets[i] + size)`` of every row, as an (n, size) array."""
-    idx = offsets[:, None] + np.arange(size, dtype=np.int64)
-    out: _U8 = data[idx]
+    """Bytes ``[offsets[i], offsets[i] + size)`` of every row, as an (n, size) array.
+
+    Taken from a read-only view of ``data`` as overlapping ``size``-byte windows, one per
+    offset (an (n, size) index array was a third slower for 8-byte fields); an offset whose
+    window runs past the end raises IndexError, as indexing the bytes did.
+    """
+    n_windows = data.shape[0] - size + 1
+    if size < 1 or n_windows < 1:
+        idx = offsets[:, None] + np.arange(size, dtype=np.int64)
+        short: _U8 = data[idx]
+        return short
+    step = data.strides[0]
+    windows = np.lib.stride_tricks.as_strided(
+        data, shape=(n_windows, size), strides=(step, step), writeable=False
+    )
+    out: _U8 = windows[offsets]
     return out
 
 
