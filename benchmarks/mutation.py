@@ -39,8 +39,8 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 SCRATCH = Path(os.environ.get("ZSB_MUTATION_DIR", "/tmp/zsb-mutation"))
 
-#: module name -> (file to mutate, tests that exercise it)
-MODULES: dict[str, tuple[str, list[str]]] = {
+#: module name -> (file(s) to mutate, tests that exercise them)
+MODULES: dict[str, tuple[str | list[str], list[str]]] = {
     "smoother": (
         "zsb_replay/filter/smoother.py",
         ["tests/test_filter_smoother_reference.py", "tests/test_filter_smoother.py"],
@@ -65,7 +65,11 @@ MODULES: dict[str, tuple[str, list[str]]] = {
             "tests/test_segments.py",
         ],
     ),
-    "csv_reader": ("zsb_replay/readers/csv_reader.py", ["tests/test_csv_reader.py"]),
+    "csv_reader": (
+        # the reader and the parts it was split into (roles, sniffing, parsing, time)
+        ["zsb_replay/readers/csv_reader.py", "zsb_replay/readers/_csv_*.py"],
+        ["tests/test_csv_reader.py"],
+    ),
     "runner": (
         "zsb_replay/batch/runner.py",
         ["tests/test_batch_signals.py", "tests/test_batch.py"],
@@ -197,6 +201,14 @@ EQUIVALENT: dict[str, str] = {
     "zsb_replay.align.x__clean_baro__mutmut_38": "errstate invalid: a finite factor times any float sets no invalid flag (NaN stays NaN quietly)",
     "zsb_replay.align.x__clean_baro__mutmut_40": "errstate invalid: a finite factor times any float sets no invalid flag (NaN stays NaN quietly)",
     "zsb_replay.align.x__clean_baro__mutmut_198": "from_pressure=None: tested for truth, None is False",
+    "zsb_replay.filter.moving.x__initial_mean_cov__mutmut_16": "numpy's default dtype (float64) for float inputs: the same array",
+    "zsb_replay.filter.moving.x__initial_mean_cov__mutmut_18": "numpy's default dtype (float64) for float inputs: the same array",
+    "zsb_replay.filter.moving.x__initial_mean_cov__mutmut_21": "numpy's default dtype (float64) for float inputs: the same array",
+    "zsb_replay.filter.moving.x__update__mutmut_14": "sqrt(Saa) for Saa <= 0: Saa is a sum of w da^2 plus Q_a >= 0, and sqrt(0) is 0",
+    "zsb_replay.filter.moving.x__update__mutmut_16": "Saa >= 0 for > 0: sqrt(0) is the 0 of the else branch",
+    "zsb_replay.filter.moving.x__update__mutmut_63": "beta = 1 when Saa = 0: then Sab = Sae = 0 (a PSD covariance) and every a_i - a0 is 0",
+    "zsb_replay.filter.moving.x__update__mutmut_38": "a_i >= -1 for > -1: ZsbParams needs a_min > -1, and a node below a_min is outside anyway",
+    "zsb_replay.filter.moving.x__update__mutmut_40": "a_i > -2 for > -1: ZsbParams needs a_min > -1, and a node below a_min is outside anyway",
 }
 
 EXIT_STATUS = {
@@ -220,6 +232,7 @@ EXIT_STATUS = {
 
 def _prepare(name: str, fresh: bool) -> Path:
     target, tests = MODULES[name]
+    targets = [target] if isinstance(target, str) else target
     work = SCRATCH / name
     if fresh and work.exists():
         shutil.rmtree(work)
@@ -236,7 +249,7 @@ def _prepare(name: str, fresh: bool) -> Path:
     section = (
         "\n[tool.mutmut]\n"
         'source_paths = ["zsb_replay"]\n'
-        f"only_mutate = [{json.dumps(target)}]\n"
+        f"only_mutate = {json.dumps(targets)}\n"
         f"pytest_add_cli_args_test_selection = {json.dumps(tests)}\n"
         'pytest_add_cli_args = ["-x", "-q", "-p", "no:cacheprovider"]\n'
     )
@@ -397,7 +410,8 @@ def main() -> int:
     args = parser.parse_args()
     if args.list:
         for name, (target, tests) in MODULES.items():
-            print(f"{name:<11} {target}  <-  {' '.join(tests)}")
+            files = target if isinstance(target, str) else " ".join(target)
+            print(f"{name:<11} {files}  <-  {' '.join(tests)}")
         return 0
     unknown = [m for m in args.modules if m not in MODULES]
     if unknown:

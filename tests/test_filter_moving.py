@@ -21,11 +21,14 @@ import pytest
 from zsb_replay.filter import FixInputs, ZsbParams, compensate, zsb_filter, zsb_smooth
 from zsb_replay.filter.moving import (
     MovingFilter,
+    _agree,
     choose_gps_share,
+    gps_split,
     moving_filter,
     node_offsets,
 )
 from zsb_replay.filter.smoother import smooth_rows
+from zsb_replay.filter.zsb import ZsbOutput
 
 # --------------------------------------------------------------------------- scenarios
 
@@ -92,6 +95,7 @@ def _reference(params: ZsbParams, fixes: FixInputs) -> dict[str, list[float]]:
     a_lo, a_hi = float(params.a_grid[0]), float(params.a_grid[-1])
     out: dict[str, list[float]] = {k: [] for k in ("a", "b", "e", "saa", "sbb", "sab", "see")}
     out.update({"nis": [], "loglik": [], "gated": []})
+    nodes_out: dict[str, list[list[float]]] = {"node_a": [], "alpha": []}
     x: list[float] = []
     c: list[list[float]] = []
     for k in range(len(fixes)):
@@ -127,6 +131,8 @@ def _reference(params: ZsbParams, fixes: FixInputs) -> dict[str, list[float]]:
         if k > 0 and params.nis_gate > 0.0 and r * r > params.nis_gate * s:
             out["gated"].append(1.0)
             out["loglik"].append(math.nan)
+            nodes_out["node_a"].append([math.nan] * m)
+            nodes_out["alpha"].append([math.nan] * m)
         else:
             out["gated"].append(0.0)
             sd = math.sqrt(c[0][0])
@@ -156,6 +162,8 @@ def _reference(params: ZsbParams, fixes: FixInputs) -> dict[str, list[float]]:
             w = [math.exp(v - top) for v in logw]
             tot = sum(w)
             w = [v / tot for v in w]
+            nodes_out["node_a"].append([nd[0] for nd in nodes])
+            nodes_out["alpha"].append(w)
             lps = [nd[1] for nd in nodes]
             norm = math.log(sum(math.exp(v) for v in lps))
             dens = sum(
@@ -182,15 +190,24 @@ def _reference(params: ZsbParams, fixes: FixInputs) -> dict[str, list[float]]:
             strict=True,
         ):
             out[key].append(val)
-    return out
+    return {**out, **nodes_out}  # type: ignore[dict-item]
 
 
 SCENARIOS = {
     "white": {},
     "correlated": {"gps_share": 0.7, "gps_tau_s": 20.0},
     "b_given_m21": {"b_init_m": 10.0, "a_grid": ZsbParams.make_grid(-0.05, 0.05, 21)},
+    "b_given_zero": {"b_init_m": 0.0},  # a given 0 m is not "auto"
     "gated": {"nis_gate": 4.0},
     "narrow_bounds": {"a_grid": ZsbParams.make_grid(0.0, 0.03, 9), "p_a_init": 1e-3},
+    # The first fix's outer nodes exactly on a_min and a_max: a node on a bound is inside.
+    "nodes_on_bounds": {
+        "a_grid": ZsbParams.make_grid(
+            0.01 * float(node_offsets(9, 4.0)[0]), 0.01 * float(node_offsets(9, 4.0)[-1]), 9
+        ),
+        "p_a_init": 1e-4,  # sd 0.01
+        "a_init": 0.0,
+    },
 }
 
 
@@ -204,7 +221,7 @@ def test_numpy_form_equals_the_plain_loop_reference(name: str) -> None:
     pairs = {
         "a": got.a, "b": got.b_m, "e": got.gps_err_m, "saa": got.a_var, "sbb": got.p_b_m2,
         "sab": got.cov_ab_m, "see": got.state_cov[:, 2, 2], "nis": got.nis,
-        "loglik": got.loglik,
+        "loglik": got.loglik, "node_a": got.node_a, "alpha": got.alpha,
     }  # fmt: skip
     for key, arr in pairs.items():
         np.testing.assert_allclose(arr, ref[key], rtol=1e-12, atol=1e-12, err_msg=key)
@@ -471,3 +488,76 @@ def test_agreeing_gated_fixes_reacquire_the_bias() -> None:
     # Gate off: no re-acquisition, the step is absorbed slowly.
     off = moving_filter(dataclasses.replace(params, nis_gate=0.0), fixes)
     assert off.reacquired is not None and not off.reacquired.any()
+
+
+# --------------------------------------------------------------------------- small parts
+
+
+def test_gps_split_is_white_without_a_share_or_a_time_constant() -> None:
+    # algorithm.md §8: no correlated part (share 0, or tau 0) is white noise, phi = 0.
+    for share, tau in ((0.0, 20.0), (0.7, 0.0), (0.0, 0.0)):
+        params = _params(gps_share=share, gps_tau_s=tau)
+        assert gps_split(params, 6.25, 1.0) == (0.0, 6.25, 0.0)
+    for tau in (20.0, 0.5):  # any positive time constant, short ones too
+        s_e2, s_n2, phi = gps_split(_params(gps_share=0.7, gps_tau_s=tau), 6.25, 2.0)
+        assert (s_e2, s_n2) == pytest.approx((0.7 * 6.25, 0.3 * 6.25), rel=1e-15)
+        assert phi == pytest.approx(math.exp(-2.0 / tau), rel=1e-15)
+    # A share without a time constant runs as the white form, fix for fix.
+    fixes, *_ = _flight(12, _params(), n=80)
+    white = moving_filter(_params(), fixes)
+    no_tau = moving_filter(_params(gps_share=0.7, gps_tau_s=0.0), fixes)
+    assert no_tau.state_cov is not None and white.state_cov is not None
+    np.testing.assert_array_equal(no_tau.b_m, white.b_m)
+    np.testing.assert_array_equal(no_tau.state_cov, white.state_cov)
+
+
+def test_gated_fixes_agree_within_three_sigma_of_their_mean() -> None:
+    # Two implied biases 6 m apart with sd 1 m: each is 3 sigma from the mean, the bound.
+    assert _agree((0.0, 6.0), (1.0, 1.0))
+    assert not _agree((0.0, 7.0), (1.0, 1.0))  # 3.5 sigma
+    assert _agree((0.0, 12.0), (4.0, 4.0))  # sd 2 m: 3 sigma again
+    assert not _agree((0.0, 12.5, 6.0), (4.0, 4.0, 4.0))
+
+
+def test_choose_gps_share_scores_every_fix_whatever_the_gate() -> None:
+    params = _params(gps_tau_s=30.0)
+    fixes, *_ = _flight(13, params, n=200)
+    ref = fixes.z_ref_m.copy()
+    ref[100] += 40.0  # a fix the gate would reject
+    fixes = dataclasses.replace(fixes, z_ref_m=ref)
+    gated = dataclasses.replace(params, nis_gate=4.0)
+    assert moving_filter(dataclasses.replace(gated, gps_share=0.8), fixes).gated[100]  # type: ignore[index]
+    share, scores = choose_gps_share(gated, fixes)
+    for s in (0.0, 0.8):
+        ungated = moving_filter(dataclasses.replace(params, gps_share=s), fixes)
+        assert ungated.loglik is not None and np.all(np.isfinite(ungated.loglik))
+        assert scores[s] == float(np.sum(ungated.loglik))
+    assert share == max(scores, key=lambda s: scores[s])
+
+
+def test_choose_gps_share_ranks_a_run_without_likelihood_last() -> None:
+    params = _params(gps_tau_s=30.0)
+    fixes, *_ = _flight(14, params, n=60)
+
+    def run(p: ZsbParams, f: FixInputs) -> ZsbOutput:
+        out = moving_filter(p, f)
+        return dataclasses.replace(out, loglik=None) if p.gps_share == 0.0 else out
+
+    share, scores = choose_gps_share(params, fixes, run=run)
+    assert share == 0.8
+    assert scores[0.0] == -math.inf and math.isfinite(scores[0.8])
+
+
+def test_a_known_scale_factor_stays_put_inside_wide_bounds() -> None:
+    # p_a = 0 and Q_a = 0: every node is a itself, even where the bounds would let nodes
+    # spread (a unit spread would put several nodes inside [-0.9, 0.9]).
+    params = _params(
+        q_a_per_s=0.0, q_a_per_m=0.0, p_a_init=0.0, a_init=0.013,
+        a_grid=ZsbParams.make_grid(-0.9, 0.9, 9),
+    )  # fmt: skip
+    fixes, *_ = _flight(15, params, n=40, a0=0.013)
+    out = moving_filter(params, fixes)
+    assert out.node_a is not None
+    for arr in (out.a, out.node_a):  # to the rounding of the weighted sums
+        np.testing.assert_allclose(arr, 0.013, rtol=0, atol=1e-15)
+    np.testing.assert_allclose(out.a_var, 0.0, rtol=0, atol=1e-30)
