@@ -194,7 +194,8 @@ def validate_flight(
     from .kernel import kernel_from_env, select_kernel
 
     kernel = kernel_from_env() if kernel is None else kernel
-    for estimator in dict.fromkeys((estimator_of(params0), "moving", "imm", "kf2", "kf2_rts")):
+    estimators = (estimator_of(params0), "moving", "zsb_rts", "imm", "kf2", "kf2_rts")
+    for estimator in dict.fromkeys(estimators):
         select_kernel(kernel, estimator)  # compiled kernels loaded behind the compile lock
     base = data.series(default_theta(config, params0))
     try:
