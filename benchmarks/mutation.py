@@ -209,6 +209,18 @@ EQUIVALENT: dict[str, str] = {
     "zsb_replay.filter.moving.x__update__mutmut_63": "beta = 1 when Saa = 0: then Sab = Sae = 0 (a PSD covariance) and every a_i - a0 is 0",
     "zsb_replay.filter.moving.x__update__mutmut_38": "a_i >= -1 for > -1: ZsbParams needs a_min > -1, and a node below a_min is outside anyway",
     "zsb_replay.filter.moving.x__update__mutmut_40": "a_i > -2 for > -1: ZsbParams needs a_min > -1, and a node below a_min is outside anyway",
+    "zsb_replay.filter.moving.x__update__mutmut_220": "numpy's default dtype (float64): the same array",
+    "zsb_replay.filter.moving.x__update__mutmut_222": "numpy's default dtype (float64): the same array",
+    "zsb_replay.filter.imm.x_transition_matrix__mutmut_6": "numpy's default dtype (float64): the same array",
+    "zsb_replay.filter.imm.x_transition_matrix__mutmut_8": "numpy's default dtype (float64): the same array",
+    "zsb_replay.filter.imm.x_imm_filter__mutmut_21": "numpy's default dtype (float64): the same array",
+    "zsb_replay.filter.imm.x_imm_filter__mutmut_23": "numpy's default dtype (float64): the same array",
+    "zsb_replay.filter.imm.x_imm_filter__mutmut_26": "numpy's default dtype (float64): the same array",
+    "zsb_replay.filter.imm.x_imm_filter__mutmut_28": "numpy's default dtype (float64): the same array",
+    "zsb_replay.filter.imm.x_transition_matrix__mutmut_3": "q_a >= 0 for > 0: Q_a = 0 puts every edge at +-inf, the same identity (and imm_filter never asks for it)",
+    "zsb_replay.output.parquet.x_write_parquet__mutmut_3": "meta=None: build_table then encodes the same metadata itself (per row group)",
+    "zsb_replay.output.parquet.x_read_output__mutmut_13": "memory_map dropped: the same table, read with more copying",
+    "zsb_replay.output.parquet.x_read_output__mutmut_14": "memory_map=False: the same table, read with more copying",
 }
 
 EXIT_STATUS = {
@@ -330,7 +342,9 @@ def run_module(name: str, *, fresh: bool, show: bool, max_children: int) -> dict
     live = [s for s in survivors if s not in EQUIVALENT]
     ran = killed + survived + timeouts
     judged = ran - len(equivalent)
-    score = 100.0 * (killed + timeouts) / judged if judged else float("nan")
+    # An equivalent mutant that timed out (a loaded machine) counts as equivalent only.
+    timeouts_killed = timeouts - len(set(equivalent) - set(_survivors(work, timeouts=False)))
+    score = 100.0 * (killed + timeouts_killed) / judged if judged else float("nan")
     print(
         f"{name:<11} {sum(counts.values()):>5} mutants  killed {killed:>4}  survived {survived:>4}"
         f"  timeout {timeouts:>3}  other {sum(counts.values()) - ran:>3}  equivalent "
@@ -363,6 +377,11 @@ def recheck_module(
     survivors = _survivors(work, timeouts=False)  # timeouts count as killed, as in the run
     equivalent = [s for s in survivors if s in EQUIVALENT]
     live = [s for s in survivors if s not in EQUIVALENT]
+    # ... except an equivalent one (a loaded machine): it counts as equivalent only.
+    timeouts_equivalent = [
+        s for s in _survivors(work) if s in EQUIVALENT and s not in set(survivors)
+    ]
+    equivalent += timeouts_equivalent
     if only:  # a part of them (the score then counts the others as alive)
         live = [s for s in live if only in s]
     env = dict(os.environ, ZSB_REPLAY_KERNEL="numpy", PYTHONPATH=str(check))
@@ -383,7 +402,8 @@ def recheck_module(
             print(proc.stdout[-1500:], proc.stderr[-1500:], sep="\n")
     now_killed = len(live) - len(still)
     judged = ran - len(equivalent)
-    score = 100.0 * (killed + counts.get("timeout", 0) + now_killed) / judged if judged else 0.0
+    timeouts_killed = counts.get("timeout", 0) - len(timeouts_equivalent)
+    score = 100.0 * (killed + timeouts_killed + now_killed) / judged if judged else 0.0
     print(
         f"{name:<11} {len(live):>4} live survivors: {now_killed} now killed, {len(still)} "
         f"still alive; equivalent {len(equivalent)}; score {score:5.1f} %"

@@ -878,3 +878,53 @@ def test_columns_seen_with_and_without_a_header(tmp_path):
     )
     names, rows, header = forced.columns_seen()
     assert (names, header) == (["", ""], False) and rows[0] == ["t_s", "baro_alt_m"]
+
+
+@pytest.mark.parametrize(
+    ("cells", "time_format", "want_s"),
+    [
+        (["2023-04-28T13:20:10.25", "2023-04-28 13:20:11"], None, [0.25, 1.0]),
+        (["2023-04-28T13:20:10.5Z", "2023-04-28T15:20:11+02:00"], None, [0.5, 1.0]),
+        (["2023-04-28T13:20:10Z", "2023-04-28 13:20:12"], None, [0.0, 2.0]),  # zoned and naive
+        (["28.04.2023 13:20:10", "28.04.2023 13:20:12"], "%d.%m.%Y %H:%M:%S", [0.0, 2.0]),
+        (["2023-04-28 13:20:10.5", "2023-04-28 13:20:11.000000001"], "%Y-%m-%d %H:%M:%S.%f",
+         [0.5, 1.000000001]),
+        (["2023-04-28 13:20:10:250", "2023-04-28 13:20:11:5"], "%Y-%m-%d %H:%M:%S:%f",
+         [0.25, 1.5]),
+        (["28.04.2023 13:20:10,75", "28.04.2023 13:20:11,125"], "%d.%m.%Y %H:%M:%S,%f",
+         [0.75, 1.125]),
+    ],
+)  # fmt: skip
+def test_times_pyarrow_parses_are_read_without_pandas(
+    tmp_path, monkeypatch, cells, time_format, want_s
+):
+    # The documented fast path: these never import pandas (its import alone costs 0.3 s).
+    import sys
+
+    monkeypatch.setitem(sys.modules, "pandas", None)  # `import pandas` now fails
+    text = "when,baro_alt_m,gps_alt_m\n" + "".join(f'"{c}",5,6\n' for c in cells)
+    options = {"columns": {"time": "when"}}
+    if time_format is not None:
+        options["time_format"] = time_format
+    log = _read(_write(tmp_path, text), **options)
+    base = 1_682_688_010_000_000_000  # 2023-04-28T13:20:10Z
+    assert log.baro.t_ns.tolist() == [base + round(s * 1e9) for s in want_s]
+
+
+@pytest.mark.parametrize(
+    ("cells", "time_format", "want_ns"),
+    [
+        # %f inside the format, a zone, a cell pyarrow cannot parse: pandas reads them.
+        (["10.25 28/04/2023 13:20", "11.5 28/04/2023 13:20"], "%S.%f %d/%m/%Y %H:%M",
+         [10_250_000_000, 11_500_000_000]),
+        (["2023-04-28 15:20:10+0200", "2023-04-28 13:20:11+0000"], "%Y-%m-%d %H:%M:%S%z",
+         [10_000_000_000, 11_000_000_000]),
+        (["2023-04-28 13:20:10.5 UTC", "2023-04-28 13:20:11.5 UTC"], "%Y-%m-%d %H:%M:%S.%f %Z",
+         [10_500_000_000, 11_500_000_000]),
+    ],
+)  # fmt: skip
+def test_times_only_pandas_parses_are_read_with_it(tmp_path, cells, time_format, want_ns):
+    text = "when,baro_alt_m,gps_alt_m\n" + "".join(f"{c},5,6\n" for c in cells)
+    log = _read(_write(tmp_path, text), columns={"time": "when"}, time_format=time_format)
+    base = 1_682_688_000_000_000_000  # 2023-04-28T13:20:00Z
+    assert log.baro.t_ns.tolist() == [base + v for v in want_ns]

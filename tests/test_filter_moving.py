@@ -199,6 +199,7 @@ SCENARIOS = {
     "b_given_m21": {"b_init_m": 10.0, "a_grid": ZsbParams.make_grid(-0.05, 0.05, 21)},
     "b_given_zero": {"b_init_m": 0.0},  # a given 0 m is not "auto"
     "gated": {"nis_gate": 4.0},
+    "even_m10": {"a_grid": ZsbParams.make_grid(-0.05, 0.05, 10)},  # no node at xi = 0
     "narrow_bounds": {"a_grid": ZsbParams.make_grid(0.0, 0.03, 9), "p_a_init": 1e-3},
     # The first fix's outer nodes exactly on a_min and a_max: a node on a bound is inside.
     "nodes_on_bounds": {
@@ -561,3 +562,29 @@ def test_a_known_scale_factor_stays_put_inside_wide_bounds() -> None:
     for arr in (out.a, out.node_a):  # to the rounding of the weighted sums
         np.testing.assert_allclose(arr, 0.013, rtol=0, atol=1e-15)
     np.testing.assert_allclose(out.a_var, 0.0, rtol=0, atol=1e-30)
+
+
+def test_precise_sensors_equal_the_plain_loop_reference() -> None:
+    # Centimetre GPS and a quiet baro: every innovation variance is well below 1 m^2.
+    params = _params(r_o_m2=1e-4, q_b_per_s=1e-5, q_b_per_m=1e-7, p_b_init_m2=0.01)
+    fixes, *_ = _flight(16, params, n=60, gps_var_m2=0.01)
+    got = moving_filter(params, fixes)
+    ref = _reference(params, fixes)
+    assert float(np.max(got.innovation_var_m2[1:])) < 0.1  # after the first fix's a
+    np.testing.assert_allclose(got.b_m, ref["b"], rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose(got.a, ref["a"], rtol=1e-12, atol=1e-12)
+
+
+def test_zero_noise_everywhere_is_refused_with_its_cause() -> None:
+    params = _params(
+        r_o_m2=0.0, p_b_init_m2=0.0, q_b_per_m=0.0, q_b_per_s=0.0, p_a_init=0.0,
+        q_a_per_m=0.0, q_a_per_s=0.0,
+    )  # fmt: skip
+    fixes, *_ = _flight(17, params, n=5)
+    flat = dataclasses.replace(fixes, r_ref_m2=np.zeros(5))
+    with pytest.raises(
+        ValueError,
+        match=r"^moving ZSB innovation variance is not positive \(P, R_o and R_ref are all 0 "
+        r"or a measurement is not finite\)$",
+    ):
+        moving_filter(params, flat)

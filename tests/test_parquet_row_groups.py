@@ -59,3 +59,60 @@ def test_alpha_nulls_for_rows_without_fix_and_gated_fixes(result: ReplayResult) 
         values[valid], result.zsb.alpha[row_fix[valid]].astype(np.float32), rtol=0, atol=0
     )
     assert np.all(values[~valid] == 0.0)
+
+
+def test_read_output_gives_back_the_table_and_metadata(
+    result: ReplayResult, tmp_path: Path
+) -> None:
+    out = tmp_path / "out.parquet"
+    parquet.write_parquet(result, out)
+    from zsb_replay.errors import OutputError
+
+    size = out.stat().st_size
+    with pytest.raises(OutputError, match="output exists; pass --force"):
+        parquet.write_parquet(result, out)  # an existing output is kept by default
+    assert out.stat().st_size == size
+    parquet.write_parquet(result, out, force=True)
+    table, meta = parquet.read_output(out)
+    assert table.equals(parquet.build_table(result))
+    assert meta == result.metadata()
+    # Written with the metadata of the whole flight in every row group's schema.
+    assert (
+        pq.ParquetFile(out).schema_arrow.metadata[parquet.METADATA_KEY]
+        == table.schema.metadata[parquet.METADATA_KEY]
+    )
+
+
+def test_read_output_refuses_what_zsb_replay_did_not_write(
+    result: ReplayResult, tmp_path: Path
+) -> None:
+    from zsb_replay.errors import LogError
+
+    def refused(path: Path, message: str) -> None:
+        with pytest.raises(LogError, match=message) as info:
+            parquet.read_output(path)
+        assert info.value.path == path
+        assert str(info.value).startswith(f"{path}: ")
+
+    refused(tmp_path / "none.parquet", r"no such file; give a Parquet file written by zsb-replay$")
+    text = tmp_path / "text.parquet"
+    text.write_text("t,alt\n1,2\n")
+    refused(text, r"^.*: not a readable Parquet file \(.+\)$")
+    table = parquet.build_table(result)
+    plain = tmp_path / "plain.parquet"
+    pq.write_table(table.replace_schema_metadata({}), plain)
+    refused(
+        plain,
+        r"not a zsb-replay output \(no 'zsb_replay' metadata\); make one with "
+        r"zsb-replay LOG -o OUT\.parquet$",
+    )
+    bad_json = tmp_path / "bad.parquet"
+    pq.write_table(table.replace_schema_metadata({parquet.METADATA_KEY: b"{not json"}), bad_json)
+    refused(bad_json, r"the 'zsb_replay' metadata is not valid JSON$")
+    cut = tmp_path / "cut.parquet"
+    pq.write_table(table.drop_columns(["h_zsb_m", "nis", "segment"]), cut)
+    refused(cut, r"not a complete zsb-replay output: missing column\(s\) h_zsb_m, nis$")
+    # Outputs older than the segment column are one segment: still read.
+    old = tmp_path / "old.parquet"
+    pq.write_table(table.drop_columns(["segment"]), old)
+    assert "segment" not in parquet.read_output(old)[0].column_names
