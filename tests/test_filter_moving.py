@@ -96,6 +96,7 @@ def _reference(params: ZsbParams, fixes: FixInputs) -> dict[str, list[float]]:
     out: dict[str, list[float]] = {k: [] for k in ("a", "b", "e", "saa", "sbb", "sab", "see")}
     out.update({"nis": [], "loglik": [], "gated": []})
     nodes_out: dict[str, list[list[float]]] = {"node_a": [], "alpha": []}
+    out["n_eff"] = []
     x: list[float] = []
     c: list[list[float]] = []
     for k in range(len(fixes)):
@@ -132,6 +133,7 @@ def _reference(params: ZsbParams, fixes: FixInputs) -> dict[str, list[float]]:
             out["gated"].append(1.0)
             out["loglik"].append(math.nan)
             nodes_out["node_a"].append([math.nan] * m)
+            out["n_eff"].append(math.nan)
             nodes_out["alpha"].append([math.nan] * m)
         else:
             out["gated"].append(0.0)
@@ -164,6 +166,7 @@ def _reference(params: ZsbParams, fixes: FixInputs) -> dict[str, list[float]]:
             w = [v / tot for v in w]
             nodes_out["node_a"].append([nd[0] for nd in nodes])
             nodes_out["alpha"].append(w)
+            out["n_eff"].append(1.0 / sum(v * v for v in w))
             lps = [nd[1] for nd in nodes]
             norm = math.log(sum(math.exp(v) for v in lps))
             dens = sum(
@@ -222,7 +225,7 @@ def test_numpy_form_equals_the_plain_loop_reference(name: str) -> None:
     pairs = {
         "a": got.a, "b": got.b_m, "e": got.gps_err_m, "saa": got.a_var, "sbb": got.p_b_m2,
         "sab": got.cov_ab_m, "see": got.state_cov[:, 2, 2], "nis": got.nis,
-        "loglik": got.loglik, "node_a": got.node_a, "alpha": got.alpha,
+        "loglik": got.loglik, "node_a": got.node_a, "alpha": got.alpha, "n_eff": got.n_eff,
     }  # fmt: skip
     for key, arr in pairs.items():
         np.testing.assert_allclose(arr, ref[key], rtol=1e-12, atol=1e-12, err_msg=key)
