@@ -583,11 +583,12 @@ def test_zero_noise_everywhere_is_refused_with_its_cause() -> None:
         r_o_m2=0.0, p_b_init_m2=0.0, q_b_per_m=0.0, q_b_per_s=0.0, p_a_init=0.0,
         q_a_per_m=0.0, q_a_per_s=0.0,
     )  # fmt: skip
-    fixes, *_ = _flight(17, params, n=5)
-    flat = dataclasses.replace(fixes, r_ref_m2=np.zeros(5))
-    with pytest.raises(
-        ValueError,
-        match=r"^moving ZSB innovation variance is not positive \(P, R_o and R_ref are all 0 "
-        r"or a measurement is not finite\)$",
-    ):
-        moving_filter(params, flat)
+    match = (
+        r"^moving ZSB innovation variance is not positive \(P, R_o and R_ref are all 0 "
+        r"or a measurement is not finite\)$"
+    )
+    for n in (5, 1):  # S = 0 is refused at once, not only once NaN has spread from it
+        fixes, *_ = _flight(17, params, n=n)
+        flat = dataclasses.replace(fixes, r_ref_m2=np.zeros(n))
+        with pytest.raises(ValueError, match=match):
+            moving_filter(params, flat)
