@@ -226,6 +226,8 @@ EQUIVALENT: dict[str, str] = {
     "zsb_replay.filter.moving.x_initial_moving_state__mutmut_1": "x None before the first fix: initialised=False, so moving_step never reads it",
     "zsb_replay.filter.moving.x_initial_moving_state__mutmut_2": "cov None before the first fix: initialised=False, so moving_step never reads it",
     "zsb_replay.filter.imm.x_transition_matrix__mutmut_3": "q_a >= 0 for > 0: Q_a = 0 puts every edge at +-inf, the same identity (and imm_filter never asks for it)",
+    "zsb_replay.readers._csv_parse.x__line_layout__mutmut_44": "starts as float64: no caller reads starts (widest_row and _padded_bytes take the ends and counts)",
+    "zsb_replay.readers._csv_parse.x__line_layout__mutmut_54": "CR test of an empty line (>=): the byte before it is the newline ending the line before, never a CR",
     "zsb_replay.output.parquet.x_write_parquet__mutmut_3": "meta=None: build_table then encodes the same metadata itself (per row group)",
     "zsb_replay.output.parquet.x_read_output__mutmut_13": "memory_map dropped: the same table, read with more copying",
     "zsb_replay.output.parquet.x_read_output__mutmut_14": "memory_map=False: the same table, read with more copying",
