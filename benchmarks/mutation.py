@@ -39,6 +39,12 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 SCRATCH = Path(os.environ.get("ZSB_MUTATION_DIR", "/tmp/zsb-mutation"))
 
+
+
+def _batch_tests(*names: str) -> list[str]:
+    return [f"tests/test_batch.py::{n}" for n in names]
+
+
 #: module name -> (file(s) to mutate, tests that exercise them)
 MODULES: dict[str, tuple[str | list[str], list[str]]] = {
     "smoother": (
@@ -70,11 +76,52 @@ MODULES: dict[str, tuple[str | list[str], list[str]]] = {
         ["zsb_replay/readers/csv_reader.py", "zsb_replay/readers/_csv_*.py"],
         ["tests/test_csv_reader.py"],
     ),
+    # The batch tests replay whole archives (test_batch.py alone takes 30-100 s): the batch
+    # modules get the in-process tests that reach each function, not the CLI ones.
     "runner": (
         "zsb_replay/batch/runner.py",
-        ["tests/test_batch_signals.py", "tests/test_batch.py"],
+        [
+            "tests/test_batch_signals.py",
+            *_batch_tests(
+                "test_statuses_and_messages",
+                "test_rerun_skips_everything_and_keeps_rows",
+                "test_usage_errors",
+                "test_outdir_that_no_batch_wrote_is_refused",
+                "test_log_named_like_a_summary_file_is_an_error",
+                "test_outputs_never_leave_outdir",
+                "test_crash_is_recorded_and_the_rest_go_on",
+                "test_ctrl_c_stops_workers_keeps_finished_and_leaves_no_temporaries",
+                "test_junit_xml",
+                "test_thresholds_fail_logs_and_are_rechecked_on_skip",
+                "test_fail_on_warning",
+                "test_outdir_inside_archive_is_skipped",
+            ),
+            "tests/test_batch_safety.py::test_repeated_sigterm_still_writes_the_summaries",
+            "tests/test_batch_safety.py::test_a_log_stopped_after_its_commit_is_read_back_from_its_sidecar",
+            "tests/test_batch_safety.py::test_stopped_log_leaves_no_parquet_without_its_sidecar",
+        ],
     ),
-    "worker": ("zsb_replay/batch/worker.py", ["tests/test_batch.py"]),
+    # Most of worker.py runs in the pool's processes, where mutmut sees no coverage: its
+    # mutants without a test are run with ``--recheck --untested`` (a fresh pytest each).
+    "worker": (
+        "zsb_replay/batch/worker.py",
+        [
+            *_batch_tests(
+                "test_process_log_in_process_skip_logic",
+                "test_statuses_and_messages",
+                "test_summary_rows_use_summarize_figures",
+                "test_outputs_mirror_the_archive_and_match_single_log_runs",
+                "test_rerun_skips_everything_and_keeps_rows",
+                "test_removed_output_is_rebuilt",
+                "test_thresholds_fail_logs_and_are_rechecked_on_skip",
+                "test_crash_is_recorded_and_the_rest_go_on",
+            ),
+            "tests/test_batch_safety.py::test_sidecar_is_removed_first_and_written_last",
+            "tests/test_batch_safety.py::test_stopped_log_leaves_no_parquet_without_its_sidecar",
+            "tests/test_batch_safety.py::test_a_log_stopped_after_its_commit_is_read_back_from_its_sidecar",
+            "tests/test_batch_signals.py::test_worker_killed_mid_log_the_rest_go_on",
+        ],
+    ),
     "parquet": (
         "zsb_replay/output/parquet.py",
         ["tests/test_parquet_row_groups.py", "tests/test_pipeline.py"],
@@ -328,12 +375,16 @@ def _print_survivors(work: Path, names: list[str], show: bool) -> None:
             print("\n".join("      " + ln for ln in diff.splitlines()[1:]))
 
 
-def run_module(name: str, *, fresh: bool, show: bool, max_children: int) -> dict[str, int]:
+def run_module(
+    name: str, *, fresh: bool, show: bool, max_children: int, mutants: list[str] | None = None
+) -> dict[str, int]:
+    """Run mutmut on one module (``mutants``: only the mutants matching these patterns)."""
     work = _prepare(name, fresh)
     env = dict(os.environ, ZSB_REPLAY_KERNEL="numpy", PYTHONPATH=str(work / "mutants"))
     t0 = time.perf_counter()
     proc = subprocess.run(
-        [sys.executable, "-m", "mutmut", "run", "--max-children", str(max_children)],
+        [sys.executable, "-m", "mutmut", "run", "--max-children", str(max_children)]
+        + list(mutants or []),
         cwd=work,
         env=env,
         capture_output=True,
@@ -437,6 +488,12 @@ def main() -> int:
         nargs="+",
         help="with --recheck: these test files, in this order (the likeliest killers first)",
     )
+    parser.add_argument(
+        "--mutants",
+        nargs="+",
+        help="with a run: only the mutants matching these patterns (mutmut's names, fnmatch: "
+        "'zsb_replay.filter.moving.x_moving_step__mutmut_*'); they are run again even if done",
+    )
     args = parser.parse_args()
     if args.list:
         for name, (target, tests) in MODULES.items():
@@ -450,7 +507,13 @@ def main() -> int:
         if args.recheck:
             recheck_module(name, show=args.survivors, only=args.only, tests=args.tests)
         else:
-            run_module(name, fresh=args.fresh, show=args.survivors, max_children=args.max_children)
+            run_module(
+                name,
+                fresh=args.fresh,
+                show=args.survivors,
+                max_children=args.max_children,
+                mutants=args.mutants,
+            )
     return 0
 
 
