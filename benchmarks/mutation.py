@@ -40,7 +40,6 @@ ROOT = Path(__file__).resolve().parents[1]
 SCRATCH = Path(os.environ.get("ZSB_MUTATION_DIR", "/tmp/zsb-mutation"))
 
 
-
 def _batch_tests(*names: str) -> list[str]:
     return [f"tests/test_batch.py::{n}" for n in names]
 
@@ -383,8 +382,15 @@ def run_module(
     env = dict(os.environ, ZSB_REPLAY_KERNEL="numpy", PYTHONPATH=str(work / "mutants"))
     t0 = time.perf_counter()
     proc = subprocess.run(
-        [sys.executable, "-m", "mutmut", "run", "--max-children", str(max_children)]
-        + list(mutants or []),
+        [
+            sys.executable,
+            "-m",
+            "mutmut",
+            "run",
+            "--max-children",
+            str(max_children),
+            *(mutants or []),
+        ],
         cwd=work,
         env=env,
         capture_output=True,
@@ -415,10 +421,36 @@ def run_module(
     return counts
 
 
+def _untested(work: Path) -> list[str]:
+    """The mutants mutmut ran no test for (no test of the selection reached their function)."""
+    out = subprocess.run(
+        [sys.executable, "-m", "mutmut", "results"],
+        cwd=work,
+        capture_output=True,
+        text=True,
+        check=False,
+    ).stdout
+    return [
+        line.rsplit(":", 1)[0].strip()
+        for line in out.splitlines()
+        if line.strip().endswith(": no tests")
+    ]
+
+
 def recheck_module(
-    name: str, *, show: bool, only: str = "", tests: list[str] | None = None
+    name: str,
+    *,
+    show: bool,
+    only: str = "",
+    tests: list[str] | None = None,
+    untested: bool = False,
 ) -> None:
-    """Run the current tests against each live survivor of a finished run (see the doc)."""
+    """Run the current tests against each live survivor of a finished run (see the doc).
+
+    With ``untested``, also the mutants mutmut found no test for: functions that run only
+    in a child process (the batch pool's workers), whose coverage mutmut cannot see. They
+    then count as mutants that ran.
+    """
     work = SCRATCH / name
     if not (work / "mutants").is_dir():
         print(f"{name:<11} no earlier run in {work}")
@@ -436,6 +468,10 @@ def recheck_module(
     killed = counts.get("killed", 0) + counts.get("caught by type check", 0)
     ran = killed + counts.get("survived", 0) + counts.get("timeout", 0)
     survivors = _survivors(work, timeouts=False)  # timeouts count as killed, as in the run
+    if untested:
+        extra = _untested(work)
+        survivors += extra
+        ran += len(extra)
     equivalent = [s for s in survivors if s in EQUIVALENT]
     live = [s for s in survivors if s not in EQUIVALENT]
     # ... except an equivalent one (a loaded machine): it counts as equivalent only.
@@ -447,7 +483,7 @@ def recheck_module(
         live = [s for s in live if only in s]
     env = dict(os.environ, ZSB_REPLAY_KERNEL="numpy", PYTHONPATH=str(check))
     still: list[str] = []
-    for mutant in live:
+    for i, mutant in enumerate(live, 1):
         proc = subprocess.run(
             [sys.executable, "-m", "pytest", "-x", "-q", "-p", "no:cacheprovider", *tests],
             cwd=check,
@@ -461,6 +497,9 @@ def recheck_module(
         elif proc.returncode != 1:
             print(f"    {mutant}: pytest exit {proc.returncode}")
             print(proc.stdout[-1500:], proc.stderr[-1500:], sep="\n")
+        # progress on stderr (a long recheck stopped early still shows how far it got)
+        verdict = "alive" if proc.returncode == 0 else "killed"
+        print(f"    [{i}/{len(live)}] {verdict}: {mutant}", file=sys.stderr, flush=True)
     now_killed = len(live) - len(still)
     judged = ran - len(equivalent)
     timeouts_killed = counts.get("timeout", 0) - len(timeouts_equivalent)
@@ -484,6 +523,11 @@ def main() -> int:
     )
     parser.add_argument("--only", default="", help="with --recheck: survivors whose name has this")
     parser.add_argument(
+        "--untested",
+        action="store_true",
+        help="with --recheck: also the mutants mutmut found no test for (run in child processes)",
+    )
+    parser.add_argument(
         "--tests",
         nargs="+",
         help="with --recheck: these test files, in this order (the likeliest killers first)",
@@ -505,7 +549,9 @@ def main() -> int:
         parser.error(f"unknown module(s) {unknown}; use --list")
     for name in args.modules or list(MODULES):
         if args.recheck:
-            recheck_module(name, show=args.survivors, only=args.only, tests=args.tests)
+            recheck_module(
+                name, show=args.survivors, only=args.only, tests=args.tests, untested=args.untested
+            )
         else:
             run_module(
                 name,
