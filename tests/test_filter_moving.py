@@ -21,10 +21,13 @@ import pytest
 from zsb_replay.filter import FixInputs, ZsbParams, compensate, zsb_filter, zsb_smooth
 from zsb_replay.filter.moving import (
     MovingFilter,
+    MovingState,
     _agree,
     choose_gps_share,
     gps_split,
+    initial_moving_state,
     moving_filter,
+    moving_step,
     node_offsets,
 )
 from zsb_replay.filter.smoother import smooth_rows
@@ -94,7 +97,11 @@ def _reference(params: ZsbParams, fixes: FixInputs) -> dict[str, list[float]]:
     xi = [float(v) for v in node_offsets(m, params.node_span)]
     a_lo, a_hi = float(params.a_grid[0]), float(params.a_grid[-1])
     out: dict[str, list[float]] = {k: [] for k in ("a", "b", "e", "saa", "sbb", "sab", "see")}
-    out.update({"nis": [], "loglik": [], "gated": []})
+    out.update({"nis": [], "loglik": [], "gated": [], "reacquired": []})
+    out.update({"innov": [], "innov_var": [], "q_a": [], "q_b": []})
+    run_y: list[float] = []  # implied biases and their variances of the gated run so far
+    run_r: list[float] = []
+    reacq_n = params.reacquire_fixes
     nodes_out: dict[str, list[list[float]]] = {"node_a": [], "alpha": []}
     out["n_eff"] = []
     x: list[float] = []
@@ -106,6 +113,8 @@ def _reference(params: ZsbParams, fixes: FixInputs) -> dict[str, list[float]]:
         dt, dl = float(fixes.dt_s[k]), float(fixes.dl_m[k])
         qa = params.q_a_per_m * dl + params.q_a_per_s * dt
         qb = params.q_b_per_m * dl + params.q_b_per_s * dt
+        out["q_a"].append(qa)
+        out["q_b"].append(qb)
         if params.gps_share > 0.0:
             se2, sn2 = params.gps_share * rr, (1.0 - params.gps_share) * rr
             phi = math.exp(-dt / params.gps_tau_s)
@@ -129,13 +138,37 @@ def _reference(params: ZsbParams, fixes: FixInputs) -> dict[str, list[float]]:
         s = sum(hh[i] * c[i][j] * hh[j] for i in range(3) for j in range(3)) + params.r_o_m2
         s += g * g * sn2
         out["nis"].append(r * r / s)
-        if k > 0 and params.nis_gate > 0.0 and r * r > params.nis_gate * s:
+        out["innov"].append(r)
+        out["innov_var"].append(s)
+        gated = k > 0 and params.nis_gate > 0.0 and r * r > params.nis_gate * s
+        reacquired = False
+        if gated:
+            # The implied bias of this fix and its variance, with the predicted a (§11).
+            run_y.append(zb - g * zr)
+            run_r.append(params.r_o_m2 + g * g * rr)
+            last_y, last_r = run_y[-reacq_n:], run_r[-reacq_n:]
+            mean_y = sum(last_y) / len(last_y) if reacq_n > 0 else 0.0
+            if (
+                reacq_n > 0
+                and len(run_y) >= reacq_n
+                and all(
+                    abs(y - mean_y) <= 3.0 * math.sqrt(v)
+                    for y, v in zip(last_y, last_r, strict=True)
+                )
+            ):
+                # Re-acquire as at a first fix: b from this fix, e reset, a and Saa kept.
+                gated, reacquired = False, True
+                x = [x[0], zb - (1.0 + x[0]) * zr, 0.0]
+                c = [[c[0][0], 0.0, 0.0], [0.0, params.p_b_init_m2, 0.0], [0.0, 0.0, se2]]
+        out["reacquired"].append(1.0 if reacquired else 0.0)
+        if gated:
             out["gated"].append(1.0)
             out["loglik"].append(math.nan)
             nodes_out["node_a"].append([math.nan] * m)
             out["n_eff"].append(math.nan)
             nodes_out["alpha"].append([math.nan] * m)
         else:
+            run_y, run_r = [], []
             out["gated"].append(0.0)
             sd = math.sqrt(c[0][0])
             nodes = []
@@ -202,6 +235,8 @@ SCENARIOS = {
     "b_given_m21": {"b_init_m": 10.0, "a_grid": ZsbParams.make_grid(-0.05, 0.05, 21)},
     "b_given_zero": {"b_init_m": 0.0},  # a given 0 m is not "auto"
     "gated": {"nis_gate": 4.0},
+    "gate_below_one": {"nis_gate": 0.8},  # any positive gate is on, below 1 too
+    "h0": {"h0_m": 350.0},  # heights referenced to 350 m, not 0
     "even_m10": {"a_grid": ZsbParams.make_grid(-0.05, 0.05, 10)},  # no node at xi = 0
     "narrow_bounds": {"a_grid": ZsbParams.make_grid(0.0, 0.03, 9), "p_a_init": 1e-3},
     # The first fix's outer nodes exactly on a_min and a_max: a node on a bound is inside.
@@ -215,41 +250,112 @@ SCENARIOS = {
 }
 
 
-@pytest.mark.parametrize("name", list(SCENARIOS))
-def test_numpy_form_equals_the_plain_loop_reference(name: str) -> None:
-    params = _params(**SCENARIOS[name])
-    fixes, *_ = _flight(3, params, n=120)
-    got = moving_filter(params, fixes)
-    ref = _reference(params, fixes)
+def _assert_equals_reference(got: ZsbOutput, ref: dict[str, list[float]]) -> None:
     assert got.state_cov is not None and got.gps_err_m is not None and got.loglik is not None
     pairs = {
         "a": got.a, "b": got.b_m, "e": got.gps_err_m, "saa": got.a_var, "sbb": got.p_b_m2,
         "sab": got.cov_ab_m, "see": got.state_cov[:, 2, 2], "nis": got.nis,
         "loglik": got.loglik, "node_a": got.node_a, "alpha": got.alpha, "n_eff": got.n_eff,
+        "innov": got.innovation_m, "innov_var": got.innovation_var_m2, "q_a": got.q_a,
+        "q_b": got.q_b,
     }  # fmt: skip
     for key, arr in pairs.items():
         np.testing.assert_allclose(arr, ref[key], rtol=1e-12, atol=1e-12, err_msg=key)
-    assert got.gated is not None
+    assert got.gated is not None and got.reacquired is not None
+    assert got.gated.dtype == np.bool_ and got.reacquired.dtype == np.bool_
     np.testing.assert_array_equal(got.gated, np.array(ref["gated"]) > 0)
-    if name == "gated":
+    np.testing.assert_array_equal(got.reacquired, np.array(ref["reacquired"]) > 0)
+
+
+@pytest.mark.parametrize("name", list(SCENARIOS))
+def test_numpy_form_equals_the_plain_loop_reference(name: str) -> None:
+    params = _params(**SCENARIOS[name])
+    fixes, *_ = _flight(3, params, n=120)
+    got = moving_filter(params, fixes)
+    _assert_equals_reference(got, _reference(params, fixes))
+    assert got.gated is not None
+    if name.startswith("gate"):
         assert 0 < int(np.count_nonzero(got.gated)) < len(fixes)
+
+
+@pytest.mark.parametrize(("share", "run"), [(0.0, 3), (0.6, 3), (0.0, 1)])
+def test_reacquisition_equals_the_plain_loop_reference(share: float, run: int) -> None:
+    # A 60 m step of the GPS datum at fix 60: a run of gated fixes, then the re-acquisition
+    # (b from the fix, e reset, a and Saa kept); b given, so "from the fix" is not "auto".
+    # A run of 1 re-acquires at the first gated fix.
+    params = _params(
+        nis_gate=25.0, reacquire_fixes=run, gps_share=share, gps_tau_s=20.0, b_init_m=15.0,
+        h0_m=200.0,
+    )  # fmt: skip
+    fixes, *_ = _flight(3, params, n=120)
+    ref_m = fixes.z_ref_m.copy()
+    ref_m[60:] -= 60.0
+    stepped = dataclasses.replace(fixes, z_ref_m=ref_m)
+    got = moving_filter(params, stepped)
+    _assert_equals_reference(got, _reference(params, stepped))
+    assert got.reacquired is not None and int(np.count_nonzero(got.reacquired)) >= 1
 
 
 def test_class_and_step_forms_equal_the_flight_form_at_every_fix() -> None:
     params = _params(gps_share=0.5, gps_tau_s=30.0, nis_gate=9.0, reacquire_fixes=3)
     fixes, *_ = _flight(4, params, n=150)
+    ref_m = fixes.z_ref_m.copy()
+    ref_m[100:] += 50.0  # a datum step: gated fixes, then a re-acquisition
+    fixes = dataclasses.replace(fixes, z_ref_m=ref_m)
     whole = moving_filter(params, fixes)
+    assert whole.gated is not None and whole.reacquired is not None
+    assert whole.gated.any() and whole.reacquired.any()
+    assert whole.state_cov is not None and whole.loglik is not None
+    assert whole.alpha is not None and whole.node_a is not None
     filt = MovingFilter(params)
     for k in range(len(fixes)):
         args = (fixes.z_baro_m[k], fixes.z_ref_m[k], fixes.r_ref_m2[k])
         step = filt.step(*args, fixes.dt_s[k], fixes.dl_m[k])
         assert step.x[0] == whole.a[k]
         assert step.x[1] == whole.b_m[k]
-        assert whole.state_cov is not None
         np.testing.assert_array_equal(step.cov, whole.state_cov[k])
-        assert step.gated == bool(whole.gated[k])  # type: ignore[index]
+        assert step.gated is bool(whole.gated[k])
+        assert step.reacquired is bool(whole.reacquired[k])
+        # A gated fix's per-node outputs and figures are float NaN, as the flight form's.
+        for got, want in ((step.alpha, whole.alpha[k]), (step.node_a, whole.node_a[k])):
+            assert got.dtype == np.float64
+            np.testing.assert_array_equal(got, want)
+        for value, want in ((step.loglik, whole.loglik[k]), (step.n_eff, whole.n_eff[k])):
+            assert isinstance(value, float)
+            np.testing.assert_array_equal(value, want)
+        assert (step.innovation_m, step.innovation_var_m2) == (
+            whole.innovation_m[k], whole.innovation_var_m2[k]
+        )  # fmt: skip
     filt.reset()
     assert not filt.state.initialised
+
+
+def test_reacquisition_weighs_each_implied_bias_by_its_own_variance() -> None:
+    # One gated fix before (implied bias 34 m, variance 9.25 m^2) and this one: a = 0.5, so
+    # its implied bias is z_baro - 1.5 z_ref = 50 m with variance R_o + 1.5^2 R_ref = 9.25.
+    # Both are 8 m from their mean, within 3 sd (9.12 m): the run agrees and re-acquires.
+    params = _params(
+        nis_gate=1.0, reacquire_fixes=2, b_init_m=5.0, a_grid=ZsbParams.make_grid(-0.9, 0.9, 9)
+    )
+    xi = node_offsets(params.m, params.node_span)
+    cov = np.diag([1e-6, 1.0, 0.0])
+    state = MovingState(np.array([0.5, 0.0, 0.0]), cov, True, 1, (34.0,), (9.25,))
+    z_ref = 100.0
+    z_baro = 50.0 + 1.5 * z_ref
+    new, out = moving_step(params, xi, state, z_baro, z_ref, 4.0, 0.0, 0.0)
+    assert out.reacquired and not out.gated
+    # ... as a first fix would: b from the fix (not the given b_init_m), Saa kept.
+    first = dataclasses.replace(params, a_init=0.5, p_a_init=1e-6, b_init_m=None)
+    _, want = moving_step(first, xi, initial_moving_state(), z_baro, z_ref, 4.0, 0.0, 0.0)
+    np.testing.assert_allclose(out.x, want.x, rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose(out.cov, want.cov, rtol=1e-12, atol=1e-15)
+    assert new.gated_run == 0
+    # 10 m from the mean is beyond 3 sd: the run disagrees, the fix stays gated.
+    far = MovingState(state.x, cov, True, 1, (30.0,), (9.25,))
+    after, out = moving_step(params, xi, far, z_baro, z_ref, 4.0, 0.0, 0.0)
+    assert out.gated and not out.reacquired
+    assert after.gated_run == 2 and after.gated_y_m == pytest.approx((30.0, 50.0), abs=1e-12)
+    assert after.gated_r_m2 == pytest.approx((9.25, 9.25), rel=1e-15)
 
 
 def test_node_offsets_have_unit_prior_variance() -> None:
@@ -592,3 +698,34 @@ def test_zero_noise_everywhere_is_refused_with_its_cause() -> None:
         flat = dataclasses.replace(fixes, r_ref_m2=np.zeros(n))
         with pytest.raises(ValueError, match=match):
             moving_filter(params, flat)
+
+
+def test_warnings_count_the_gated_fixes_and_judge_the_nis_of_the_used_ones() -> None:
+    # Three fixes kilometres off are gated; the NIS of the 117 used ones is consistent, so
+    # the only warning is the gate's (with the gated NIS counted, its mean would be ~1e4).
+    params = _params(nis_gate=25.0)
+    fixes, *_ = _flight(18, params, n=120)
+    ref_m = fixes.z_ref_m.copy()
+    ref_m[[30, 60, 90]] += 3000.0
+    out = moving_filter(params, dataclasses.replace(fixes, z_ref_m=ref_m))
+    assert out.gated is not None and np.flatnonzero(out.gated).tolist() == [30, 60, 90]
+    assert out.warnings == (
+        "3 of 120 fix(es) failed the innovation gate (NIS > 25) and were not used",
+    )
+    # GPS variances given 100 times too small: the filter is overconfident, and says so.
+    tight = dataclasses.replace(fixes, r_ref_m2=fixes.r_ref_m2 / 100.0)
+    (warning,) = moving_filter(_params(), tight).warnings
+    assert warning.startswith("NIS mean ") and " over 120 fixes is above 2:" in warning
+
+
+def test_a_fix_exactly_on_the_gate_is_used() -> None:
+    # No state variance and no process noise (dt = 0): S = R_o + R_ref = 0.25 + 0.75 = 1
+    # and r = 2 exactly, so NIS = 4 = the gate: "exceeds" is strict, the fix is used.
+    params = _params(nis_gate=4.0)
+    xi = node_offsets(params.m, params.node_span)
+    state = MovingState(np.zeros(3), np.zeros((3, 3)), True)
+    _, out = moving_step(params, xi, state, 2.0, 0.0, 0.75, 0.0, 0.0)
+    assert (out.innovation_m, out.innovation_var_m2) == (2.0, 1.0)
+    assert not out.gated
+    _, out = moving_step(params, xi, state, 2.0 + 1e-9, 0.0, 0.75, 0.0, 0.0)
+    assert out.gated
