@@ -94,6 +94,7 @@ MODULES: dict[str, tuple[str | list[str], list[str]]] = {
                 "test_thresholds_fail_logs_and_are_rechecked_on_skip",
                 "test_fail_on_warning",
                 "test_outdir_inside_archive_is_skipped",
+                "test_default_jobs_is_the_cores_this_process_may_use",
             ),
             "tests/test_batch_safety.py::test_repeated_sigterm_still_writes_the_summaries",
             "tests/test_batch_safety.py::test_a_log_stopped_after_its_commit_is_read_back_from_its_sidecar",

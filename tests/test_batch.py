@@ -739,3 +739,21 @@ def test_junit_and_index_survive_hostile_names_and_messages(tmp_path: Path) -> N
     # The only script element is the page's own sorting; the hostile name is escaped.
     assert text.count("<script") == 1 and "<script>.mcap" not in text
     assert "&lt;script&gt;.mcap" in text
+
+
+def test_default_jobs_is_the_cores_this_process_may_use(monkeypatch: pytest.MonkeyPatch) -> None:
+    from zsb_replay.batch.runner import default_jobs
+
+    monkeypatch.setattr(os, "sched_getaffinity", lambda pid: {0, 2, 5}, raising=False)
+    assert default_jobs() == 3
+    monkeypatch.setattr(os, "sched_getaffinity", lambda pid: set(), raising=False)
+    assert default_jobs() == 1  # never 0 workers
+
+    def refused(pid: int) -> set[int]:
+        raise OSError("no affinity here")
+
+    monkeypatch.setattr(os, "sched_getaffinity", refused, raising=False)
+    monkeypatch.setattr(os, "cpu_count", lambda: 6)
+    assert default_jobs() == 6
+    monkeypatch.setattr(os, "cpu_count", lambda: None)  # unknown: one worker
+    assert default_jobs() == 1

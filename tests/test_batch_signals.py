@@ -35,6 +35,8 @@ from zsb_replay.batch import BatchInterrupted, BatchOptions, run_batch
 from zsb_replay.batch import runner as batch_runner
 from zsb_replay.batch import worker as batch_worker
 from zsb_replay.batch.results import LogRow
+from zsb_replay.config import Config
+from zsb_replay.readers.base import ReadOptions
 from zsb_replay.simulate import SimulationParams, simulate_flight
 from zsb_replay.writers import write_flight
 
@@ -324,3 +326,55 @@ def test_dead_worker_is_replaced_and_its_temporaries_removed_with_one_job(
     assert statuses == {HOLD: "crash", **dict.fromkeys(OTHERS, "ok")}
     assert len(started) == 2  # the first worker, and one in place of the dead one
     assert _temporaries(out) == []
+
+
+def test_pool_starts_its_workers_with_forkserver_where_the_platform_has_it() -> None:
+    import multiprocessing
+
+    methods = multiprocessing.get_all_start_methods()
+    pool = batch_runner.ProcessPool(2)  # no worker is started before run()
+    assert pool._ctx.get_start_method() == ("forkserver" if "forkserver" in methods else "spawn")
+    assert batch_runner.ProcessPool(2, "spawn")._ctx.get_start_method() == "spawn"
+
+
+def _fake_process_log(task: Any) -> Any:
+    """A pool worker's log: ``hold`` waits for a signal, ``die`` is killed, others finish."""
+    if task.rel == "hold":
+        while True:
+            signal.pause()
+    if task.rel == "die":
+        os.kill(os.getpid(), signal.SIGKILL)
+    return batch_worker.LogOutcome(rel=task.rel, status="ok", result="ok")
+
+
+def test_pool_stop_keeps_an_outcome_sent_before_it_whatever_the_other_workers_hold(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    # Four workers, in this order: idle, still on its log, dead, finished and reported but
+    # not yet received. A stop (close with terminate) must receive the finished one's
+    # outcome past each of the other three, and stop only the two that held their log.
+    monkeypatch.setattr(batch_runner, "process_log", _fake_process_log)  # forked workers
+
+    def task(rel: str) -> batch_worker.LogTask:
+        base = tmp_path / "out" / rel
+        return batch_worker.LogTask(
+            rel=rel, log_path=str(tmp_path / rel), output=f"{base}.parquet",
+            sidecar=f"{base}.json", report_path=None, outdir=str(tmp_path / "out"),
+            config=Config(), read_options=ReadOptions(), smooth=False, compare=(),
+            report="none", force=False, key="k",
+        )  # fmt: skip
+
+    pool = batch_runner.ProcessPool(4, "fork")
+    idle, busy, dead, done = (pool._start_worker() for _ in range(4))
+    for worker, rel in ((busy, "hold"), (dead, "die"), (done, "done")):
+        worker.task = task(rel)
+        worker.conn.send(worker.task)
+    assert done.conn.poll(WAIT_S)  # its outcome is in the pipe
+    dead.proc.join(WAIT_S)
+    assert dead.proc.exitcode == -signal.SIGKILL
+    assert idle.task is None and busy.proc.is_alive()
+    pool.close(terminate=True)
+    assert [(o.rel, o.status) for o in pool.late_outcomes] == [("done", "ok")]
+    assert pool.stopped == ["hold", "die"]
+    assert pool.in_flight() == []
+    assert not busy.proc.is_alive()
