@@ -106,6 +106,7 @@ MODULES: dict[str, tuple[str | list[str], list[str]]] = {
     "worker": (
         "zsb_replay/batch/worker.py",
         [
+            "tests/test_batch_worker_parts.py",
             *_batch_tests(
                 "test_process_log_in_process_skip_logic",
                 "test_statuses_and_messages",
@@ -115,6 +116,8 @@ MODULES: dict[str, tuple[str | list[str], list[str]]] = {
                 "test_removed_output_is_rebuilt",
                 "test_thresholds_fail_logs_and_are_rechecked_on_skip",
                 "test_crash_is_recorded_and_the_rest_go_on",
+                "test_cli_report_option",
+                "test_cli_report_unavailable_fails_clearly",
             ),
             "tests/test_batch_safety.py::test_sidecar_is_removed_first_and_written_last",
             "tests/test_batch_safety.py::test_stopped_log_leaves_no_parquet_without_its_sidecar",

@@ -1,0 +1,191 @@
+"""The batch worker's parts, in-process: the commit read back, uncommitted outputs, capture.
+
+The pool runs :func:`zsb_replay.batch.worker.process_log` in its own processes; these tests
+call the parts directly, so each outcome field is checked (and mutation testing sees them).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import logging
+import threading
+from pathlib import Path
+
+import pytest
+from conftest import make_streams
+
+from zsb_replay import __version__
+from zsb_replay.batch import worker
+from zsb_replay.batch.runner import BatchOptions
+from zsb_replay.writers import write_flight
+
+
+def _task(tmp_path: Path, log: Path) -> worker.LogTask:
+    return worker.LogTask(
+        rel=log.name,
+        log_path=str(log),
+        output=str(tmp_path / f"{log.name}.parquet"),
+        sidecar=str(tmp_path / f"{log.name}.json"),
+        report_path=None,
+        outdir=str(tmp_path),
+        config=BatchOptions().config,
+        read_options=BatchOptions().read_options,
+        smooth=False,
+        compare=(),
+        report="none",
+        force=False,
+        key="k",
+    )
+
+
+#: The fields a committed outcome reads back (wall_s, cpu_s, records: this batch's own).
+BACK = (
+    "rel", "status", "result", "message", "format", "figures", "warnings", "sha256",
+    "processed_at", "run_wall_s", "has_output", "has_report", "traceback",
+)  # fmt: skip
+
+
+def _fields(out: worker.LogOutcome) -> dict[str, object]:
+    return {name: getattr(out, name) for name in BACK}
+
+
+def test_a_committed_log_reads_back_as_it_was_reported(tmp_path: Path) -> None:
+    log = tmp_path / "x.csv"
+    write_flight(log, make_streams(), "csv")
+    task = _task(tmp_path, log)
+    done = worker.process_log(task)
+    assert done.status == "ok" and done.warnings and done.message == ""
+    back = worker.committed_outcome(task)
+    assert back is not None and _fields(back) == _fields(done)
+    assert back.has_output and not back.has_report
+    report = tmp_path / "x.csv.html"  # with a report asked for: there only once written
+    with_report = dataclasses.replace(task, report_path=str(report))
+    back = worker.committed_outcome(with_report)
+    assert back is not None and not back.has_report
+    report.write_text("a report")
+    back = worker.committed_outcome(with_report)
+    assert back is not None and back.has_report
+    # An ok sidecar without its Parquet output is not a commit; nor another version's.
+    sidecar = Path(task.sidecar)
+    doc = json.loads(sidecar.read_text(encoding="utf-8"))
+    sidecar.write_text(json.dumps({**doc, "version": __version__ + "x"}), encoding="utf-8")
+    assert worker.committed_outcome(task) is None
+    sidecar.write_text(json.dumps(doc), encoding="utf-8")
+    Path(task.output).unlink()
+    assert worker.committed_outcome(task) is None
+
+
+def test_a_committed_error_reads_back_with_its_message_and_no_figures(tmp_path: Path) -> None:
+    log = tmp_path / "no_gps.csv"
+    lines = ["time_s,baro_pressure_pa"] + [f"{t / 10:.1f},{95000 + t:.1f}" for t in range(300)]
+    log.write_text("\n".join(lines) + "\n")
+    task = _task(tmp_path, log)
+    done = worker.process_log(task)
+    assert (done.status, done.result) == ("error", "error") and done.message
+    assert done.format == "csv" and Path(task.sidecar).is_file()
+    back = worker.committed_outcome(task)
+    assert back is not None and _fields(back) == _fields(done)
+    assert back.figures == {} and not back.has_output
+    # A stored result that is neither ok nor error (a crash is never stored) is no commit.
+    sidecar = Path(task.sidecar)
+    doc = json.loads(sidecar.read_text(encoding="utf-8"))
+    sidecar.write_text(json.dumps({**doc, "result": "crash"}), encoding="utf-8")
+    assert worker.committed_outcome(task) is None
+
+
+def test_remove_uncommitted_removes_outputs_only_without_their_sidecar(tmp_path: Path) -> None:
+    log = tmp_path / "x.csv"
+    log.write_text("not read\n")
+    task = _task(tmp_path, log)  # no report
+    output, sidecar = Path(task.output), Path(task.sidecar)
+    output.write_bytes(b"parquet")
+    sidecar.write_text("{}")
+    assert worker.remove_uncommitted(task) == [] and output.is_file()
+    sidecar.unlink()
+    assert worker.remove_uncommitted(task) == [task.output] and not output.exists()
+    report = tmp_path / "x.csv.html"
+    report.write_text("report")
+    with_report = dataclasses.replace(task, report_path=str(report))
+    assert worker.remove_uncommitted(with_report) == [str(report)] and not report.exists()
+    assert worker.remove_uncommitted(with_report) == []
+
+
+def test_captured_records_are_this_threads_and_a_bad_one_is_dropped() -> None:
+    log = logging.getLogger("zsb_replay.test_capture")
+    with worker._captured(logging.INFO) as records:
+        log.info("kept %d", 1)
+        log.warning("broken %d", "not a number")  # its message cannot be formatted
+        other = threading.Thread(target=log.warning, args=("another thread",))
+        other.start()
+        other.join()
+        log.debug("below the level")
+    assert records == [(logging.INFO, "kept 1")]
+    with worker._captured(None) as records:
+        log.info("below warning")
+        log.warning("a warning")
+    assert records == [(logging.WARNING, "a warning")]
+
+
+@pytest.mark.parametrize("seconds", [8.0, 120.0])
+def test_validate_in_the_worker_scores_the_log_or_says_why_not(
+    tmp_path: Path, seconds: float
+) -> None:
+    from zsb_replay.simulate import SimulationParams, simulate_flight
+
+    log = tmp_path / "x.csv"
+    params = SimulationParams(duration_s=seconds, baro_rate_hz=10.0, gps_rate_hz=2.0)
+    write_flight(log, simulate_flight(params, seed=1).streams, "csv")
+    task = _task(tmp_path, log)
+    config = dataclasses.replace(
+        task.config, tune=dataclasses.replace(task.config.tune, enabled=False)
+    )
+    done = worker.process_log(dataclasses.replace(task, config=config, validate=(1, 20.0)))
+    assert done.status == "ok", done.message
+    xval = {k: v for k, v in done.figures.items() if k.startswith("xval_")}
+    notes = [w for w in done.warnings if w.startswith("--validate: ")]
+    if seconds < 20.0:  # shorter than one outage
+        assert len(notes) == 1 and xval and all(v is None for v in xval.values())
+    else:
+        assert notes == [] and xval["xval_rms_zsb_m"] > 0.0 and xval["xval_cover_zsb"] > 0.5
+
+
+def test_a_crash_in_the_worker_is_an_outcome_with_its_traceback_and_no_outputs(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    log = tmp_path / "x.csv"
+    write_flight(log, make_streams(), "csv")
+    task = _task(tmp_path, log)
+    written = [Path(task.output), Path(task.sidecar)]
+
+    def buggy(task: worker.LogTask, path: Path, t0: float) -> worker.LogOutcome:
+        for p in written:
+            p.write_text("half")
+        raise RuntimeError("boom\n  in the filter")
+
+    monkeypatch.setattr(worker, "_replay", buggy)
+    out = worker.process_log(task)
+    assert (out.status, out.result) == ("crash", "crash")
+    assert out.message == "internal error: RuntimeError: boom in the filter"
+    assert out.format == "csv"  # what the log is, for the summary
+    assert out.traceback is not None and "RuntimeError: boom" in out.traceback
+    assert out.processed_at is not None and out.wall_s > 0.0
+    assert not any(p.exists() for p in written)
+    assert worker._safe_format(str(tmp_path / "missing.csv")) is None
+
+
+def test_worker_signals_ignore_ctrl_c_and_make_sigterm_an_exit() -> None:
+    import signal
+
+    old = {s: signal.getsignal(s) for s in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        worker.worker_signals()
+        assert signal.getsignal(signal.SIGINT) == signal.SIG_IGN
+        handler = signal.getsignal(signal.SIGTERM)
+        assert callable(handler)
+        with pytest.raises(SystemExit) as stop:
+            handler(signal.SIGTERM, None)
+        assert stop.value.code == 128 + signal.SIGTERM
+    finally:
+        for s, h in old.items():
+            signal.signal(s, h)
