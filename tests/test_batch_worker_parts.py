@@ -59,6 +59,8 @@ def test_a_committed_log_reads_back_as_it_was_reported(tmp_path: Path) -> None:
     back = worker.committed_outcome(task)
     assert back is not None and _fields(back) == _fields(done)
     assert back.has_output and not back.has_report
+    again = worker.process_log(task)  # unchanged: skipped, with the stored figures
+    assert _fields(again) == {**_fields(done), "status": "skipped"}
     report = tmp_path / "x.csv.html"  # with a report asked for: there only once written
     with_report = dataclasses.replace(task, report_path=str(report))
     back = worker.committed_outcome(with_report)
@@ -87,6 +89,8 @@ def test_a_committed_error_reads_back_with_its_message_and_no_figures(tmp_path: 
     back = worker.committed_outcome(task)
     assert back is not None and _fields(back) == _fields(done)
     assert back.figures == {} and not back.has_output
+    again = worker.process_log(task)  # an error is cached like a success
+    assert _fields(again) == {**_fields(done), "status": "skipped"}
     # A stored result that is neither ok nor error (a crash is never stored) is no commit.
     sidecar = Path(task.sidecar)
     doc = json.loads(sidecar.read_text(encoding="utf-8"))
@@ -189,3 +193,28 @@ def test_worker_signals_ignore_ctrl_c_and_make_sigterm_an_exit() -> None:
     finally:
         for s, h in old.items():
             signal.signal(s, h)
+
+
+def test_a_stored_result_stands_only_for_the_same_version_key_result_size_and_hash(
+    tmp_path: Path,
+) -> None:
+    log = tmp_path / "x.csv"
+    write_flight(log, make_streams(), "csv")
+    task = _task(tmp_path, log)
+    assert worker.process_log(task).status == "ok"
+    doc = json.loads(Path(task.sidecar).read_text(encoding="utf-8"))
+
+    def stands(**changes: object) -> bool:
+        return worker._unchanged({**doc, **changes}, task, log)
+
+    assert stands()
+    assert not stands(version=__version__ + "x") and not stands(key="other")
+    assert not stands(result="crash")  # never cached
+    assert not stands(size=doc["size"] + 1)
+    assert not stands(sha256=None) and not stands(sha256="0" * 64)
+    output = Path(task.output)
+    output.rename(tmp_path / "moved")
+    assert not stands()  # an ok result needs its output
+    assert stands(result="error")  # an error has none
+    log.unlink()
+    assert not stands(result="error")  # the log is gone: no size
