@@ -378,3 +378,30 @@ def test_pool_stop_keeps_an_outcome_sent_before_it_whatever_the_other_workers_ho
     assert pool.stopped == ["hold", "die"]
     assert pool.in_flight() == []
     assert not busy.proc.is_alive()
+
+
+def test_pool_workers_never_print_log_records_themselves(tmp_path: Path) -> None:
+    # A forked worker inherits the batch's handlers (the CLI's stderr one); it must send
+    # its records back instead of printing them (the batch prints them with -v only).
+    import logging
+
+    logs = tmp_path / "logs"
+    logs.mkdir()
+    params = SimulationParams(duration_s=8.0, baro_rate_hz=10.0, gps_rate_hz=2.0)
+    write_flight(logs / "short.csv", simulate_flight(params, seed=1).streams, "csv")
+    printed = tmp_path / "printed.txt"
+    handler = logging.FileHandler(printed, encoding="utf-8")
+    root = logging.getLogger("zsb_replay")
+    old_level = root.level
+    root.addHandler(handler)
+    root.setLevel(logging.WARNING)  # the batch itself prints no records (no -v)
+    try:
+        options = BatchOptions(jobs=1, start_method="fork", validate=(1, 20.0))
+        result = run_batch(logs, tmp_path / "out", options)
+    finally:
+        root.removeHandler(handler)
+        root.setLevel(old_level)
+        handler.close()
+    (row,) = result.rows
+    assert any(w.startswith("--validate: ") for w in row.warnings)  # the worker warned
+    assert printed.read_text(encoding="utf-8") == ""
