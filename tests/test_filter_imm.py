@@ -6,6 +6,7 @@ both held to a plain-loop implementation at every fix, to 1e-12.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections.abc import Callable
 
@@ -370,3 +371,30 @@ def test_rows_and_errors(form: str) -> None:
     zero_r = FixInputs(fixes.z_baro_m, fixes.z_ref_m, 0 * fixes.r_ref_m2, fixes.dt_s, fixes.dl_m)
     with pytest.raises(ValueError, match="innovation variance is not positive"):
         filt(no_noise, zero_r)
+
+
+def test_prior_a_var_is_p_a_init_or_the_uniform_prior_on_the_grid() -> None:
+    grid = ZsbParams.make_grid(-0.03, 0.05, 9)
+    assert prior_a_var(_params(a_grid=grid, p_a_init=2e-4)) == 2e-4
+    assert prior_a_var(_params(a_grid=grid, p_a_init=None)) == pytest.approx(
+        0.08**2 / 12.0, rel=1e-12
+    )
+
+
+def test_zero_variance_on_a_cell_edge_puts_the_mass_on_the_lower_candidate() -> None:
+    grid = np.array([-0.02, 0.0, 0.02, 0.04])
+    for mean, cell in ((0.01, 1), (-0.01, 0), (0.03, 2), (0.011, 2)):
+        masses = cell_masses(grid, mean, 0.0)  # 0.01 is halfway between 0 and 0.02: a tie
+        np.testing.assert_array_equal(masses, np.eye(4)[cell])
+
+
+def test_non_finite_gps_altitude_is_refused() -> None:
+    from zsb_replay.filter.imm import check_imm_fixes
+
+    ok = FixInputs(np.ones(3), np.ones(3), np.ones(3), np.ones(3), np.zeros(3))
+    check_imm_fixes(ok)
+    for field in ("z_baro_m", "z_ref_m"):
+        bad = np.ones(3)
+        bad[1] = math.nan
+        with pytest.raises(ValueError, match=r"^FixInputs altitudes must be finite$"):
+            check_imm_fixes(dataclasses.replace(ok, **{field: bad}))
