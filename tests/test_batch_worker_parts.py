@@ -115,7 +115,11 @@ def test_remove_uncommitted_removes_outputs_only_without_their_sidecar(tmp_path:
     assert worker.remove_uncommitted(with_report) == []
 
 
-def test_captured_records_are_this_threads_and_a_bad_one_is_dropped() -> None:
+def test_captured_records_are_this_threads_and_a_bad_one_is_dropped(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    # Only the capture's handler (a CLI test may have left its stderr handler behind).
+    monkeypatch.setattr(logging.getLogger("zsb_replay"), "handlers", [])
     log = logging.getLogger("zsb_replay.test_capture")
     with worker._captured(logging.INFO) as records:
         log.info("kept %d", 1)
