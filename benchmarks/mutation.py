@@ -304,6 +304,7 @@ EQUIVALENT: dict[str, str] = {
     "zsb_replay.filter.imm.x__masses__mutmut_5": "another of the three cell formulas for cells with an edge within 1 of the mean (or on it): the same mass there, to 1.7e-16 (erfc(-x) = 2 - erfc(x)); the choice only keeps far-tail cells precise",
     "zsb_replay.filter.imm.x__masses__mutmut_6": "another of the three cell formulas for cells with an edge within 1 of the mean (or on it): the same mass there, to 1.7e-16 (erfc(-x) = 2 - erfc(x)); the choice only keeps far-tail cells precise",
     "zsb_replay.filter.imm.x__masses__mutmut_12": "numpy's default dtype (float64): the same array",
+    "zsb_replay.filter.imm.x__masses__mutmut_14": "numpy's default dtype (float64): the same array",
     "zsb_replay.filter.imm.x_transition_matrix__mutmut_3": "q_a >= 0 for > 0: Q_a = 0 puts every edge at +-inf, the same identity (and imm_filter never asks for it)",
     "zsb_replay.readers._csv_parse.x__line_layout__mutmut_44": "starts as float64: no caller reads starts (widest_row and _padded_bytes take the ends and counts)",
     "zsb_replay.readers._csv_parse.x__line_layout__mutmut_54": "CR test of an empty line (>=): the byte before it is the newline ending the line before, never a CR",
