@@ -154,6 +154,7 @@ def test_validate_in_the_worker_scores_the_log_or_says_why_not(
     notes = [w for w in done.warnings if w.startswith("--validate: ")]
     if seconds < 20.0:  # shorter than one outage
         assert len(notes) == 1 and xval and all(v is None for v in xval.values())
+        assert (logging.WARNING, f"x.csv: {notes[0]}") in done.log_records
     else:
         assert notes == [] and xval["xval_rms_zsb_m"] > 0.0 and xval["xval_cover_zsb"] > 0.5
 
@@ -222,3 +223,86 @@ def test_a_stored_result_stands_only_for_the_same_version_key_result_size_and_ha
     assert stands(result="error")  # an error has none
     log.unlink()
     assert not stands(result="error")  # the log is gone: no size
+
+
+def _fake_report_builder(built: list[tuple[Path, Path, bool]]) -> object:
+    def builder() -> object:
+        def build(parquet: Path, output: Path, *, force: bool = False) -> None:
+            built.append((parquet, output, force))
+            output.write_text("a report")
+
+        return build
+
+    return builder
+
+
+def test_reports_are_built_beside_the_output_and_rebuilt_when_missing_on_a_skip(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    from zsb_replay.errors import OutputError
+
+    built: list[tuple[Path, Path, bool]] = []
+    monkeypatch.setattr(worker, "report_builder", _fake_report_builder(built))
+    log = tmp_path / "x.csv"
+    write_flight(log, make_streams(), "csv")
+    report = tmp_path / "x.csv.html"
+    task = dataclasses.replace(_task(tmp_path, log), report_path=str(report), report="html")
+    done = worker.process_log(task)
+    assert done.status == "ok" and done.has_report
+    assert built == [(Path(task.output), report, True)]
+    again = worker.process_log(task)  # skipped; its report is there
+    assert (again.status, again.has_report, len(built)) == ("skipped", True, 1)
+    report.unlink()
+    again = worker.process_log(task)  # skipped, and the missing report rebuilt
+    assert (again.status, again.has_report) == ("skipped", True)
+    assert built[1:] == [(Path(task.output), report, True)]
+    assert 0.0 <= again.wall_s < 60.0
+
+    def failing() -> object:
+        def build(parquet: Path, output: Path, *, force: bool = False) -> None:
+            raise OutputError(output, "cannot be written")
+
+        return build
+
+    report.unlink()
+    monkeypatch.setattr(worker, "report_builder", failing)
+    bad = worker.process_log(task)
+    assert (bad.status, bad.result, bad.has_report) == ("error", "error", False)
+    assert bad.message.startswith("report: ") and "cannot be written" in bad.message
+
+
+def test_an_error_log_gets_no_report_on_a_skip(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    built: list[tuple[Path, Path, bool]] = []
+    monkeypatch.setattr(worker, "report_builder", _fake_report_builder(built))
+    log = tmp_path / "no_gps.csv"
+    lines = ["time_s,baro_pressure_pa"] + [f"{t / 10:.1f},{95000 + t:.1f}" for t in range(300)]
+    log.write_text("\n".join(lines) + "\n")
+    report = tmp_path / "no_gps.csv.html"
+    task = dataclasses.replace(_task(tmp_path, log), report_path=str(report), report="html")
+    assert worker.process_log(task).status == "error"
+    again = worker.process_log(task)
+    assert (again.status, again.result, again.has_report) == ("skipped", "error", False)
+    assert built == [] and not report.exists()
+
+
+def test_summary_figures_of_a_replayed_log(tmp_path: Path) -> None:
+    import pyarrow.parquet as pq
+
+    log = tmp_path / "x.csv"
+    write_flight(log, make_streams(), "csv")
+    task = _task(tmp_path, log)
+    figures = worker.process_log(task).figures
+    assert set(figures) == set(worker.FIGURE_COLUMNS)
+    t_s = pq.read_table(task.output, columns=["t_s"]).column("t_s").to_numpy()
+    assert figures["baro_samples"] == len(t_s)
+    assert figures["duration_s"] == pytest.approx(float(t_s[-1] - t_s[0]), abs=1e-9)
+    assert isinstance(figures["baro_channel"], str) and isinstance(figures["gps_channel"], str)
+    assert 0 < figures["fixes_used"] <= 60 and figures["fixes_rejected"] >= 0
+    assert (figures["logger_gap_count"], figures["longest_logger_gap_s"]) == (0, 0.0)
+    assert figures["segments"] == 1
+    assert figures["outage_count"] >= 0 and figures["longest_outage_s"] >= 0.0
+    for name in ("final_a", "final_a_std", "final_b_m", "final_b_std_m", "nis_mean"):
+        assert isinstance(figures[name], float), name
+    assert figures["warning_count"] == len(worker.process_log(task).warnings)
