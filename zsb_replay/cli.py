@@ -640,9 +640,14 @@ def _return_freed_memory() -> None:
     32 MiB), after which a long flight's per-row arrays (29 MB each for 3.6 M rows) come
     from a heap that does not shrink: the peak RSS then carries every array already freed
     (60 MB more on a 100-hour flight). A fixed threshold keeps arrays above 1 MiB mapped.
+
+    pyarrow (imported later, to write the Parquet file) is told to allocate from malloc too
+    (``ARROW_DEFAULT_MEMORY_POOL=system``, unless set): its default pool, mimalloc, keeps
+    the Parquet encoder's freed buffers, about 20 MB more at the 100-hour flight's peak.
     """
     if not sys.platform.startswith("linux"):
         return
+    os.environ.setdefault("ARROW_DEFAULT_MEMORY_POOL", "system")
     import ctypes
 
     try:

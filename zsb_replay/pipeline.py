@@ -25,6 +25,7 @@ from typing import Any
 
 import numpy as np
 
+from ._memory import release_freed_memory
 from .align import AlignedFlight, align
 from .config import Config
 from .errors import ConfigError, LogError
@@ -39,6 +40,7 @@ from .filter import (
     compensate,
     compiled_status,
     estimator_of,
+    fixes_for_rows,
     imm_rows,
     kf2_rows,
     run_imm_filter,
@@ -348,29 +350,51 @@ class Estimates:
         return tuple(name for name, out in have.items() if out is not None)
 
     def rows(
-        self, params: ZsbParams, grid: RowGrid
+        self, params: ZsbParams, grid: RowGrid, fixes: slice | None = None
     ) -> tuple[RowEstimates, dict[str, RowEstimates]]:
         """The per-row estimates of the rows ``grid`` describes (any contiguous slice).
 
         Args:
             params: The parameters the estimators ran with.
             grid: The fixes (times, rows relative to the slice's first row, intervals) and
-                the slice's row times and baro altitudes.
+                the slice's row times and baro altitudes; with ``fixes``, those fixes only.
+            fixes: The fixes of these estimates that ``grid`` holds (from
+                :func:`~zsb_replay.filter.fixes_for_rows`); None for every fix.
 
         Returns:
-            (the ZSB's rows, the other estimators' rows by name).
+            (the ZSB's rows, the other estimators' rows by name); ``fix_index`` counts
+            from ``fixes.start``.
         """
-        rows = compensate(params, self.zsb, *grid)
+        est = self if fixes is None else self.take(fixes)
+        rows = compensate(params, est.zsb, *grid)
         estimators: dict[str, RowEstimates] = {}
-        if self.smoother is not None:
-            estimators["smooth"] = smooth_rows(params, self.smoother, *grid)
-        if self.kf2 is not None:
-            estimators["kf2"] = kf2_rows(params, self.kf2, *grid, causal=True)
-        if self.kf2_smooth is not None:
-            estimators["kf2_smooth"] = kf2_rows(params, self.kf2_smooth, *grid, causal=False)
-        if self.imm is not None:
-            estimators["imm"] = imm_rows(params, self.imm, *grid)
+        if est.smoother is not None:
+            estimators["smooth"] = smooth_rows(params, est.smoother, *grid)
+        if est.kf2 is not None:
+            estimators["kf2"] = kf2_rows(params, est.kf2, *grid, causal=True)
+        if est.kf2_smooth is not None:
+            estimators["kf2_smooth"] = kf2_rows(params, est.kf2_smooth, *grid, causal=False)
+        if est.imm is not None:
+            estimators["imm"] = imm_rows(params, est.imm, *grid)
         return rows, estimators
+
+    def take(self, fixes: slice) -> Estimates:
+        """The estimates of the fixes ``fixes`` only (views of the per-fix arrays)."""
+        from .segments import take_fixes
+
+        n = len(self.zsb)
+
+        def part(out: Any) -> Any:
+            return None if out is None else take_fixes(out, n, fixes)
+
+        return Estimates(
+            zsb=part(self.zsb),
+            smoother=part(self.smoother),
+            kf2=part(self.kf2),
+            kf2_smooth=part(self.kf2_smooth),
+            imm=part(self.imm),
+            kernel=self.kernel,
+        )
 
 
 #: (fix_t_s, fix_row, fix_dt_s, fix_dl_m, row_t_s, row_baro_m): the arguments every
@@ -412,7 +436,8 @@ def estimate(
         timings_s: Where to add the stage times (s), if given.
 
     Returns:
-        The per-fix estimates.
+        The per-fix estimates. The ZSB's ``state_cov`` is dropped (None) once the smoother
+        has run: nothing after it reads that covariance.
     """
     timings = {} if timings_s is None else timings_s
     t = time.perf_counter()
@@ -439,6 +464,8 @@ def estimate(
         imm = run_imm_filter(params, fixes, "auto" if kernel == "auto" else imm_kernel)
     if smooth or compare:
         timings["estimators_s"] = timings.get("estimators_s", 0.0) + time.perf_counter() - t
+    # The (n, 3, 3) covariance is the smoother's input only (done): 26 MB on 100 hours.
+    zsb = dataclasses.replace(zsb, state_cov=None)
     return Estimates(zsb, smoother, kf2, kf2_smooth, imm, kernel_used)
 
 
@@ -510,20 +537,20 @@ class FlightRows:
         spans = [(part, lo, hi) for part, lo, hi in spans if hi > lo] or [
             (self._parts[0], start, start)
         ]
-        pieces = [
-            (self._part_rows(part, lo, hi), hi - lo, part.fixes.start) for part, lo, hi in spans
-        ]
+        pieces = [(*self._part_rows(part, lo, hi), hi - lo) for part, lo, hi in spans]
         # The shape of a blank part: a zero-row part of a segment with estimates.
         first = next((p for p in self._parts if p.estimates is not None), None)
         template = (
-            None if first is None else self._part_rows(first, first.rows.start, first.rows.start)
+            None
+            if first is None
+            else self._part_rows(first, first.rows.start, first.rows.start)[0]
         )
         if template is None:  # pragma: no cover - estimate_segments estimates one at least
             raise AssertionError("FlightRows: no segment has estimates")
-        lengths = [n for _, n, _ in pieces]
-        offsets = [int(off) for _, _, off in pieces]
+        lengths = [n for _, _, n in pieces]
+        offsets = [off for _, off, _ in pieces]
         joined = concat_parts(
-            [p[0] if p is not None else blank_like(template[0], 0, n) for p, n, _ in pieces],
+            [p[0] if p is not None else blank_like(template[0], 0, n) for p, _, n in pieces],
             lengths,
             offsets,
         )
@@ -531,7 +558,7 @@ class FlightRows:
             name: concat_parts(
                 [
                     p[1][name] if p is not None else blank_like(template[1][name], 0, n)
-                    for p, n, _ in pieces
+                    for p, _, n in pieces
                 ],
                 lengths,
                 offsets,
@@ -542,23 +569,33 @@ class FlightRows:
 
     def _part_rows(
         self, part: SegmentEstimates, lo: int, hi: int
-    ) -> tuple[RowEstimates, dict[str, RowEstimates]] | None:
-        """Rows ``lo:hi`` (inside the segment) from its estimates; None without a fix."""
+    ) -> tuple[tuple[RowEstimates, dict[str, RowEstimates]] | None, int]:
+        """Rows ``lo:hi`` (inside the segment) from its estimates; None without a fix.
+
+        Only the few fixes these rows need (:func:`~zsb_replay.filter.fixes_for_rows`) are
+        looked at, so a row group's work and temporaries follow its own rows and fixes,
+        not the segment's.
+
+        Returns:
+            (the rows or None, the flight's index of the fix their ``fix_index`` counts from).
+        """
         if part.estimates is None:
-            return None
+            return None, int(part.fixes.start)
         f = self._flight
         s0 = int(part.rows.start)
         base_ns = f.t_ns[s0]
         fx = part.fixes
+        used = fixes_for_rows(f.fix_row[fx], f.fix_dt_s[fx], lo, hi)
+        k = slice(fx.start + used.start, fx.start + used.stop)
         grid: RowGrid = (
-            (f.fix_t_ns[fx] - base_ns).astype(np.float64) * 1e-9,
-            f.fix_row[fx] - lo,
-            f.fix_dt_s[fx],
-            f.fix_dl_m[fx],
+            (f.fix_t_ns[k] - base_ns).astype(np.float64) * 1e-9,
+            f.fix_row[k] - lo,
+            f.fix_dt_s[k],
+            f.fix_dl_m[k],
             (f.t_ns[lo:hi] - base_ns).astype(np.float64) * 1e-9,
             f.baro_alt_m[lo:hi] + f.baro_datum_m,
         )
-        return part.estimates.rows(self._params, grid)
+        return part.estimates.rows(self._params, grid, used), int(k.start)
 
 
 def estimate_segments(
@@ -649,6 +686,7 @@ def replay(
     digest = _hash_in_background(path)  # hashlib releases the GIL: overlaps the read
     log = reader.read()
     del reader  # it holds the raw payloads (0.4 GB for a 10-hour flight); the log has its data
+    release_freed_memory()  # the decoding's freed buffers (0.1 GB for a 100-hour MCAP)
     timings["read_s"] = time.perf_counter() - t
     log.source.sha256 = digest()
     for line in log.source.warnings:
@@ -658,6 +696,7 @@ def replay(
     flight = align(log, config, pressure_unit=options.pressure_unit)
     source = log.source
     del log  # the aligned flight holds copies of everything the rest needs
+    release_freed_memory()
     timings["align_s"] = time.perf_counter() - t
 
     params = make_params(config, flight.h0_m)
@@ -692,6 +731,7 @@ def replay(
         flight = scale_gps_variance(flight, theta.gps_scale)
         params = apply_theta(make_params(config, flight.h0_m), theta)
         timings["tune_s"] = time.perf_counter() - t
+        release_freed_memory()  # tuning's per-row arrays
     est, flight_rows = estimate_segments(
         params,
         flight,
@@ -701,6 +741,7 @@ def replay(
         kernel_used=kernel_used,
         timings_s=timings,
     )
+    release_freed_memory()  # the estimators' work arrays
     zsb = est.zsb
     kernel_used = est.kernel
     for line in zsb.warnings:

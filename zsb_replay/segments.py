@@ -7,7 +7,8 @@ every array whose first axis has the part's length is concatenated, ``*fix_index
 arrays are shifted to the whole flight's fix numbering (``-1`` stays ``-1``), nested
 dataclasses are joined the same way, tuples and lists of warnings are merged (each line
 once) and anything else is taken from the first part. :func:`blank_like` makes the part
-of a segment that has no fix (NaN floats, ``-1`` ints, ``False`` bools).
+of a segment that has no fix (NaN floats, ``-1`` ints, ``False`` bools). :func:`take_fixes`
+goes the other way: a few consecutive fixes of an output, as views.
 """
 
 from __future__ import annotations
@@ -18,7 +19,7 @@ from typing import Any, TypeVar
 
 import numpy as np
 
-__all__ = ["blank_like", "concat_parts"]
+__all__ = ["blank_like", "concat_parts", "take_fixes"]
 
 T = TypeVar("T")
 
@@ -110,3 +111,23 @@ def blank_like(template: T, n_template: int, n: int) -> T:
         values[f.name] = value
     blank: T = type(template)(**values)
     return blank
+
+
+def take_fixes(out: T, n: int, fixes: slice) -> T:
+    """The fixes ``fixes`` of an output of ``n`` fixes: the same type, its arrays as views.
+
+    Every array whose first axis has length ``n`` is sliced along it (no copy), nested
+    dataclasses likewise; everything else (warnings, grids) is kept as it is.
+    """
+    values: dict[str, Any] = {}
+    for f in dataclasses.fields(out):  # type: ignore[arg-type]
+        if not f.init:
+            continue
+        value = getattr(out, f.name)
+        if isinstance(value, np.ndarray) and value.ndim and value.shape[0] == n:
+            value = value[fixes]
+        elif _is_dataclass_instance(value):
+            value = take_fixes(value, n, fixes)
+        values[f.name] = value
+    part: T = type(out)(**values)
+    return part

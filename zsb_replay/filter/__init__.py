@@ -6,7 +6,8 @@
   :func:`kf2_filter` / :func:`kf2_rts`, run by the compiled (numba) kernel when it loads,
   else by the numpy form (``kernel="auto" | "compiled" | "numpy"``; the choice is made in
   :mod:`.dispatch`).
-* :func:`compensate`: the reference height of every baro sample from those estimates.
+* :func:`compensate`: the reference height of every baro sample from those estimates;
+  :func:`fixes_for_rows`: the few fixes a slice of rows needs for it.
 * :func:`grid_pinning_warning`: says when the transition prior pins the scale factor.
 * :func:`zsb_smooth` / :func:`smooth_rows`: forward-backward smoothing (algorithm.md §4).
 * :func:`kf2_filter` / :func:`kf2_rts` / :func:`kf2_rows`: two-state Kalman comparator.
@@ -19,7 +20,7 @@ kernel is first used.
 
 from __future__ import annotations
 
-from .compensate import RowEstimates, compensate
+from .compensate import RowEstimates, compensate, fixes_for_rows
 from .dispatch import (
     KERNELS,
     compiled_status,
@@ -66,6 +67,7 @@ __all__ = [
     "compensate",
     "compiled_status",
     "estimator_of",
+    "fixes_for_rows",
     "grid_pinning_warning",
     "imm_filter",
     "imm_rows",

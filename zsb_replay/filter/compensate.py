@@ -16,6 +16,8 @@ and the height and its first-order standard deviation are, with u = z - h0 - b,
 Everything is vectorised over rows (``np.searchsorted``), no Python loop. The non-causal
 counterpart of :func:`hold_rows`, :func:`interpolate_rows` (smoothed estimates interpolated
 between fixes, algorithm.md §7), lives here too, for the ZSB's smoother and the KF2's RTS.
+:func:`fixes_for_rows` says which few fixes a slice of rows needs, so the rows can be
+computed a slice at a time over those fixes alone, with the same result.
 """
 
 from __future__ import annotations
@@ -34,6 +36,7 @@ __all__ = [
     "RowEstimates",
     "check_row_inputs",
     "compensate",
+    "fixes_for_rows",
     "hold_rows",
     "interpolate_rows",
     "row_heights",
@@ -419,3 +422,75 @@ def interpolate_rows(
         fix_index=fix_index,
         cov_ab_m=cov,
     )
+
+
+#: Fixes looked at per step when :func:`fixes_for_rows` searches for an interval with
+#: dt > 0 (the step grows fourfold each time; almost always the first fix looked at has one).
+_SCAN_FIXES = 64
+
+
+def _last_moving(dt_s: F64, k: int) -> int:
+    """The last fix at or before ``k`` with dt > 0, or ``k`` when there is none."""
+    stop, step = k + 1, _SCAN_FIXES
+    while stop > 0:
+        start = max(stop - step, 0)
+        moving = np.flatnonzero(dt_s[start:stop] > 0.0)
+        if moving.size:
+            return start + int(moving[-1])
+        stop, step = start, step * 4
+    return k
+
+
+def _first_moving(dt_s: F64, k: int) -> int:
+    """The first fix at or after ``k`` with dt > 0, or -1 when there is none."""
+    n = int(dt_s.shape[0])
+    start, step = k, _SCAN_FIXES
+    while start < n:
+        stop = min(start + step, n)
+        moving = np.flatnonzero(dt_s[start:stop] > 0.0)
+        if moving.size:
+            return start + int(moving[0])
+        start, step = stop, step * 4
+    return -1
+
+
+def fixes_for_rows(fix_row: I64, fix_dt_s: F64, start: int, stop: int) -> slice:
+    """The fixes that the per-row functions need for the rows ``start:stop`` alone.
+
+    :func:`compensate`, :func:`hold_rows` and :func:`interpolate_rows` (and the estimators'
+    row functions built on them) given only the fixes of the returned slice ``w`` (their
+    estimates, times, dt and dl sliced by ``w``, ``fix_row[w] - start``) and the rows
+    ``start:stop`` give the same values, bit for bit, as given every fix and every row and
+    then sliced to ``start:stop``; only ``fix_index`` counts from ``w.start`` (add it where
+    ``fix_index >= 0``). The slice holds:
+
+    * from the last fix at or before row ``start`` (the fix that row holds), or from the
+      last fix with dt > 0 before that one (the speed of the last interval with dt > 0
+      grows the held variances), or from the first fix when row ``start`` has none;
+    * to the fix after the one the last row holds (interpolation runs to the next fix);
+    * when the first rows precede every fix: at least to the first fix with dt > 0 (its
+      speed grows the variances of the rows before the first fix under interpolation).
+
+    Args:
+        fix_row: (n,) first baro row at or after each fix (non-decreasing), as
+            :func:`compensate` takes it for every row of the flight.
+        fix_dt_s: (n,) time since the previous fix (s).
+        start: First row of the slice.
+        stop: End row of the slice (exclusive).
+
+    Returns:
+        The slice of fixes (a few more than the slice's rows hold; empty for no row).
+    """
+    rows = np.asarray(fix_row)
+    dt = np.asarray(fix_dt_s, dtype=np.float64)
+    n = int(rows.shape[0])
+    if stop <= start or n == 0:
+        return slice(0, 0)
+    held_first, held_last = (
+        int(k) - 1 for k in np.searchsorted(rows, [start, stop - 1], side="right")
+    )
+    first = 0 if held_first < 0 else _last_moving(dt, held_first)
+    end = min(held_last + 2, n)
+    if held_first < 0:
+        end = max(end, _first_moving(dt, end) + 1)
+    return slice(first, end)
