@@ -15,7 +15,7 @@ from zsb_replay.config import Config
 from zsb_replay.errors import ConfigError
 from zsb_replay.output.parquet import read_output
 from zsb_replay.pipeline import replay, run
-from zsb_replay.segments import blank_like, concat_parts
+from zsb_replay.segments import blank_like, concat_parts, take_fixes
 from zsb_replay.summary import find_outages, find_segment_outages, summarize
 from zsb_replay.writers.csv import write_csv
 from zsb_replay.writers.streams import FlightStreams
@@ -182,6 +182,27 @@ def test_concat_parts_is_generic_over_the_fields() -> None:
     assert b.a.shape == (4,) and np.all(np.isnan(b.a))
     assert b.fix_index.tolist() == [-1, -1, -1, -1]
     assert b.alpha.shape == (4, 3) and b.warnings == ()
+
+
+def test_take_fixes_slices_the_per_fix_arrays_as_views() -> None:
+    grid = np.arange(5.0)  # not per fix: kept
+    part = _Part(
+        np.arange(4.0),
+        np.arange(12.0).reshape(4, 3),
+        np.array([-1, 0, 1, 2]),
+        grid,
+        _Inner(np.arange(10.0, 14.0)),
+        ("w",),
+        np.array([False, True, False, True]),
+        name="q",
+    )
+    t = take_fixes(part, 4, slice(1, 3))
+    assert t.a.tolist() == [1.0, 2.0] and np.shares_memory(t.a, part.a)
+    assert t.alpha.tolist() == [[3.0, 4.0, 5.0], [6.0, 7.0, 8.0]]
+    assert t.fix_index.tolist() == [0, 1]
+    assert t.inner.x.tolist() == [11.0, 12.0]
+    assert t.gated is not None and t.gated.tolist() == [True, False]
+    assert t.grid is grid and t.warnings == ("w",) and t.name == "q"
 
 
 def test_old_outputs_without_segment_still_read(tmp_path: Path, two_flights) -> None:

@@ -11,6 +11,8 @@ from __future__ import annotations
 
 import dataclasses
 import mmap
+import os
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -178,3 +180,36 @@ def test_the_written_table_is_the_whole_table(
         usable = k >= 0 and not np.isnan(zsb.alpha[k, 0])
         want = zsb.alpha[k].astype(np.float32).tolist() if usable else None
         assert alpha[row] == want, row
+
+
+def test_the_result_drops_the_state_covariance_once_smoothed(result: ReplayResult) -> None:
+    # The smoother ran on it (its output is there); nothing after it reads the (n, 3, 3).
+    assert result.smoother is not None and result.smoother.state_cov.shape[1:] == (3, 3)
+    assert result.zsb.state_cov is None
+    assert result.zsb.node_a is not None and result.zsb.node_a.shape[0] == result.flight.n_fixes
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="glibc settings")
+@pytest.mark.parametrize(("before", "after"), [(None, "system"), ("mimalloc", "mimalloc")])
+def test_the_console_command_puts_pyarrow_on_malloc(
+    monkeypatch: pytest.MonkeyPatch, before: str | None, after: str
+) -> None:
+    import ctypes
+
+    from zsb_replay import cli
+
+    calls: list[tuple[int, int]] = []
+
+    class FakeLibc:
+        def mallopt(self, option: int, value: int) -> int:
+            calls.append((option, value))
+            return 1
+
+    monkeypatch.setattr(ctypes, "CDLL", lambda name: FakeLibc())
+    if before is None:
+        monkeypatch.delenv("ARROW_DEFAULT_MEMORY_POOL", raising=False)
+    else:
+        monkeypatch.setenv("ARROW_DEFAULT_MEMORY_POOL", before)
+    cli._return_freed_memory()
+    assert os.environ["ARROW_DEFAULT_MEMORY_POOL"] == after  # a user's choice is kept
+    assert len(calls) == 2

@@ -19,7 +19,7 @@ __all__ = ["release_freed_memory"]
 
 
 def _trim_function() -> Callable[[int], int] | None:
-    """glibc's ``malloc_trim``, or None (another C library, or another system)."""
+    """The C library's ``malloc_trim`` (glibc), or None (another C library or system)."""
     if not sys.platform.startswith("linux"):
         return None
     try:

@@ -541,9 +541,7 @@ class FlightRows:
         # The shape of a blank part: a zero-row part of a segment with estimates.
         first = next((p for p in self._parts if p.estimates is not None), None)
         template = (
-            None
-            if first is None
-            else self._part_rows(first, first.rows.start, first.rows.start)[0]
+            None if first is None else self._part_rows(first, first.rows.start, first.rows.start)[0]
         )
         if template is None:  # pragma: no cover - estimate_segments estimates one at least
             raise AssertionError("FlightRows: no segment has estimates")
