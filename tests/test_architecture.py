@@ -5,8 +5,8 @@ those inside functions and under ``TYPE_CHECKING``), one node per module. The la
 that of ``docs/architecture.md`` (and ``/work/shared/docs/house-style.md``), from the bottom:
 
 0. the foundation: ``errors``, ``schema``, ``config``, ``isa``, ``geo``, ``safety``,
-   ``atomic``, ``_arrow``, ``segments``, ``summary``, and ``writers.streams`` (the simulated
-   streams type that readers and writers share);
+   ``atomic``, ``_arrow``, ``_memory``, ``segments``, ``summary``, and ``writers.streams``
+   (the simulated streams type that readers and writers share);
 1. ``readers`` and ``filter`` (neither imports the other);
 2. ``align`` (from a read log to the aligned table), ``kernel`` (the environment side of the
    kernel choice, over ``filter.dispatch``), ``writers`` (the ROS writers use the readers'
@@ -43,6 +43,7 @@ LAYERS: dict[str, int] = {
     "zsb_replay.safety": 0,
     "zsb_replay.atomic": 0,
     "zsb_replay._arrow": 0,
+    "zsb_replay._memory": 0,
     "zsb_replay.segments": 0,
     "zsb_replay.summary": 0,
     "zsb_replay.writers.streams": 0,
