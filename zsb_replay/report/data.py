@@ -33,8 +33,11 @@ __all__ = [
     "alpha_rows",
     "assemble",
     "check_meta",
+    "check_times",
     "first_time_ns",
+    "float_column",
     "report_data",
+    "time_unit",
 ]
 
 logger = logging.getLogger(__name__)
@@ -157,12 +160,7 @@ class ReportData:
     @property
     def time_unit(self) -> tuple[float, str]:
         """Seconds per unit of the time axis and its name (s, min or h by duration)."""
-        span = self.end_s - float(self.t_s[0])
-        if span <= 1800.0:
-            return 1.0, "s"
-        if span <= 5 * 3600.0:
-            return 60.0, "min"
-        return 3600.0, "h"
+        return time_unit(self.end_s - float(self.t_s[0]))
 
     def t(self, t_s: F64) -> F64:
         """Times in the time axis' unit."""
@@ -174,8 +172,31 @@ class ReportData:
         return self._t_axis[0][1]
 
 
+def time_unit(span_s: float) -> tuple[float, str]:
+    """Seconds per unit of a time axis spanning ``span_s`` seconds, and the unit's name.
+
+    Returns:
+        (1, "s") up to 30 minutes, (60, "min") up to 5 hours, else (3600, "h").
+    """
+    if span_s <= 1800.0:
+        return 1.0, "s"
+    if span_s <= 5 * 3600.0:
+        return 60.0, "min"
+    return 3600.0, "h"
+
+
 def _fail(path: Path, what: str) -> LogError:
     return LogError(path, f"{what}; regenerate it with zsb-replay LOG -o OUT.parquet")
+
+
+def check_times(path: Path, t_s: F64) -> None:
+    """Raise unless the row times are finite and ascending.
+
+    Raises:
+        LogError: They are not.
+    """
+    if not np.isfinite(t_s).all() or (np.diff(t_s) < 0).any():
+        raise _fail(path, "column 't_s' is not finite and ascending")
 
 
 def check_meta(path: Path, meta: Any) -> dict[str, Any]:
@@ -208,7 +229,12 @@ def check_meta(path: Path, meta: Any) -> dict[str, Any]:
     return meta
 
 
-def _float_column(path: Path, table: pa.Table, name: str) -> F64:
+def float_column(path: Path, table: pa.Table, name: str) -> F64:
+    """A numeric column of an output as float64.
+
+    Raises:
+        LogError: The column is not a number type.
+    """
     import pyarrow as pa
 
     col = table.column(name)
@@ -276,7 +302,7 @@ def report_data(table: pa.Table, meta: dict[str, Any], parquet: Path) -> ReportD
     if table.num_rows == 0:
         raise LogError(parquet, "the output has no rows; nothing to report")
     names = set(table.column_names)
-    columns = {n: _float_column(parquet, table, n) for n in FLOAT_COLUMNS if n in names}
+    columns = {n: float_column(parquet, table, n) for n in FLOAT_COLUMNS if n in names}
     segment = None
     if "segment" in names:
         segment = np.asarray(table.column("segment").to_numpy(zero_copy_only=False))
@@ -333,8 +359,7 @@ def assemble(
             metadata cannot be summarised.
     """
     t_s = columns["t_s"]
-    if not np.isfinite(t_s).all() or (np.diff(t_s) < 0).any():
-        raise _fail(parquet, "column 't_s' is not finite and ascending")
+    check_times(parquet, t_s)
     valid, probabilities, m = alpha
     alpha_nodes: NDArray[np.float32] | None = None
     if alpha_a is not None:

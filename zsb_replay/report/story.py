@@ -607,15 +607,14 @@ def robust_lim(
             continue
         # At most ROBUST_SAMPLES evenly strided values per series: the quantiles of a
         # 1.8 M-row flight move by far less than a pixel, and they cost a sort's worth.
+        pick: slice | np.ndarray[Any, np.dtype[np.bool_]] = slice(
+            None, None, -(-a.shape[0] // ROBUST_SAMPLES)
+        )
         if sample is not None and sample.shape == a.shape:
-            v = a[sample]
-            if keep is not None and keep.shape == a.shape:
-                v = v[keep[sample]]
-        else:
-            step = -(-a.shape[0] // ROBUST_SAMPLES)
-            v = a[::step]
-            if keep is not None and keep.shape == a.shape:
-                v = v[keep[::step]]
+            pick = sample
+        v = a[pick]
+        if keep is not None and keep.shape == a.shape:
+            v = v[keep[pick]]
         v = v[np.isfinite(v)]
         if v.shape[0]:
             parts.append(v)

@@ -47,13 +47,15 @@ from .data import (
     alpha_rows,
     assemble,
     check_meta,
+    check_times,
     first_time_ns,
+    float_column,
     report_data,
+    time_unit,
 )
 from .decimate import DRAW_BINS
 
 if TYPE_CHECKING:
-    import pyarrow as pa
     import pyarrow.parquet as pq
 
 __all__ = ["PER_FIX_COLUMNS", "drawn_series", "load_report_data", "read_for_drawing"]
@@ -146,19 +148,6 @@ def load_report_data(parquet: Path) -> ReportData:
     return data
 
 
-def _f64(path: Path, table: pa.Table, name: str) -> F64:
-    import pyarrow as pa
-
-    col = table.column(name)
-    if not (pa.types.is_floating(col.type) or pa.types.is_integer(col.type)):
-        raise LogError(
-            path,
-            f"column '{name}' is {col.type}, not a number; regenerate it with "
-            "zsb-replay LOG -o OUT.parquet",
-        )
-    return np.asarray(col.to_numpy(zero_copy_only=False), dtype=np.float64)
-
-
 def read_for_drawing(pf: pq.ParquetFile, meta: dict[str, Any], parquet: Path) -> ReportData:
     """The report data of a long output: the rows the figures show, the figures of all.
 
@@ -195,7 +184,7 @@ def read_for_drawing(pf: pq.ParquetFile, meta: dict[str, Any], parquet: Path) ->
         ts_nulls += ts.null_count
         if g == 0:
             start_ns = first_time_ns(ts)
-        cols = {c: _f64(parquet, chunk, c) for c in floats}
+        cols = {c: float_column(parquet, chunk, c) for c in floats}
         keep = first.special[r0 : r0 + n] | (rows % step == 0)
         for c in PER_FIX_COLUMNS:
             if c in cols:
@@ -301,24 +290,19 @@ def _first_pass(pf: pq.ParquetFile, parquet: Path, names: set[str]) -> _FirstPas
     for g in range(pf.num_row_groups):
         chunk = pf.read_row_group(g, columns=read)
         r1 = r0 + chunk.num_rows
-        t_s[r0:r1] = _f64(parquet, chunk, "t_s")
-        at_fix[r0:r1] = np.isfinite(_f64(parquet, chunk, "gps_alt_m"))
+        t_s[r0:r1] = float_column(parquet, chunk, "t_s")
+        at_fix[r0:r1] = np.isfinite(float_column(parquet, chunk, "gps_alt_m"))
         if h is not None:
-            h[r0:r1] = _f64(parquet, chunk, "h_zsb_m")
+            h[r0:r1] = float_column(parquet, chunk, "h_zsb_m")
         if segment is not None:
-            segment[r0:r1] = _f64(parquet, chunk, "segment")
+            segment[r0:r1] = float_column(parquet, chunk, "segment")
         if "innovation_var_m2" in names:
-            var = _f64(parquet, chunk, "innovation_var_m2")
+            var = float_column(parquet, chunk, "innovation_var_m2")
             ok = np.isfinite(var)
             fix_t.append(t_s[r0:r1][ok])
             fix_var.append(var[ok])
         r0 = r1
-    if not np.isfinite(t_s).all() or (np.diff(t_s) < 0).any():
-        raise LogError(
-            parquet,
-            "column 't_s' is not finite and ascending; regenerate it with "
-            "zsb-replay LOG -o OUT.parquet",
-        )
+    check_times(parquet, t_s)
     special = np.zeros(n_rows, dtype=bool)
     special[[0, -1]] = True
     if segment is not None:
@@ -342,8 +326,7 @@ def _first_pass(pf: pq.ParquetFile, parquet: Path, names: set[str]) -> _FirstPas
     if fix_t:
         settled_s = settle_time_s(np.concatenate(fix_t), np.concatenate(fix_var))
     # The pixel columns as decimate.bin_starts makes them on the figures' time axis.
-    span_s = float(t_s[-1] - t_s[0])
-    unit = 1.0 if span_s <= 1800.0 else 60.0 if span_s <= 5 * 3600.0 else 3600.0
+    unit = time_unit(float(t_s[-1] - t_s[0]))[0]  # as ReportData.time_unit
     t0, t1 = float(t_s[0] / unit), float(t_s[-1] / unit)
     width = (t1 - t0) / DRAW_BINS if t1 > t0 else 1.0
     return _FirstPass(special, phase, seconds, unit, t0, width, settled_s)
