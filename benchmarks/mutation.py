@@ -484,7 +484,7 @@ def recheck_module(
     name: str,
     *,
     show: bool,
-    only: str = "",
+    only: list[str] | None = None,
     tests: list[str] | None = None,
     untested: bool = False,
 ) -> None:
@@ -523,7 +523,7 @@ def recheck_module(
     ]
     equivalent += timeouts_equivalent
     if only:  # a part of them (the score then counts the others as alive)
-        live = [s for s in live if only in s]
+        live = [s for s in live if any(part in s for part in only)]
     env = dict(os.environ, ZSB_REPLAY_KERNEL="numpy", PYTHONPATH=str(check))
     still: list[str] = []
     for i, mutant in enumerate(live, 1):
@@ -564,7 +564,9 @@ def main() -> int:
     parser.add_argument(
         "--recheck", action="store_true", help="survivors of the last run against today's tests"
     )
-    parser.add_argument("--only", default="", help="with --recheck: survivors whose name has this")
+    parser.add_argument(
+        "--only", nargs="+", help="with --recheck: survivors whose name has one of these"
+    )
     parser.add_argument(
         "--untested",
         action="store_true",
