@@ -300,8 +300,6 @@ EQUIVALENT: dict[str, str] = {
     "zsb_replay.filter.imm.x_imm_filter__mutmut_38": "numpy's default dtype (float64): the same array",
     "zsb_replay.filter.imm.x_imm_filter__mutmut_41": "numpy's default dtype (float64): the same array",
     "zsb_replay.filter.imm.x_imm_filter__mutmut_43": "numpy's default dtype (float64): the same array",
-    "zsb_replay.filter.moving.x_initial_moving_state__mutmut_1": "x None before the first fix: initialised=False, so moving_step never reads it",
-    "zsb_replay.filter.moving.x_initial_moving_state__mutmut_2": "cov None before the first fix: initialised=False, so moving_step never reads it",
     "zsb_replay.filter.imm.x__erfc_nonneg__mutmut_3": "numpy's default dtype (float64): the same array",
     "zsb_replay.filter.imm.x__erfc_nonneg__mutmut_5": "numpy's default dtype (float64): the same array",
     "zsb_replay.filter.imm.x__erfc_nonneg__mutmut_7": "x <= ERFC_ZERO: erfc(27.5) is 0.0 in float64 already, the value out holds",

@@ -729,3 +729,11 @@ def test_a_fix_exactly_on_the_gate_is_used() -> None:
     assert not out.gated
     _, out = moving_step(params, xi, state, 2.0 + 1e-9, 0.0, 0.75, 0.0, 0.0)
     assert out.gated
+
+
+def test_the_state_before_the_first_fix_is_all_nan_and_not_initialised() -> None:
+    state = initial_moving_state()
+    assert state.initialised is False and state.gated_run == 0
+    for arr, shape in ((state.x, (3,)), (state.cov, (3, 3))):
+        assert arr.shape == shape and arr.dtype == np.float64 and np.all(np.isnan(arr))
+    assert MovingFilter(_params()).state.x.shape == (3,)
