@@ -485,8 +485,12 @@ def recheck_module(
     only: list[str] | None = None,
     tests: list[str] | None = None,
     untested: bool = False,
+    known: list[str] | None = None,
 ) -> None:
     """Run the current tests against each live survivor of a finished run (see the doc).
+
+    ``known``: progress logs (stderr) of earlier rechecks of the same run and tests; the
+    mutants they report killed count as killed and are not run again.
 
     With ``untested``, also the mutants mutmut found no test for: functions that run only
     in a child process (the batch pool's workers), whose coverage mutmut cannot see. They
@@ -520,6 +524,12 @@ def recheck_module(
         s for s in _survivors(work) if s in EQUIVALENT and s not in set(survivors)
     ]
     equivalent += timeouts_equivalent
+    known_killed: set[str] = set()
+    for log in known or []:
+        text = Path(log).read_text(encoding="utf-8", errors="replace")
+        known_killed |= set(re.findall(r"^ +\[\d+/\d+\] killed: (\S+)$", text, flags=re.M))
+    known_killed &= set(live)
+    live = [s for s in live if s not in known_killed]
     if only:  # a part of them (the score then counts the others as alive)
         live = [s for s in live if any(part in s for part in only)]
     env = dict(os.environ, ZSB_REPLAY_KERNEL="numpy", PYTHONPATH=str(check))
@@ -541,12 +551,13 @@ def recheck_module(
         # progress on stderr (a long recheck stopped early still shows how far it got)
         verdict = "alive" if proc.returncode == 0 else "killed"
         print(f"    [{i}/{len(live)}] {verdict}: {mutant}", file=sys.stderr, flush=True)
-    now_killed = len(live) - len(still)
+    now_killed = len(live) - len(still) + len(known_killed)
     judged = ran - len(equivalent)
     timeouts_killed = counts.get("timeout", 0) - len(timeouts_equivalent)
     score = 100.0 * (killed + timeouts_killed + now_killed) / judged if judged else 0.0
     print(
-        f"{name:<11} {len(live):>4} live survivors: {now_killed} now killed, {len(still)} "
+        f"{name:<11} {len(live) + len(known_killed):>4} live survivors: {now_killed} now killed"
+        f" ({len(known_killed)} by earlier rechecks), {len(still)} "
         f"still alive; equivalent {len(equivalent)}; score {score:5.1f} %"
     )
     _print_survivors(work, still, show)
@@ -571,6 +582,11 @@ def main() -> int:
         help="with --recheck: also the mutants mutmut found no test for (run in child processes)",
     )
     parser.add_argument(
+        "--known",
+        nargs="+",
+        help="with --recheck: earlier rechecks' progress logs; their killed mutants are not rerun",
+    )
+    parser.add_argument(
         "--tests",
         nargs="+",
         help="with --recheck: these test files, in this order (the likeliest killers first)",
@@ -593,7 +609,12 @@ def main() -> int:
     for name in args.modules or list(MODULES):
         if args.recheck:
             recheck_module(
-                name, show=args.survivors, only=args.only, tests=args.tests, untested=args.untested
+                name,
+                show=args.survivors,
+                only=args.only,
+                tests=args.tests,
+                untested=args.untested,
+                known=args.known,
             )
         else:
             run_module(
