@@ -303,6 +303,50 @@ def test_summary_figures_of_a_replayed_log(tmp_path: Path) -> None:
     assert (figures["logger_gap_count"], figures["longest_logger_gap_s"]) == (0, 0.0)
     assert figures["segments"] == 1
     assert figures["outage_count"] >= 0 and figures["longest_outage_s"] >= 0.0
-    for name in ("final_a", "final_a_std", "final_b_m", "final_b_std_m", "nis_mean"):
+    for name in (
+        "final_a", "final_a_std", "final_b_m", "final_b_std_m", "nis_mean", "nis_inside_95",
+        "completeness",
+    ):  # fmt: skip
         assert isinstance(figures[name], float), name
     assert figures["warning_count"] == len(worker.process_log(task).warnings)
+
+
+def test_log_size_of_a_file_and_of_a_bag_directory(tmp_path: Path) -> None:
+    (tmp_path / "bag" / "sub").mkdir(parents=True)
+    (tmp_path / "bag" / "a.db3").write_bytes(b"x" * 10)
+    (tmp_path / "bag" / "sub" / "b.yaml").write_bytes(b"y" * 7)
+    assert worker.log_size(tmp_path / "bag") == 17
+    assert worker.log_size(tmp_path / "bag" / "a.db3") == 10
+
+
+def test_processed_at_is_utc_to_the_second() -> None:
+    import re
+
+    assert re.fullmatch(r"\d{4}-\d\d-\d\dT\d\d:\d\d:\d\dZ", worker._now())
+
+
+def test_tuning_and_validation_figures_from_the_metadata() -> None:
+    tuning = {
+        "choice": "ml",
+        "theta": {"q_b_scale": 1.5, "gps_tau_s": float("nan"), "not_a_figure": 1.0},
+        "loglik": -10.0,
+        "loglik_default": -12.0,
+    }
+    assert worker.figures_from_tuning(tuning) == {
+        "tune_choice": "ml", "tune_q_b_scale": 1.5, "tune_gps_tau_s": None,
+        "tune_loglik": -10.0, "tune_loglik_default": -12.0,
+    }  # fmt: skip
+    assert worker.figures_from_tuning({**tuning, "theta": None}) == {}
+    assert worker.figures_from_tuning(None) == {}
+    validation = {
+        "estimators": {
+            "zsb": {"rms_m": 1.25, "cover_2sigma": float("nan")},
+            "kf2": "not scored",
+            "bogus": {"rms_m": 3.0, "cover_2sigma": 0.5},
+        }
+    }
+    assert worker.figures_from_validation(validation) == {
+        "xval_rms_zsb_m": 1.25, "xval_cover_zsb": None,
+    }  # fmt: skip
+    assert worker.figures_from_validation({"estimators": []}) == {}
+    assert worker.figures_from_validation(None) == {}
