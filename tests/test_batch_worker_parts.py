@@ -350,3 +350,53 @@ def test_tuning_and_validation_figures_from_the_metadata() -> None:
     }  # fmt: skip
     assert worker.figures_from_validation({"estimators": []}) == {}
     assert worker.figures_from_validation(None) == {}
+
+
+def test_the_replay_uses_the_tasks_config_options_smoothing_and_comparators(
+    tmp_path: Path,
+) -> None:
+    import pyarrow.parquet as pq
+
+    from zsb_replay.output.parquet import METADATA_KEY
+    from zsb_replay.readers.base import ReadOptions
+
+    log = tmp_path / "x.csv"
+    write_flight(log, make_streams(), "csv")
+    base = _task(tmp_path, log)
+    measurement = dataclasses.replace(base.config.measurement, nis_gate=9.0)
+    config = dataclasses.replace(base.config, measurement=measurement)
+    task = dataclasses.replace(base, config=config, smooth=True, compare=("kf2",))
+    assert worker.process_log(task).status == "ok"
+    schema = pq.read_schema(task.output)
+    meta = json.loads((schema.metadata or {})[METADATA_KEY])
+    assert meta["config"]["measurement"]["nis_gate"] == 9.0
+    assert {"h_smooth_m", "h_kf2_m"} <= set(schema.names)
+    options = ReadOptions(pressure_unit="hPa")  # a Pa log read as hPa: implausible
+    out = worker.process_log(dataclasses.replace(base, read_options=options, force=True))
+    assert out.status == "error" and "the pressure unit is wrong" in out.message
+
+
+def test_outputs_are_refused_outside_outdir_and_through_links_or_files(tmp_path: Path) -> None:
+    from zsb_replay.errors import OutputError
+
+    outdir = tmp_path / "out"
+    outdir.mkdir()
+    outside = r"/elsewhere/x\.parquet: resolves outside the output directory .*/out$"
+    with pytest.raises(OutputError, match=outside):
+        worker._prepare_parent(tmp_path / "elsewhere" / "x.parquet", outdir)
+    (tmp_path / "real").mkdir()
+    (outdir / "link").symlink_to(tmp_path / "real")
+    linked = r"/out/link: is a symbolic link inside the output directory; not writing through it$"
+    with pytest.raises(OutputError, match=linked):
+        worker._prepare_parent(outdir / "link" / "x.parquet", outdir)
+    (outdir / "file").write_text("")
+    a_file = r"/out/file: is not a directory; remove it or choose another OUTDIR$"
+    with pytest.raises(OutputError, match=a_file):
+        worker._prepare_parent(outdir / "file" / "x.parquet", outdir)
+    (outdir / "x.parquet").symlink_to(tmp_path / "real" / "x.parquet")
+    with pytest.raises(
+        OutputError, match=r"/out/x\.parquet: is a symbolic link; not writing through"
+    ):
+        worker._prepare_parent(outdir / "x.parquet", outdir)
+    worker._prepare_parent(outdir / "a" / "b" / "x.parquet", outdir)
+    assert (outdir / "a" / "b").is_dir()
