@@ -400,3 +400,20 @@ def test_outputs_are_refused_outside_outdir_and_through_links_or_files(tmp_path:
         worker._prepare_parent(outdir / "x.parquet", outdir)
     worker._prepare_parent(outdir / "a" / "b" / "x.parquet", outdir)
     assert (outdir / "a" / "b").is_dir()
+
+
+def test_a_tuned_replay_reports_its_tuning_and_its_own_time(tmp_path: Path) -> None:
+    from zsb_replay.simulate import SimulationParams, simulate_flight
+
+    log = tmp_path / "x.csv"
+    params = SimulationParams(duration_s=120.0, baro_rate_hz=10.0, gps_rate_hz=2.0)
+    write_flight(log, simulate_flight(params, seed=1).streams, "csv")
+    task = _task(tmp_path, log)
+    tune = dataclasses.replace(task.config.tune, min_span_s=60.0, max_evals=10)
+    out = worker.process_log(
+        dataclasses.replace(task, config=dataclasses.replace(task.config, tune=tune))
+    )
+    assert out.status == "ok"
+    assert isinstance(out.figures["tune_choice"], str)
+    assert isinstance(out.figures["tune_loglik"], float)
+    assert out.run_wall_s is not None and 0.0 < out.run_wall_s <= out.wall_s < 60.0
