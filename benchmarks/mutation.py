@@ -506,7 +506,8 @@ def recheck_module(
         return
     tests = tests or MODULES[name][1]
     # A copy of the mutated sources beside today's tests (a run may still be going on).
-    check = SCRATCH / f"{name}-recheck"
+    # (one per process: two rechecks of one module at once must not share it)
+    check = SCRATCH / f"{name}-recheck-{os.getpid()}"
     shutil.rmtree(check, ignore_errors=True)
     ignore = shutil.ignore_patterns("__pycache__", "*.pyc", "*.meta", "*.spans")
     shutil.copytree(work / "mutants" / "zsb_replay", check / "zsb_replay", ignore=ignore)
@@ -565,6 +566,7 @@ def recheck_module(
         f"still alive; equivalent {len(equivalent)}; score {score:5.1f} %"
     )
     _print_survivors(work, still, show)
+    shutil.rmtree(check, ignore_errors=True)
 
 
 def main() -> int:
