@@ -56,6 +56,7 @@ def test_a_committed_log_reads_back_as_it_was_reported(tmp_path: Path) -> None:
     task = _task(tmp_path, log)
     done = worker.process_log(task)
     assert done.status == "ok" and done.warnings and done.message == ""
+    assert done.processed_at is not None and done.processed_at.endswith("Z")
     back = worker.committed_outcome(task)
     assert back is not None and _fields(back) == _fields(done)
     assert back.has_output and not back.has_report
@@ -417,3 +418,19 @@ def test_a_tuned_replay_reports_its_tuning_and_its_own_time(tmp_path: Path) -> N
     assert isinstance(out.figures["tune_choice"], str)
     assert isinstance(out.figures["tune_loglik"], float)
     assert out.run_wall_s is not None and 0.0 < out.run_wall_s <= out.wall_s < 60.0
+
+
+def test_a_folder_that_cannot_be_created_is_an_output_error(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    import errno
+
+    from zsb_replay.errors import OutputError
+
+    def full(self: Path, *args: object, **kwargs: object) -> None:
+        raise OSError(errno.ENOSPC, "No space left on device")
+
+    monkeypatch.setattr(Path, "mkdir", full)
+    cannot = r"/out/a: cannot create directory: No space left on device$"
+    with pytest.raises(OutputError, match=cannot):
+        worker._prepare_parent(tmp_path / "out" / "a" / "x.parquet", tmp_path / "out")
