@@ -434,3 +434,33 @@ def test_a_folder_that_cannot_be_created_is_an_output_error(
     cannot = r"/out/a: cannot create directory: No space left on device$"
     with pytest.raises(OutputError, match=cannot):
         worker._prepare_parent(tmp_path / "out" / "a" / "x.parquet", tmp_path / "out")
+
+
+def test_an_outdir_reached_through_a_link_is_refused_for_a_top_level_output(
+    tmp_path: Path,
+) -> None:
+    from zsb_replay.errors import OutputError
+
+    (tmp_path / "real").mkdir()
+    (tmp_path / "linked").symlink_to(tmp_path / "real")
+    outside = r"/linked/x\.parquet: resolves outside the output directory .*/linked$"
+    with pytest.raises(OutputError, match=outside):
+        worker._prepare_parent(tmp_path / "linked" / "x.parquet", tmp_path / "linked")
+
+
+def test_the_sidecar_records_the_log_its_run_and_its_result(tmp_path: Path) -> None:
+    log = tmp_path / "x.csv"
+    write_flight(log, make_streams(), "csv")
+    task = dataclasses.replace(_task(tmp_path, log), smooth=True, compare=("kf2",))
+    done = worker.process_log(task)
+    doc = json.loads(Path(task.sidecar).read_text(encoding="utf-8"))
+    assert doc["format"] == worker.SIDECAR_FORMAT and doc["tool"] == "zsb-replay batch"
+    assert (doc["version"], doc["log"], doc["log_format"]) == (__version__, "x.csv", "csv")
+    assert (doc["size"], doc["sha256"], doc["key"]) == (log.stat().st_size, done.sha256, "k")
+    assert doc["options"] == {
+        "config": task.config.to_dict(), "read_options": dataclasses.asdict(task.read_options),
+        "smooth": True, "compare": ["kf2"], "validate": None,
+    }  # fmt: skip
+    assert (doc["result"], doc["message"], doc["figures"]) == ("ok", "", done.figures)
+    assert doc["warnings"] == done.warnings and doc["processed_at"] == done.processed_at
+    assert doc["run_wall_s"] == done.run_wall_s
