@@ -158,6 +158,8 @@ def test_validate_in_the_worker_scores_the_log_or_says_why_not(
         assert (logging.WARNING, f"x.csv: {notes[0]}") in done.log_records
     else:
         assert notes == [] and xval["xval_rms_zsb_m"] > 0.0 and xval["xval_cover_zsb"] > 0.5
+    doc = json.loads(Path(task.sidecar).read_text(encoding="utf-8"))
+    assert doc["options"]["validate"] == [1, 20.0]
 
 
 def test_a_crash_in_the_worker_is_an_outcome_with_its_traceback_and_no_outputs(
@@ -464,3 +466,65 @@ def test_the_sidecar_records_the_log_its_run_and_its_result(tmp_path: Path) -> N
     assert (doc["result"], doc["message"], doc["figures"]) == ("ok", "", done.figures)
     assert doc["warnings"] == done.warnings and doc["processed_at"] == done.processed_at
     assert doc["run_wall_s"] == done.run_wall_s
+
+
+def test_remove_leaves_folders_and_swallows_a_failed_unlink(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    (tmp_path / "folder").mkdir()
+    (tmp_path / "file").write_text("x")
+    worker._remove(tmp_path / "folder", None, tmp_path / "missing")
+    assert (tmp_path / "folder").is_dir()
+
+    def refused(self: Path, missing_ok: bool = False) -> None:
+        raise PermissionError("read-only")
+
+    monkeypatch.setattr(Path, "unlink", refused)
+    worker._remove(tmp_path / "file")  # no exception: the batch goes on
+    assert (tmp_path / "file").is_file()
+
+
+def test_a_sidecar_through_a_link_or_unreadable_is_not_trusted(tmp_path: Path) -> None:
+    log = tmp_path / "x.csv"
+    write_flight(log, make_streams(), "csv")
+    task = _task(tmp_path, log)
+    assert worker.process_log(task).status == "ok"
+    sidecar = Path(task.sidecar)
+    assert worker._read_sidecar(sidecar) is not None
+    link = tmp_path / "link.json"
+    link.symlink_to(sidecar)
+    assert worker._read_sidecar(link) is None
+    records: list[logging.LogRecord] = []
+    handler = logging.Handler(logging.DEBUG)
+    handler.emit = records.append  # type: ignore[method-assign]
+    log_of_worker = logging.getLogger(worker.__name__)
+    old = log_of_worker.level
+    log_of_worker.addHandler(handler)
+    log_of_worker.setLevel(logging.DEBUG)
+    try:
+        sidecar.write_text("{not json")
+        assert worker._read_sidecar(sidecar) is None
+    finally:
+        log_of_worker.removeHandler(handler)
+        log_of_worker.setLevel(old)
+    assert [r.getMessage() for r in records] == [
+        f"{sidecar}: unreadable sidecar; the log is replayed"
+    ]
+
+
+def test_a_failed_log_leaves_no_stale_report_and_an_unusable_output_is_its_error(
+    tmp_path: Path,
+) -> None:
+    log = tmp_path / "no_gps.csv"
+    lines = ["time_s,baro_pressure_pa"] + [f"{t / 10:.1f},{95000 + t:.1f}" for t in range(300)]
+    log.write_text("\n".join(lines) + "\n")
+    report = tmp_path / "no_gps.csv.html"
+    report.write_text("a report of an earlier run")
+    task = dataclasses.replace(_task(tmp_path, log), report_path=str(report), report="html")
+    assert worker.process_log(task).status == "error"
+    assert not report.exists()
+    (tmp_path / "elsewhere.parquet").write_bytes(b"")
+    Path(task.output).symlink_to(tmp_path / "elsewhere.parquet")
+    out = worker.process_log(dataclasses.replace(task, force=True))
+    assert (out.rel, out.status) == ("no_gps.csv", "error")
+    assert out.message.endswith("is a symbolic link; not writing through it")
