@@ -294,6 +294,8 @@ EQUIVALENT: dict[str, str] = {
     "zsb_replay.batch.worker.x__replay__mutmut_49": "every column read instead of those summarize needs: the same summary, read with more I/O",
     "zsb_replay.batch.worker.x__read_sidecar__mutmut_5": "encoding=None: the locale's, UTF-8 here (and in the C locale, PEP 538/540)",
     "zsb_replay.batch.worker.x__read_sidecar__mutmut_7": "'UTF-8' for 'utf-8': the same codec",
+    "zsb_replay.batch.worker.x__write_sidecar__mutmut_5": "allow_nan=None: tested for truth, None is False",
+    "zsb_replay.batch.worker.x__process__mutmut_30": "wall_s dropped: LogOutcome's default is 0.0, the value given",
     "zsb_replay.filter.imm.x_transition_matrix__mutmut_6": "numpy's default dtype (float64): the same array",
     "zsb_replay.filter.imm.x_transition_matrix__mutmut_8": "numpy's default dtype (float64): the same array",
     "zsb_replay.filter.imm.x_imm_filter__mutmut_21": "numpy's default dtype (float64): the same array",

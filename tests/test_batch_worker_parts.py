@@ -526,5 +526,17 @@ def test_a_failed_log_leaves_no_stale_report_and_an_unusable_output_is_its_error
     (tmp_path / "elsewhere.parquet").write_bytes(b"")
     Path(task.output).symlink_to(tmp_path / "elsewhere.parquet")
     out = worker.process_log(dataclasses.replace(task, force=True))
-    assert (out.rel, out.status) == ("no_gps.csv", "error")
+    assert (out.rel, out.status, out.result, out.wall_s) == ("no_gps.csv", "error", "error", 0.0)
     assert out.message.endswith("is a symbolic link; not writing through it")
+
+
+def test_a_sidecar_of_another_layout_is_not_trusted_and_one_is_written_readably(
+    tmp_path: Path,
+) -> None:
+    sidecar = tmp_path / "x.json"
+    good = {"format": worker.SIDECAR_FORMAT, "figures": {}, "warnings": []}
+    for doc in (good, {**good, "format": 2}, [good], {**good, "figures": []}):
+        sidecar.write_text(json.dumps(doc), encoding="utf-8")
+        assert (worker._read_sidecar(sidecar) is not None) == (doc is good)
+    worker._write_sidecar(sidecar, {"zeta": 1, "alpha": Path("/a/b")})  # str() for the rest
+    assert sidecar.read_text(encoding="utf-8") == '{\n "alpha": "/a/b",\n "zeta": 1\n}\n'
