@@ -540,3 +540,5 @@ def test_a_sidecar_of_another_layout_is_not_trusted_and_one_is_written_readably(
         assert (worker._read_sidecar(sidecar) is not None) == (doc is good)
     worker._write_sidecar(sidecar, {"zeta": 1, "alpha": Path("/a/b")})  # str() for the rest
     assert sidecar.read_text(encoding="utf-8") == '{\n "alpha": "/a/b",\n "zeta": 1\n}\n'
+    with pytest.raises(ValueError, match="Out of range float values are not JSON compliant"):
+        worker._write_sidecar(sidecar, {"rms_m": float("nan")})  # figures hold None, never NaN
