@@ -521,8 +521,11 @@ def test_a_failed_log_leaves_no_stale_report_and_an_unusable_output_is_its_error
     report = tmp_path / "no_gps.csv.html"
     report.write_text("a report of an earlier run")
     task = dataclasses.replace(_task(tmp_path, log), report_path=str(report), report="html")
-    assert worker.process_log(task).status == "error"
-    assert not report.exists()
+    Path(task.output).write_bytes(b"an output of an earlier run")
+    failed = worker.process_log(task)
+    assert failed.status == "error" and not report.exists() and not Path(task.output).exists()
+    assert failed.processed_at is not None and failed.processed_at.endswith("Z")
+    assert failed.run_wall_s is not None and 0.0 < failed.run_wall_s < 60.0
     (tmp_path / "elsewhere.parquet").write_bytes(b"")
     Path(task.output).symlink_to(tmp_path / "elsewhere.parquet")
     out = worker.process_log(dataclasses.replace(task, force=True))
