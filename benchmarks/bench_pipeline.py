@@ -650,6 +650,9 @@ def main() -> int:
     ap.add_argument(
         "--only-e2e", action="store_true", help="only the end-to-end figures (section 1)"
     )
+    ap.add_argument(
+        "--only-kernels", action="store_true", help="only the filter kernels' figures (section 2)"
+    )
     args = ap.parse_args()
     byte_compile_package()
     # The in-process parts replay the flight too: its grid-pinning warning is expected.
@@ -664,6 +667,11 @@ def main() -> int:
         return 1 if rep.missed else 0
     print(f"flight: {args.duration_s:g} s at 50 Hz baro / 10 Hz GPS (cache {args.cache})")
     logs = make_logs(args.cache, args.duration_s)
+    if args.only_kernels:
+        kernel_figures(rep, mcap_file(logs["ros2-mcap"]), args.repeat)
+        print()
+        print("all targets met" if not rep.missed else f"{rep.missed} target(s) missed")
+        return 1 if rep.missed else 0
     one_hour = end_to_end(rep, logs, args.repeat)
     if args.only_e2e:
         print()

@@ -30,6 +30,8 @@ from __future__ import annotations
 import ast
 from pathlib import Path
 
+import pytest
+
 PACKAGE = Path(__file__).resolve().parents[1] / "zsb_replay"
 
 #: Module name prefix -> layer (the longest matching prefix wins).
@@ -89,18 +91,66 @@ def _targets(name: str, is_package: bool, node: ast.Import | ast.ImportFrom) -> 
     return [target, *(f"{target}.{alias.name}" for alias in node.names)]
 
 
+def _is_import_module(node: ast.AST) -> bool:
+    """Whether a node is a call of ``import_module`` or ``importlib.import_module``."""
+    if not isinstance(node, ast.Call) or not node.args:
+        return False
+    func = node.func
+    return (isinstance(func, ast.Name) and func.id == "import_module") or (
+        isinstance(func, ast.Attribute) and func.attr == "import_module"
+    )
+
+
+def _dynamic_targets(name: str, is_package: bool, call: ast.Call, modules: set[str]) -> set[str]:
+    """The package modules an ``import_module(...)`` call may import.
+
+    A string constant is that module; ``f"{__name__}.{x}"`` in a package's ``__init__`` may
+    be any module below the package (every one is an edge: the check cannot know ``x``).
+
+    Raises:
+        AssertionError: Any other argument: the check cannot see what it imports.
+    """
+    arg = call.args[0]
+    if isinstance(arg, ast.Constant) and isinstance(arg.value, str):
+        target = arg.value
+        while target and target not in modules:
+            target = target.rpartition(".")[0]
+        return {target} if target else set()
+    head = arg.values[:2] if isinstance(arg, ast.JoinedStr) else []
+    if (
+        is_package
+        and len(head) == 2
+        and isinstance(head[0], ast.FormattedValue)
+        and isinstance(head[0].value, ast.Name)
+        and head[0].value.id == "__name__"
+        and isinstance(head[1], ast.Constant)
+        and str(head[1].value).startswith(".")
+    ):
+        return {m for m in modules if m.startswith(name + ".")}
+    raise AssertionError(
+        f"{name}: import_module({ast.unparse(arg)}) imports what the import check cannot "
+        "see; use a string constant or f'{__name__}.{...}' in a package's __init__"
+    )
+
+
 def import_graph(package: Path) -> dict[str, set[str]]:
     """Module -> the package modules it imports (a package's ``__init__`` counts as a module).
 
     ``from . import x`` where ``x`` is a submodule is an edge to the submodule, not to the
     package; ``from .pkg import name`` is an edge to ``pkg``'s ``__init__`` only when that
-    file defines or re-exports it.
+    file defines or re-exports it. ``import_module`` calls count too
+    (:func:`_dynamic_targets`).
     """
     modules = module_files(package)
     graph: dict[str, set[str]] = {name: set() for name in modules}
     for name, path in modules.items():
         is_package = path.name == "__init__.py"
         for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"), str(path))):
+            if _is_import_module(node):
+                assert isinstance(node, ast.Call)
+                found_dyn = _dynamic_targets(name, is_package, node, set(modules))
+                graph[name].update(t for t in found_dyn if t != name)
+                continue
             if not isinstance(node, ast.Import | ast.ImportFrom):
                 continue
             candidates = _targets(name, is_package, node)
@@ -198,6 +248,38 @@ def test_graph_sees_the_package() -> None:
     assert "zsb_replay.result" in GRAPH["zsb_replay.output.parquet"]  # a TYPE_CHECKING import
     # Batch builds reports: a plain import inside a function (no importlib), so it is seen.
     assert "zsb_replay.report" in GRAPH["zsb_replay.batch.worker"]
+    # The lazy fronts' import_module(f"{__name__}.{...}") calls are edges to their package.
+    assert "zsb_replay.readers.mcap_reader" in GRAPH["zsb_replay.readers"]
+    assert "zsb_replay.batch.runner" in GRAPH["zsb_replay.batch"]
+
+
+def test_dynamic_imports_are_edges_or_refused(tmp_path: Path) -> None:
+    package = _write_package(
+        tmp_path,
+        {
+            "__init__.py": "",
+            "filter/__init__.py": "",
+            "filter/zsb.py": (
+                "import importlib\nimportlib.import_module('zsb_replay.readers.base')\n"
+            ),
+            "readers/__init__.py": (
+                "from importlib import import_module\n"
+                "def load(m):\n    return import_module(f'{__name__}.{m}')\n"
+            ),
+            "readers/base.py": "from . import load\n",
+            "readers/other.py": "",
+        },
+    )
+    graph = import_graph(package)
+    assert graph["zsb_replay.filter.zsb"] == {"zsb_replay.readers.base"}
+    assert graph["zsb_replay.readers"] == {"zsb_replay.readers.base", "zsb_replay.readers.other"}
+    assert cycles(graph) == {("zsb_replay.readers", "zsb_replay.readers.base")}
+    assert upward_imports(graph, LAYERS) == {("zsb_replay.filter.zsb", "zsb_replay.readers.base")}
+    (package / "readers" / "other.py").write_text(
+        "import importlib\nname = 'x'\nimportlib.import_module(name)\n", encoding="utf-8"
+    )
+    with pytest.raises(AssertionError, match=r"zsb_replay.readers.other: import_module\(name\)"):
+        import_graph(package)
 
 
 def test_every_module_has_a_layer() -> None:

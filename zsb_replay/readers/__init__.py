@@ -81,8 +81,7 @@ def _by_magic(path: Path, head: bytes) -> type[LogReader] | None:
         module = next((mod for magic, mod in _MAGIC_MODULES if head.startswith(magic)), "")
         if not module:
             return None
-    name = f"{__name__}.{module}"
-    import_module(name)
+    name = import_module(f"{__name__}.{module}").__name__
     for cls in registered_readers():
         if cls.__module__ == name and cls.detect(path, head):
             return cls
