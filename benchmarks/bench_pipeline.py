@@ -34,9 +34,11 @@ module from source in every process).
    100 hours at most 11x the 10 hours, peak RSS under 500 MB.
 
 Usage: ``python benchmarks/bench_pipeline.py [--duration-s 3600] [--scale-hours 10]
-[--long-hours 100] [--only-long] [--only-e2e] [--cache DIR] [--repeat 3]``
+[--long-hours 100] [--only-long] [--only-e2e] [--only-kernels] [--cache DIR]
+[--repeat 3]``
 (``--scale-hours 0`` skips the ten-hour flight, ``--long-hours 0`` the long ones;
-``--only-long`` runs 3b alone, ``--only-e2e`` section 1 alone).
+``--only-long`` runs 3b alone, ``--only-e2e`` section 1 alone, ``--only-kernels`` section 2
+alone).
 """
 
 from __future__ import annotations
