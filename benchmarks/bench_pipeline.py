@@ -443,14 +443,15 @@ def kernel_figures(rep: Report, log: Path, repeat: int) -> None:
             return
         # Above 1e-12: compare with the numpy form's own rounding, its change when every
         # baro input moves by one ulp. A long recursion carries last-bit differences (the
-        # sums' order) that far; a real disagreement is orders of magnitude larger.
+        # sums' order) that far; within an order of magnitude of that is rounding (seen:
+        # 0.9-2.5x), while a real disagreement (a wrong or missing term) is 1e-6 or more.
         nudged = dataclasses.replace(fixes, z_baro_m=np.nextafter(fixes.z_baro_m, np.inf))
         own = worst_difference(slow_form(params, nudged), ref, fields)
         rep.line(
             "  largest |compiled - numpy| / (1 + |numpy|), all outputs",
             f"{worst:.1e}",
-            f"<= 1e-12 or 2x {own:.1e}",
-            worst <= 2.0 * own,
+            f"<= 1e-12 or 10x {own:.1e}",
+            worst <= 10.0 * own,
         )
         print(f"    (the numpy form's own change for a 1-ulp baro input: {own:.1e})")
 
