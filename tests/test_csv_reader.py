@@ -928,3 +928,32 @@ def test_times_only_pandas_parses_are_read_with_it(tmp_path, cells, time_format,
     log = _read(_write(tmp_path, text), columns={"time": "when"}, time_format=time_format)
     base = 1_682_688_000_000_000_000  # 2023-04-28T13:20:00Z
     assert log.baro.t_ns.tolist() == [base + v for v in want_ns]
+
+
+def test_an_exception_in_the_row_handler_is_a_corrupt_log_not_a_printed_warning(
+    tmp_path, monkeypatch
+):
+    """pyarrow calls the invalid-row handler from C, where an exception would only be
+    printed ("Exception ignored"); the reader turns it into an error naming the file."""
+    import sys
+
+    from zsb_replay.readers import _csv_parse
+
+    class FailingState:
+        needs_padding = False
+
+        @property
+        def long_rows(self) -> int:
+            return 0
+
+        @long_rows.setter
+        def long_rows(self, value: int) -> None:
+            if value:  # the handler's count of a long row, not the reset before the read
+                raise RuntimeError("handler failed")
+
+    monkeypatch.setattr(_csv_parse, "_RowState", FailingState)
+    hook = sys.unraisablehook
+    path = _write(tmp_path, "t_ns,baro_alt_m,gps_alt_m\n1,2,3\n4,5,6,7\n8,9,10\n")
+    with pytest.raises(CorruptLogError, match=r"log\.csv.*a damaged row \(RuntimeError\)"):
+        _read(path)
+    assert sys.unraisablehook is hook  # restored
