@@ -305,3 +305,35 @@ def test_tune_flight_starts_from_white_gps_and_fits_the_delay_only_on_a_fast_bar
     assert on_slow.delay_start_s == 0.0  # a 1 Hz baro cannot resolve a latency: not fitted
     assert on_slow.theta.gps_delay_s == 0.0
     assert all(c["theta"]["gps_delay_s"] == 0.0 for c in on_slow.candidates)
+
+
+@pytest.mark.parametrize(("var_factor", "chosen"), [(1.0, "default"), (16.0, "ml")])
+def test_ml_cv_drops_the_margin_only_for_a_default_that_does_not_fit(
+    monkeypatch: pytest.MonkeyPatch, var_factor: float, chosen: str
+) -> None:
+    """Candidates up to 4 % better than the default: inside the 5 % margin. A default whose
+    NIS mean is inside the band keeps it; one 16x too noisy (NIS ~0.06) loses it."""
+    import zsb_replay.filter.tune as tune_module
+
+    base = synthetic(Q_B_DEFAULT * 4, seed=5, duration_s=1800.0)
+    data = dataclasses.replace(base, fix_var_m2=base.fix_var_m2 * var_factor)
+    default = Theta(gps_share=0.0)
+
+    def fake_cv(params: ZsbParams, series: FixSeries, folds: object, kernel: str) -> float:
+        # The default scores 1; every candidate that moved is 0.5-4.5 % better, the more
+        # the further its GPS scale is from the logged R (the ML fit's x1/16 of a 16x R
+        # wins): always inside the 5 % margin.
+        scale = float(series.r_ref_m2[0]) / float(data.fix_var_m2[0])
+        if math.isclose(params.q_b_per_s, Q_B_DEFAULT) and math.isclose(scale, 1.0):
+            return 1.0
+        return 0.995 - 0.01 * min(abs(math.log2(scale)), 4.0)
+
+    monkeypatch.setattr(tune_module, "cv_rms_folds", fake_cv)
+    out = tune(_params(), data, default, names=("q_b_scale", "gps_scale"), max_evals=10,
+               cv_width_s=200.0, moments_candidate=False)  # fmt: skip
+    nis = out.nis_mean_default
+    assert (0.5 <= nis <= 2.0) if var_factor == 1.0 else nis < 0.2
+    assert out.to_dict()["nis_mean_default"] == nis
+    assert out.choice == chosen
+    if chosen == "ml":
+        assert out.theta.gps_scale < 0.25  # the fit found the logged variance too large

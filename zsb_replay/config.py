@@ -180,7 +180,8 @@ class TuneConfig:
         min_span_s: Flights whose GPS span is shorter are not tuned (too short to hold
             cross-validation outages); the configured values are used.
         cv_margin: ``ml-cv`` keeps the defaults unless another candidate's cross-validation
-            RMS is lower by this share.
+            RMS is lower by this share (no margin when the defaults' NIS mean on the
+            tuning fixes is outside [0.5, 2]: they do not fit the log).
         cv_folds: Interleaved sets of cross-validation windows (one filter run each, the
             RMS pooled): more withheld outages, a steadier score.
         moments: ``ml-cv`` also offers the structure-function (method of moments) fit of
@@ -738,7 +739,8 @@ cv_window_s = 600.0  # ... of this length (s), shrunk to fit short flights
 cv_folds = 2         # interleaved sets of those windows, one filter run each
 fit_delay = true     # also fit alignment.gps_delay_s, within [-1, 2] s
 min_span_s = 300.0   # flights with a shorter GPS span are not tuned
-cv_margin = 0.05     # ml-cv keeps the defaults unless a fit bridges 5 % better
+cv_margin = 0.05     # ml-cv keeps the defaults unless a fit bridges 5 % better (no margin
+                     # when the defaults' NIS mean is outside [0.5, 2]: they do not fit)
 moments = true       # ml-cv also tries the GPS-minus-baro structure-function fit
 
 [isa]

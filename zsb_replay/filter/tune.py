@@ -28,7 +28,8 @@ step when none improves). :func:`tune` runs one of the methods of :data:`METHODS
 * ``"ml"``: the maximum-likelihood theta;
 * ``"cv"``: the theta that bridges the internal windows best (pattern search on cv_rms);
 * ``"ml-cv"``: the cross-validated choice among the defaults, the ML fit and their
-  midpoint in log space (another than the default only when it bridges 5 % better).
+  midpoint in log space (another than the default only when it bridges 5 % better, or
+  when the default's NIS mean is outside NIS_BAND: it does not fit the log).
 
 For speed the tuning runs on at most ``max_fixes`` fixes (every k-th, distances summed);
 the noise levels are per second, per metre and per fix, so they carry over to the full
@@ -48,7 +49,7 @@ import numpy as np
 
 from .dispatch import run_zsb_filter
 from .outage import FixSeries, bridge_heights, window_mask
-from .zsb import F64, FixInputs, ZsbParams
+from .zsb import F64, NIS_BAND, NIS_MIN_FIXES, FixInputs, ZsbParams
 
 __all__ = [
     "METHODS",
@@ -66,6 +67,7 @@ __all__ = [
     "delay_resolvable",
     "delay_start",
     "fit_moments",
+    "likelihood_and_nis",
     "log_likelihood",
     "moment_theta",
     "tune",
@@ -234,6 +236,17 @@ def log_likelihood(params: ZsbParams, fixes: FixInputs, kernel: str = "auto") ->
     collapsed prior's density N(r; S), so a theta that gates more fixes is not favoured.
     The first fix (which only initialises the bias) is left out.
     """
+    return likelihood_and_nis(params, fixes, kernel)[0]
+
+
+def likelihood_and_nis(
+    params: ZsbParams, fixes: FixInputs, kernel: str = "auto"
+) -> tuple[float, float]:
+    """:func:`log_likelihood` and the NIS mean of the used fixes, from one filter run.
+
+    Returns:
+        (log-likelihood, NIS mean; NaN below NIS_MIN_FIXES used fixes).
+    """
     out = run_zsb_filter(params, fixes, kernel)
     if out.loglik is None:
         raise ValueError("log_likelihood needs the moving form (its output carries loglik)")
@@ -241,7 +254,11 @@ def log_likelihood(params: ZsbParams, fixes: FixInputs, kernel: str = "auto") ->
     gated = np.zeros(ll.size, dtype=bool) if out.gated is None else out.gated
     r, s = out.innovation_m, out.innovation_var_m2
     ll[gated] = -0.5 * (_LOG_2PI + np.log(s[gated]) + r[gated] ** 2 / s[gated])
-    return float(np.sum(ll[1:]))
+    used = ~gated
+    used[0] = False
+    nis = r[used] ** 2 / s[used]
+    nis_mean = float(np.mean(nis)) if nis.size >= NIS_MIN_FIXES else math.nan
+    return float(np.sum(ll[1:])), nis_mean
 
 
 def cv_windows(
@@ -656,6 +673,10 @@ class TuneResult:
         delay_start_s: The cross-correlation start value of the delay (s).
         warnings: Fits that ran into a bound, one line each.
         choice: Which theta won: ``default``, ``ml``, ``midpoint`` or ``cv``.
+        nis_mean_default: The default's NIS mean on the tuning fixes (NaN with too few).
+            Outside :data:`~zsb_replay.filter.zsb.NIS_BAND` the default does not fit the
+            log, and ``ml-cv`` then takes any candidate that bridges better, without the
+            margin.
     """
 
     method: str
@@ -671,6 +692,7 @@ class TuneResult:
     delay_start_s: float = 0.0
     warnings: list[str] = field(default_factory=list)
     choice: str = "default"
+    nis_mean_default: float = math.nan
 
     def to_dict(self) -> dict[str, object]:
         """JSON-ready (NaN as None)."""
@@ -692,6 +714,7 @@ class TuneResult:
             "n_fixes": self.n_fixes,
             "delay_start_s": self.delay_start_s,
             "warnings": list(self.warnings),
+            "nis_mean_default": clean(self.nis_mean_default),
         }
 
 
@@ -767,8 +790,12 @@ def tune(
         evals += len(folds)
         return cv_rms_folds(apply_theta(params, theta), small.series(theta), folds, kernel)
 
-    ll_default = ll_of(default)
+    evals += 1
+    ll_default, nis_default = likelihood_and_nis(
+        apply_theta(params, default), small.series(default).inputs(), kernel
+    )
     result = TuneResult(method, default, default, ll_default, ll_default)
+    result.nis_mean_default = nis_default
     result.n_fixes = small.fix_t_s.size
     result.delay_start_s = d0
     if method in ("ml", "ml-cv"):
@@ -801,8 +828,12 @@ def tune(
             result.cv_rms_default_m = scored[0][0]
             # A candidate other than the default must beat it by cv_margin: the scores of a
             # few withheld windows are noisy, and a wrong theta costs more than a right one
-            # gains (algorithm.md §9's measured warning).
-            bar = scored[0][0] * (1.0 - cv_margin)
+            # gains (algorithm.md §9's measured warning). Unless the default does not fit
+            # the log (its NIS mean outside NIS_BAND, as the replay would warn): then it
+            # has no claim to that protection, and the best bridge wins.
+            lo, hi = NIS_BAND
+            fits = math.isnan(nis_default) or lo <= nis_default <= hi
+            bar = scored[0][0] * (1.0 - cv_margin) if fits else scored[0][0]
             finite = [
                 s for s in scored if math.isfinite(s[0]) and (s[1] == "default" or s[0] < bar)
             ]
