@@ -291,6 +291,34 @@ def test_log_strings_are_escaped(tmp_path):
 # --- PDF ---------------------------------------------------------------------------------
 
 
+def _texts(figures) -> list[str]:
+    return [t.get_text() for fig in figures for t in fig.texts]
+
+
+def test_pdf_summary_wraps_long_lines_and_escapes_each_line(outputs):
+    """A long value wraps onto real lines (it used to be drawn as one line with literal
+    "\\n"s running off the page); a log string's own line break and ESC show as escapes."""
+    import dataclasses
+
+    from zsb_replay.report.figures import iter_figures
+    from zsb_replay.report.pdf import summary_pages
+
+    data = load_report_data(outputs["plain"])
+    long = "a long warning " * 30
+    notes = [long.strip(), "from the log:\nsecond line \x1b[31m"]
+    pages = summary_pages(dataclasses.replace(data, notes=notes))
+    texts = _texts(pages)
+    wrapped = next(t for t in texts if t.startswith("• a long warning"))
+    assert wrapped.count("\n") >= 2 and "\\n" not in wrapped
+    assert max(len(line) for line in wrapped.split("\n")) <= 162
+    assert "• from the log:\\nsecond line \\x1b[31m" in texts
+    assert not [t for t in texts if "\x1b" in t]
+    # Figure titles carry the log's file name: escaped too.
+    named = dataclasses.replace(data, name="fl\x1bght.mcap")
+    first = next(iter_figures(named)).figure
+    assert first._suptitle.get_text().startswith("fl\\x1bght.mcap: ")
+
+
 @pytest.mark.parametrize(("kind", "pages"), [("plain", 6), ("full", 7)])
 def test_pdf_pages_and_metadata(outputs, kind, pages, tmp_path):
     out = tmp_path / "r.pdf"
@@ -437,6 +465,20 @@ def test_gated_fixes_are_marked(outputs, tmp_path):
     for ax in (ax_r, ax_n):
         assert "gated, not used (10)" in ax.get_legend_handles_labels()[1]
     assert dict(summary_tables(data).rows)["GPS fixes gated"].startswith("10 ")
+
+
+def test_hypotheses_row_says_what_the_form_does(outputs):
+    """The moving form's nodes follow a's estimate (the grid only bounds them); the paper
+    form's candidates are the grid itself, with its spacing."""
+    import dataclasses
+
+    data = load_report_data(outputs["plain"])
+    assert data.meta["filter"]["form"] == "moving"
+    moving = dict(summary_tables(data).rows)["Hypotheses"]
+    assert moving == "15 nodes moving with a's estimate, allowed from -0.0500 to 0.0500"
+    paper_meta = {**data.meta, "filter": {**data.meta["filter"], "form": "paper"}}
+    paper = dict(summary_tables(dataclasses.replace(data, meta=paper_meta)).rows)["Hypotheses"]
+    assert paper == "15 candidates a from -0.0500 to 0.0500 (spacing 0.0071)"
 
 
 # --- decimation --------------------------------------------------------------------------

@@ -25,6 +25,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from ..safety import escape_text
 from ..schema import F64
 from ..summary import CHI2_1_95, HEIGHT_COLUMNS
 from .decimate import break_gaps, envelope, minmax, node_heatmap
@@ -698,7 +699,7 @@ def _figure(
     from matplotlib.figure import Figure
 
     fig = Figure(figsize=FIGSIZE_IN, layout="constrained")
-    fig.suptitle(f"{data.name}: {title}", fontsize=12, parse_math=False)
+    fig.suptitle(escape_text(f"{data.name}: {title}"), fontsize=12, parse_math=False)
     axes = fig.subplots(nrows, 1, sharex=True, squeeze=False, height_ratios=ratios)
     return fig, [ax for row in axes for ax in row]
 

@@ -72,16 +72,22 @@ class _Pages:
     def text(
         self,
         x: float,
-        text: str,
+        text: str | list[str],
         *,
         weight: str = "normal",
         size: float = _FONT_PT,
         color: str = "black",
     ) -> None:
+        """Draw one line, or several (a list: the lines of a wrapped text), at the cursor.
+
+        Each line is escaped on its own (a control character in a log string shows as its
+        escape); the lines are then joined by the real line breaks of the layout.
+        """
+        lines = [text] if isinstance(text, str) else text
         self.figures[-1].text(
             x,
             self.y,
-            escape_text(text),
+            "\n".join(escape_text(line) for line in lines),
             fontsize=size,
             weight=weight,
             va="top",
@@ -90,12 +96,21 @@ class _Pages:
         )
 
     def row(self, cells: list[tuple[float, str]], *, weight: str = "normal") -> None:
-        wrapped = [(x, textwrap.wrap(t, _WRAP) or [""]) for x, t in cells]
+        wrapped = [(x, _wrap(t, _WRAP)) for x, t in cells]
         lines = max(len(w) for _, w in wrapped)
         self.need(lines)
         for x, w in wrapped:
-            self.text(x, "\n".join(w), weight=weight)
+            self.text(x, w, weight=weight)
         self.y -= lines * _LINE
+
+
+def _wrap(text: str, width: int) -> list[str]:
+    r"""The lines of ``text`` wrapped at ``width`` characters, escaped first.
+
+    Escaping first keeps a log string's own line break visible as ``\n`` (textwrap would
+    turn it into a space) and counts its escape's width.
+    """
+    return textwrap.wrap(escape_text(text), width) or [""]
 
 
 def summary_pages(data: ReportData, tables: SummaryTables | None = None) -> list[Figure]:
@@ -114,13 +129,13 @@ def summary_pages(data: ReportData, tables: SummaryTables | None = None) -> list
     colors = {"pass": "#1a7f37", "warn": "#9a6700", "fail": "#cf222e", "info": "#666666"}
     for line in tables.verdict:
         text = line.finding + (f". What to do: {line.advice}" if line.advice else "")
-        wrapped = textwrap.wrap(text, 135) or [""]
-        topic = textwrap.wrap(line.topic, 12) or [""]
+        wrapped = _wrap(text, 135)
+        topic = _wrap(line.topic, 12)
         n_lines = max(len(wrapped), len(topic))
         pages.need(n_lines)
         pages.text(_LEFT, line.mark, weight="bold", color=colors[line.status])
-        pages.text(_LEFT + 0.055, "\n".join(topic))
-        pages.text(_VERDICT_X, "\n".join(wrapped))
+        pages.text(_LEFT + 0.055, topic)
+        pages.text(_VERDICT_X, wrapped)
         pages.y -= n_lines * _LINE + 0.15 * _LINE
     pages.heading("Summary")
     for label, value in tables.rows:
@@ -159,9 +174,9 @@ def summary_pages(data: ReportData, tables: SummaryTables | None = None) -> list
     if not tables.warnings:
         pages.row([(_LEFT, "none")])
     for warning in tables.warnings:
-        lines = textwrap.wrap(warning, 160) or [""]
+        lines = _wrap(warning, 160)
         pages.need(len(lines))
-        pages.text(_LEFT, "• " + "\n   ".join(lines))
+        pages.text(_LEFT, ["• " + lines[0], *("   " + rest for rest in lines[1:])])
         pages.y -= len(lines) * _LINE + 0.2 * _LINE
     return pages.figures
 

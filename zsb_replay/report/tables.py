@@ -180,13 +180,19 @@ def summary_tables(data: ReportData) -> SummaryTables:
         rows.append(("Completeness", f"{100.0 * s.completeness:.1f} % of the log was read"))
     grid = data.grid
     if data.grid_known and grid.shape[0] > 1:
-        rows.append(
-            (
-                "Hypotheses",
-                f"{grid.shape[0]} candidates a from {grid[0]:.4f} to {grid[-1]:.4f} "
-                f"(spacing {(grid[-1] - grid[0]) / (grid.shape[0] - 1):.4f})",
+        filt = meta.get("filter")
+        if isinstance(filt, dict) and filt.get("form") == "moving":
+            # The moving form's nodes follow a's posterior; the grid is only their bounds.
+            text = (
+                f"{grid.shape[0]} nodes moving with a's estimate, allowed from "
+                f"{grid[0]:.4f} to {grid[-1]:.4f}"
             )
-        )
+        else:
+            text = (
+                f"{grid.shape[0]} candidates a from {grid[0]:.4f} to {grid[-1]:.4f} "
+                f"(spacing {(grid[-1] - grid[0]) / (grid.shape[0] - 1):.4f})"
+            )
+        rows.append(("Hypotheses", text))
     from .validation import tuning_rows
 
     rows += tuning_rows(meta)
