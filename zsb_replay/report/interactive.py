@@ -341,8 +341,10 @@ def interactive_figures(data: ReportData, clock: str = "elapsed") -> Iterator[In
     if isinstance(validation, dict) and isinstance(validation.get("estimators"), dict):
         model = _validation_plot(validation)
         if model is not None:
+            width = validation.get("window_s")
+            width_text = f"{width:g}" if isinstance(width, int | float) else str(width)
             caption = (
-                f"{validation.get('windows')} GPS outages of {validation.get('window_s')} s were "
+                f"{validation.get('windows')} GPS outages of {width_text} s were "
                 "cut into the log and every estimator rerun: the RMS of its height minus the "
                 "withheld GPS against the time into the outage (README, Validation)."
             )
