@@ -506,3 +506,23 @@ def test_corrupt_bytes_in_the_middle_are_skipped(tmp_path: Path) -> None:
     assert len(log.gps) == 10
     assert log.source.completeness < 1.0
     assert any("corrupt" in w for w in log.source.warnings)
+
+
+def test_a_damaged_timestamp_beyond_int64_is_not_an_internal_error(tmp_path: Path) -> None:
+    """A data message's uint64 time of 2^64 - 1 (damaged bytes): the scan skips it in the
+    rates (it used to raise OverflowError from its int64 array: exit 70)."""
+    b = UlogBuilder()
+    _air(b, n=20)
+    _gps_old(b, n=10)
+    data = bytearray(b.build())
+    at = data.find(b.data[3]) + 5  # after the message header and id: its timestamp
+    data[at : at + 8] = b"\xff" * 8
+    path = tmp_path / "damaged_time.ulg"
+    path.write_bytes(bytes(data))
+    reader = UlogReader(path, ReadOptions())
+    topics = {t.name: t for t in reader._get_scan().topics}
+    air = topics["vehicle_air_data"]
+    assert air.count == 20 and air.t_last_us is not None and air.t_last_us < 1 << 63
+    log = reader.read()
+    assert len(log.gps) == 10
+    assert 0 < len(log.baro) <= 20

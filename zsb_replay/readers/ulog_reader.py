@@ -105,6 +105,10 @@ _BASIC_SIZES = {
 }
 _KNOWN_TYPES = frozenset(b"FDIMPQARSOLCB")
 
+#: The largest timestamp (us) an int64 holds; a data message's uint64 time above it is a
+#: damaged one (2^63 us is 292,000 years).
+_MAX_T_US = (1 << 63) - 1
+
 #: Automatic choice order of baro and GPS messages (earlier wins).
 BARO_MESSAGES = ("vehicle_air_data", "sensor_combined", "sensor_baro")
 GPS_MESSAGES = ("vehicle_gps_position", "sensor_gps")
@@ -249,10 +253,11 @@ def _walk(path: Path, buf: mmap.mmap, n: int) -> _Scan:
                 topic, t_off = sub
                 if t_off >= 0 and pos + 5 + t_off + 8 <= end:
                     (t_us,) = unpack_q(buf, pos + 5 + t_off)
-                    if topic.t_first_us is None:
-                        topic.t_first_us = t_us
-                    topic.t_last_us = t_us
-                    topic.times_us.append(t_us)
+                    if t_us <= _MAX_T_US:  # beyond int64: damaged, left out of the rates
+                        if topic.t_first_us is None:
+                            topic.t_first_us = t_us
+                        topic.t_last_us = t_us
+                        topic.times_us.append(t_us)
                 topic.count += 1
         elif mtype == 0x46:  # 'F'
             try:
