@@ -13,6 +13,7 @@ from zsb_replay.filter.outage import FixSeries
 from zsb_replay.filter.tune import (
     Theta,
     TuneData,
+    TuneResult,
     apply_theta,
     compass_search,
     cv_rms,
@@ -337,3 +338,17 @@ def test_ml_cv_drops_the_margin_only_for_a_default_that_does_not_fit(
     assert out.choice == chosen
     if chosen == "ml":
         assert out.theta.gps_scale < 0.25  # the fit found the logged variance too large
+
+
+def test_the_consistency_advice_does_not_send_a_tuned_replay_back_to_tuning() -> None:
+    from zsb_replay.filter.zsb import NIS_TUNE_ADVICE, nis_consistency_warning
+    from zsb_replay.pipeline import after_tuning
+
+    high = nis_consistency_warning(np.full(60, 5.0), None)
+    assert high is not None and high.endswith(NIS_TUNE_ADVICE)
+    other = "3 of 60 fix(es) failed the innovation gate"
+    tuned = TuneResult("ml-cv", Theta(), Theta(), -1.0, -2.0, choice="moments")
+    out = after_tuning((other, high), tuned)
+    assert out[0] == other
+    assert "--tune" not in out[1] and out[1].startswith(high[: -len(NIS_TUNE_ADVICE)])
+    assert "tuning ran (ml-cv, chose moments)" in out[1]

@@ -51,6 +51,7 @@ from .filter import (
     zsb_smooth,
 )
 from .filter.tune import Theta, TuneData, TuneResult, apply_theta, tune
+from .filter.zsb import NIS_TUNE_ADVICE
 from .readers import ReadOptions, open_log
 from .result import ReplayResult
 from .schema import F64, I64
@@ -596,6 +597,24 @@ class FlightRows:
         return part.estimates.rows(self._params, grid, used), int(k.start)
 
 
+def after_tuning(warnings: tuple[str, ...], tuning: TuneResult) -> tuple[str, ...]:
+    """The filter's warnings, the consistency warning's "--tune" advice replaced once tuned.
+
+    Tuning chooses the noise levels that bridge outages best (``ml-cv``), which need not
+    make every fix's NIS consistent; advising ``--tune`` after it ran would send the user
+    in a circle.
+    """
+    note = (
+        f"; tuning ran ({tuning.method}, chose {tuning.choice}): its choice is what bridged "
+        "the internal outages best, which need not fit every fix, so the uncertainty band "
+        "may be too narrow or too wide (zsb-replay validate measures its cover)"
+    )
+    return tuple(
+        line[: -len(NIS_TUNE_ADVICE)] + note if line.endswith(NIS_TUNE_ADVICE) else line
+        for line in warnings
+    )
+
+
 def estimate_segments(
     params: ZsbParams, flight: AlignedFlight, **kw: Any
 ) -> tuple[Estimates, FlightRows]:
@@ -741,6 +760,9 @@ def replay(
     )
     release_freed_memory()  # the estimators' work arrays
     zsb = est.zsb
+    if tuning is not None:
+        zsb = dataclasses.replace(zsb, warnings=after_tuning(zsb.warnings, tuning))
+        est = dataclasses.replace(est, zsb=zsb)
     kernel_used = est.kernel
     for line in zsb.warnings:
         logger.warning("%s: %s", path, line)

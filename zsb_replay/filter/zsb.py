@@ -42,6 +42,7 @@ __all__ = [
     "FORMS",
     "NIS_BAND",
     "NIS_MIN_FIXES",
+    "NIS_TUNE_ADVICE",
     "PINNING_SPACING_FACTOR",
     "FixInputs",
     "ZsbFilter",
@@ -801,6 +802,9 @@ def zsb_filter(params: ZsbParams, fixes: FixInputs) -> ZsbOutput:
 NIS_BAND = (0.5, 2.0)
 NIS_MIN_FIXES = 50
 
+#: The end of the consistency warning's advice; a caller that tuned replaces it.
+NIS_TUNE_ADVICE = ", or let zsb-replay learn them (--tune)"
+
 
 def nis_consistency_warning(nis: F64, gated: NDArray[np.bool_] | None) -> str | None:
     """Say so when the NIS mean of the used fixes is outside :data:`NIS_BAND`.
@@ -824,13 +828,13 @@ def nis_consistency_warning(nis: F64, gated: NDArray[np.bool_] | None) -> str | 
         return (
             f"NIS mean {mean:.3g} over {n_used} fixes is below {lo:g}: the noise levels do not "
             f"fit this log (set too high: the reported uncertainty is too large); lower "
-            f"measurement.gps_var / process_noise, or let zsb-replay learn them (--tune)"
+            f"measurement.gps_var / process_noise{NIS_TUNE_ADVICE}"
         )
     if mean > hi:
         return (
             f"NIS mean {mean:.3g} over {n_used} fixes is above {hi:g}: the noise levels do not "
             f"fit this log (set too low: the filter is overconfident); raise "
-            f"measurement.gps_var / process_noise, or let zsb-replay learn them (--tune)"
+            f"measurement.gps_var / process_noise{NIS_TUNE_ADVICE}"
         )
     return None
 
