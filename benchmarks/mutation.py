@@ -299,6 +299,7 @@ EQUIVALENT: dict[str, str] = {
     "zsb_replay.batch.worker.x__process__mutmut_57": "size '' when the log cannot be stat'ed: it cannot be hashed then either, and without a hash no sidecar is written",
     "zsb_replay.batch.worker.x__write_sidecar__mutmut_21": "encoding=None: the locale's, UTF-8 here (and in the C locale, PEP 538/540)",
     "zsb_replay.batch.worker.x__write_sidecar__mutmut_23": "no encoding: the locale's, UTF-8 here (and in the C locale, PEP 538/540)",
+    "zsb_replay.batch.worker.x__write_sidecar__mutmut_27": "'UTF-8' for 'utf-8': the same codec",
     "zsb_replay.filter.imm.x_transition_matrix__mutmut_6": "numpy's default dtype (float64): the same array",
     "zsb_replay.filter.imm.x_transition_matrix__mutmut_8": "numpy's default dtype (float64): the same array",
     "zsb_replay.filter.imm.x_imm_filter__mutmut_21": "numpy's default dtype (float64): the same array",

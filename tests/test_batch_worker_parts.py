@@ -10,6 +10,7 @@ import dataclasses
 import json
 import logging
 import threading
+import time
 from pathlib import Path
 
 import pytest
@@ -176,12 +177,16 @@ def test_a_crash_in_the_worker_is_an_outcome_with_its_traceback_and_no_outputs(
         raise RuntimeError("boom\n  in the filter")
 
     monkeypatch.setattr(worker, "_replay", buggy)
+    t_before, c_before = time.perf_counter(), time.process_time()
     out = worker.process_log(task)
+    wall_s, cpu_s = time.perf_counter() - t_before, time.process_time() - c_before
     assert (out.status, out.result) == ("crash", "crash")
     assert out.message == "internal error: RuntimeError: boom in the filter"
     assert out.format == "csv"  # what the log is, for the summary
     assert out.traceback is not None and "RuntimeError: boom" in out.traceback
-    assert out.processed_at is not None and out.wall_s > 0.0
+    assert out.processed_at is not None and 0.0 < out.wall_s <= wall_s  # its own times
+    assert out.cpu_s is not None and 0.0 <= out.cpu_s <= cpu_s
+    assert out.rel == "x.csv"
     assert not any(p.exists() for p in written)
     assert worker._safe_format(str(tmp_path / "missing.csv")) is None
 
@@ -545,3 +550,43 @@ def test_a_sidecar_of_another_layout_is_not_trusted_and_one_is_written_readably(
     assert sidecar.read_text(encoding="utf-8") == '{\n "alpha": "/a/b",\n "zeta": 1\n}\n'
     with pytest.raises(ValueError, match="Out of range float values are not JSON compliant"):
         worker._write_sidecar(sidecar, {"rms_m": float("nan")})  # figures hold None, never NaN
+
+
+def test_a_sidecar_that_cannot_be_written_makes_the_log_an_error(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    from zsb_replay.errors import OutputError
+
+    log = tmp_path / "x.csv"
+    write_flight(log, make_streams(), "csv")
+    task = _task(tmp_path, log)
+
+    def full(path: Path, doc: object) -> None:
+        raise OutputError(path, "no space left on device")
+
+    monkeypatch.setattr(worker, "_write_sidecar", full)
+    out = worker.process_log(task)
+    assert (out.status, out.result) == ("error", "error")
+    assert out.message == f"{task.sidecar}: no space left on device"
+    assert out.figures  # the replay itself ran
+    assert not Path(task.sidecar).exists()
+
+
+@pytest.mark.parametrize(
+    ("level", "kept"), [(None, ["a warning"]), (logging.INFO, ["a note", "a warning"])]
+)
+def test_the_worker_captures_records_at_the_tasks_level(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, level: int | None, kept: list[str]
+) -> None:
+    log = tmp_path / "x.csv"
+    write_flight(log, make_streams(), "csv")
+    task = dataclasses.replace(_task(tmp_path, log), log_level=level)
+
+    def noisy(task: worker.LogTask, path: Path, t0: float) -> worker.LogOutcome:
+        logging.getLogger("zsb_replay.pipeline").info("a note")
+        logging.getLogger("zsb_replay.pipeline").warning("a warning")
+        raise RuntimeError("stop here")
+
+    monkeypatch.setattr(worker, "_replay", noisy)
+    out = worker.process_log(task)
+    assert [message for _, message in out.log_records] == kept

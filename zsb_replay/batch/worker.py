@@ -649,10 +649,8 @@ def _process(task: LogTask, t0: float) -> LogOutcome:
             run_wall_s=time.perf_counter() - t0,
         )
     try:
-        if out.sha256 is not None:
+        if out.sha256 is not None:  # (else the sidecar stays removed: nothing to key it by)
             _write_sidecar(sidecar, _sidecar_doc(task, out, size))
-        else:
-            _remove(sidecar)
     except ZsbError as exc:
         out.status, out.result, out.message = "error", "error", str(exc)
     out.wall_s = time.perf_counter() - t0
