@@ -176,3 +176,28 @@ def test_truncated_log_is_replayed_up_to_the_cut(logs, tmp_path: Path):
     assert 0 < res.flight.n_rows < whole
     assert abs(meta["completeness"] - res.flight.n_rows / whole) < 0.05
     assert any("truncated" in w for w in meta["warnings"])
+
+
+def test_tuning_warnings_name_the_log_and_count_among_the_run_warnings(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, caplog: pytest.LogCaptureFixture
+) -> None:
+    import zsb_replay.pipeline as pipeline
+
+    params = SimulationParams(duration_s=600.0, baro_rate_hz=5.0, gps_rate_hz=1.0, outages=())
+    path = tmp_path / "long.mcap"  # above tune.min_span_s, so it is tuned
+    write_flight(path, simulate_flight(params, seed=3).streams, "mcap")
+
+    real_tune = pipeline.tune
+
+    def tune_that_warns(*args, **kwargs):
+        out = real_tune(*args, **kwargs)
+        out.warnings.append("tuning: the ML q_b_scale ran into its upper bound 100")
+        return out
+
+    monkeypatch.setattr(pipeline, "tune", tune_that_warns)
+    with caplog.at_level("WARNING", logger="zsb_replay"):
+        res = replay(path, tune=True)
+    assert res.tuning is not None
+    line = f"{path}: tuning: the ML q_b_scale ran into its upper bound 100"
+    assert line in [r.getMessage() for r in caplog.records]
+    assert res.warnings.count("tuning: the ML q_b_scale ran into its upper bound 100") == 1

@@ -352,3 +352,53 @@ def test_the_consistency_advice_does_not_send_a_tuned_replay_back_to_tuning() ->
     assert out[0] == other
     assert "--tune" not in out[1] and out[1].startswith(high[: -len(NIS_TUNE_ADVICE)])
     assert "tuning ran (ml-cv, chose moments)" in out[1]
+
+
+@pytest.mark.parametrize("share", [0.95, 0.7])
+def test_a_chosen_structure_function_fit_on_a_bound_is_warned_about(
+    monkeypatch: pytest.MonkeyPatch, share: float
+) -> None:
+    """The moments theta is clipped to the box: clipped and chosen, it is warned about."""
+    import zsb_replay.filter.tune as tune_module
+
+    data = synthetic(Q_B_DEFAULT, seed=6, duration_s=1800.0)
+    fitted = Theta(q_b_scale=0.5, q_a_scale=0.5, gps_scale=2.0, gps_tau_s=40.0,
+                   gps_share=share)  # fmt: skip
+
+    def fake_moments(*args: object) -> Theta:
+        return fitted
+
+    def fake_cv(params: ZsbParams, series: FixSeries, folds: object, kernel: str) -> float:
+        return 0.5 if math.isclose(params.gps_share, share) else 1.0  # the moments theta wins
+
+    monkeypatch.setattr(tune_module, "_moment_candidate", fake_moments)
+    monkeypatch.setattr(tune_module, "cv_rms_folds", fake_cv)
+    out = tune(_params(), data, Theta(gps_share=0.0), max_evals=6, cv_width_s=200.0,
+               names=("q_b_scale", "q_a_scale", "gps_scale", "gps_tau_s", "gps_share"))  # fmt: skip
+    assert out.choice == "moments"
+    bound = [w for w in out.warnings if "ran into" in w]
+    if share == 0.95:
+        assert bound == [
+            "tuning: the structure-function fit's gps_share ran into its upper bound 0.95; the "
+            "flight may need a value outside the range (set it in the config and tune the rest)"
+        ]
+    else:
+        assert bound == []
+
+
+def test_bound_warnings_leave_out_a_white_share_and_its_tau() -> None:
+    from zsb_replay.filter.tune import _bound_warnings
+
+    names = ("q_a_scale", "gps_tau_s", "gps_share")
+    white = Theta(q_a_scale=1.0, gps_tau_s=5.0, gps_share=0.0)  # share 0: a value, not a limit
+    assert _bound_warnings("ML", names, white) == []
+    edges = Theta(q_a_scale=1000.0, gps_tau_s=5.0, gps_share=0.5)
+    found = _bound_warnings("ML", names, edges)
+    assert [w.split(";")[0] for w in found] == [
+        "tuning: the ML q_a_scale ran into its upper bound 1000",
+        "tuning: the ML gps_tau_s ran into its lower bound 5",
+    ]
+    assert _bound_warnings("ML", ("gps_tau_s",), Theta(gps_tau_s=1800.0, gps_share=0.3)) == [
+        "tuning: the ML gps_tau_s ran into its upper bound 1800; the flight may need a value "
+        "outside the range (set it in the config and tune the rest)"
+    ]

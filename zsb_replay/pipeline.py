@@ -201,7 +201,7 @@ def tunable(fix_t_s: F64, config: Config) -> bool:
 
 
 def tune_flight(
-    params: ZsbParams, data: TuneData, config: Config, kernel: str = "auto"
+    params: ZsbParams, data: TuneData, config: Config, kernel: str = "auto", source: str = ""
 ) -> TuneResult:
     """Learn theta for one flight with the ``[tune]`` settings (algorithm.md §9).
 
@@ -214,6 +214,7 @@ def tune_flight(
         data: The flight's arrays (:func:`tune_data`), possibly with outages cut in.
         config: The configuration (``[tune]``, the default theta).
         kernel: Kernel of the ZSB loop.
+        source: The log's path, which the logged warnings begin with.
 
     Returns:
         What tuning found; its warnings are logged here.
@@ -254,7 +255,7 @@ def tune_flight(
         kernel=kernel,
     )
     for line in result.warnings:
-        logger.warning("%s", line)
+        logger.warning("%s%s", f"{source}: " if source else "", line)
     return result
 
 
@@ -741,7 +742,7 @@ def replay(
     if do_tune:
         t = time.perf_counter()
         tuning = tune_flight(
-            params, tune_data(longest_segment(flight), config), config, kernel_used
+            params, tune_data(longest_segment(flight), config), config, kernel_used, str(path)
         )
         theta = tuning.theta
         flight = delay_gps(flight, theta.gps_delay_s - config.alignment.gps_delay_s)
@@ -775,7 +776,8 @@ def replay(
         rejected["innovation_gate"] = n_gated
     if zsb.reacquired is not None and zsb.reacquired.any():
         flight.counts["bias_reacquired"] = int(np.count_nonzero(zsb.reacquired))
-    warnings = [*source.warnings, *flight.warnings, *zsb.warnings]
+    tuned = [] if tuning is None else tuning.warnings  # logged by tune_flight
+    warnings = [*source.warnings, *flight.warnings, *tuned, *zsb.warnings]
     return ReplayResult(
         flight=flight,
         source=source,

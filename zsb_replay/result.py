@@ -44,7 +44,7 @@ class ReplayResult:
         smoother: The forward-backward smoother's per-fix output (``smooth=True``).
         estimator_names: The per-row estimators beside the ZSB, in column order:
             ``smooth``, ``kf2``, ``kf2_smooth``, ``imm`` (those that were run).
-        warnings: Every warning of the run (reader, alignment, filter), one line each.
+        warnings: Every warning of the run (reader, alignment, tuning, filter), one line each.
         timings_s: Wall time of each stage (s).
         kernel: The form of the ZSB loop that ran: ``"compiled"`` or ``"numpy"``.
         gps_share_loglik: For ``gps_correlated_share = "auto"``: the log-likelihood of each

@@ -210,7 +210,7 @@ def validate_flight(
     tuning: TuneResult | None = None
     if (config.tune.enabled if tune is None else tune) and tunable(base.t_s[~held], config):
         train = data.decimated(int(np.count_nonzero(~held)), keep=~held)
-        tuning = tune_flight(params0, train, config, kernel)
+        tuning = tune_flight(params0, train, config, kernel, flight_path(flight))
         params = apply_theta(params0, tuning.theta)
         series = data.series(tuning.theta)
     else:

@@ -88,6 +88,7 @@ THETA_BOUNDS: dict[str, tuple[float, float]] = {
     "gps_delay_s": (-1.0, 2.0),
 }
 _LOG_NAMES = ("q_b_scale", "q_a_scale", "gps_scale", "gps_tau_s")
+_AT_BOUND = 1e-9  # unit coordinates this close to 0 or 1 are on a bound
 
 #: The GPS delay is fitted only when the baro's median sample interval is at most this (s).
 #: A shift shorter than the baro's sample interval can only be applied by interpolating
@@ -651,7 +652,7 @@ def compass_search(
                 break
         if not improved:
             step *= 0.5
-    at_bound = tuple(bool(v <= 1e-9 or v >= 1.0 - 1e-9) for v in x)
+    at_bound = tuple(bool(v <= _AT_BOUND or v >= 1.0 - _AT_BOUND) for v in x)
     return SearchResult(x, best, evals, at_bound)
 
 
@@ -807,7 +808,7 @@ def tune(
         )
         ml = start.with_unit(names, found.x)
         ll_ml = -found.value
-        result.warnings.extend(_bound_warnings("maximum-likelihood", names, found))
+        result.warnings.extend(_bound_warnings("maximum-likelihood", names, ml))
         if method == "ml":
             if ll_ml > ll_default:
                 result.theta, result.loglik, result.choice = ml, ll_ml, "ml"
@@ -846,6 +847,10 @@ def tune(
                     result.loglik = ll_of(theta)
             if label != "ml":  # the ML fit was not chosen: its bound hits do not matter
                 result.warnings.clear()
+            if label == "moments":  # clipped to the box, as a search can run into it
+                result.warnings.extend(
+                    _bound_warnings("structure-function fit's", names, result.theta)
+                )
     else:
         result.cv_rms_default_m = cv_of(default)
         gain = cv_gain * result.cv_rms_default_m if math.isfinite(result.cv_rms_default_m) else 0.0
@@ -859,7 +864,7 @@ def tune(
         if math.isfinite(found.value) and not found.value >= result.cv_rms_default_m:
             result.theta, result.cv_rms_m, result.choice = cv_theta, found.value, "cv"
             result.loglik = ll_of(cv_theta)
-            result.warnings.extend(_bound_warnings("cross-validated", names, found))
+            result.warnings.extend(_bound_warnings("cross-validated", names, cv_theta))
         else:
             result.cv_rms_m = result.cv_rms_default_m
     result.evaluations = evals
@@ -870,14 +875,25 @@ def _clean(x: float) -> float | None:
     return None if math.isnan(x) else x
 
 
-def _bound_warnings(what: str, names: Sequence[str], found: SearchResult) -> list[str]:
+def _bound_warnings(what: str, names: Sequence[str], theta: Theta) -> list[str]:
+    """One line per tuned component of theta that sits on a bound of :data:`THETA_BOUNDS`.
+
+    A share of 0 (white GPS noise) is a value, not a limit of the range, so it is not
+    reported; nor is tau when the share is 0 (tau then changes nothing).
+    """
     out = []
-    for name, hit, u in zip(names, found.at_bound, found.x, strict=True):
-        if hit:
-            lo, hi = THETA_BOUNDS[name]
-            side = f"lower bound {lo:g}" if u < 0.5 else f"upper bound {hi:g}"
-            out.append(
-                f"tuning: the {what} {name} ran into its {side}; the flight may need a "
-                f"value outside the range (set it in the config and tune the rest)"
-            )
+    for name, u in zip(names, theta.to_unit(names), strict=True):
+        low, high = u <= _AT_BOUND, u >= 1.0 - _AT_BOUND
+        if not (low or high):
+            continue
+        if name == "gps_share" and low:
+            continue
+        if name == "gps_tau_s" and theta.gps_share <= 0.0:
+            continue
+        lo, hi = THETA_BOUNDS[name]
+        side = f"lower bound {lo:g}" if low else f"upper bound {hi:g}"
+        out.append(
+            f"tuning: the {what} {name} ran into its {side}; the flight may need a "
+            f"value outside the range (set it in the config and tune the rest)"
+        )
     return out
