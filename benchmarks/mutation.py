@@ -60,6 +60,12 @@ MODULES: dict[str, tuple[str | list[str], list[str]]] = {
     ),
     "moving": ("zsb_replay/filter/moving.py", ["tests/test_filter_moving.py"]),
     "kf2": ("zsb_replay/filter/kf2.py", ["tests/test_filter_kf2.py"]),
+    "rts": (
+        "zsb_replay/filter/rts.py",
+        ["tests/test_filter_smoother_reference.py", "tests/test_filter_smoother.py"],
+    ),
+    "outage": ("zsb_replay/filter/outage.py", ["tests/test_validate.py", "tests/test_tune.py"]),
+    "tune": ("zsb_replay/filter/tune.py", ["tests/test_tune.py", "tests/test_validate.py"]),
     "imm": ("zsb_replay/filter/imm.py", ["tests/test_filter_imm.py"]),
     "align": (
         "zsb_replay/align.py",
