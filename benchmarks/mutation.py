@@ -218,6 +218,25 @@ EQUIVALENT: dict[str, str] = {
     "zsb_replay.filter.zsb.x_zsb_step__mutmut_38": "numpy's default dtype (float64) for float inputs: the same array",
     "zsb_replay.filter.zsb.x_zsb_step__mutmut_40": "numpy's default dtype (float64) for float inputs: the same array",
     "zsb_replay.filter.zsb.x_zsb_step__mutmut_64": "alpha[:] = None: None in a float64 array is NaN",
+    "zsb_replay.filter.zsb.xǁZsbParamsǁ__post_init____mutmut_7": "copy=True dropped: np.array copies by default",
+    "zsb_replay.filter.zsb.xǁZsbParamsǁ__post_init____mutmut_23": "the order check for one candidate too: np.diff is empty and np.all([]) is True",
+    "zsb_replay.filter.zsb.x_process_noise__mutmut_4": "the intervals' dtype: the product with a float parameter is float64 whatever it is",
+    "zsb_replay.filter.zsb.x_process_noise__mutmut_6": "the intervals' dtype: the product with a float parameter is float64 whatever it is",
+    "zsb_replay.filter.zsb.x_process_noise__mutmut_9": "the intervals' dtype: the product with a float parameter is float64 whatever it is",
+    "zsb_replay.filter.zsb.x_process_noise__mutmut_11": "the intervals' dtype: the product with a float parameter is float64 whatever it is",
+    "zsb_replay.filter.zsb.x__epoch__mutmut_59": "-log(Q_a) for +log(Q_a): a term common to every hypothesis, it cancels in the normalisation",
+    "zsb_replay.filter.zsb.x__epoch__mutmut_64": "no NaN guard: log_w is never NaN (S > 0 and finite inputs are checked; an overflowing term only makes it -inf)",
+    "zsb_replay.filter.zsb.x__epoch__mutmut_71": "NaN mapped to +inf: log_w is never NaN (S > 0 and finite inputs are checked; an overflowing term only makes it -inf)",
+    "zsb_replay.filter.zsb.x_zsb_filter__mutmut_14": "numpy's default dtype (float64) for np.empty: the same array",
+    "zsb_replay.filter.zsb.x_zsb_filter__mutmut_16": "numpy's default dtype (float64) for np.empty: the same array",
+    "zsb_replay.filter.zsb.x_zsb_filter__mutmut_19": "numpy's default dtype (float64) for np.empty: the same array",
+    "zsb_replay.filter.zsb.x_zsb_filter__mutmut_21": "numpy's default dtype (float64) for np.empty: the same array",
+    "zsb_replay.filter.zsb.x_zsb_filter__mutmut_36": "gating also at nis_gate 0: _gate itself tests gate > 0, so no fix is gated",
+    "zsb_replay.filter.zsb.x_zsb_filter__mutmut_80": "alpha[k] = None: None in a float64 array is NaN",
+    "zsb_replay.filter.zsb.x_grid_pinning_warning__mutmut_3": "Q_a's dtype: np.maximum(q, 0.0) and np.sqrt give float64 whatever it is",
+    "zsb_replay.filter.zsb.x_grid_pinning_warning__mutmut_5": "Q_a's dtype: np.maximum(q, 0.0) and np.sqrt give float64 whatever it is",
+    "zsb_replay.filter.rts.x_rts_backward__mutmut_40": "the clip also entered at diag == 0: np.maximum(diag, 0) changes only negative entries",
+    "zsb_replay.filter.rts.x_rts_backward__mutmut_41": "the clip also entered at diag < 1: np.maximum(diag, 0) changes only negative entries",
     "zsb_replay.align.xǁAlignedFlightǁsegment_bounds__mutmut_15": "fix_segment is always row_segment[fix_row] (align and segment() build it so)",
     "zsb_replay.align.x__sort_dedupe__mutmut_5": "n > 1 or True: with 0 or 1 sample there is no pair to be out of order, the count is 0",
     "zsb_replay.align.x__sort_dedupe__mutmut_12": "n >= 1: with 1 sample there is no pair to be out of order, the count is 0",
@@ -552,6 +571,25 @@ def recheck_module(
     if only:  # a part of them (the score then counts the others as alive)
         live = [s for s in live if any(part in s for part in only)]
     env = dict(os.environ, ZSB_REPLAY_KERNEL="numpy", PYTHONPATH=str(check))
+    # First with no mutant switched on: tests that fail on the run's own sources (written
+    # for a newer source) would "kill" every mutant.
+    base = subprocess.run(
+        [sys.executable, "-m", "pytest", "-x", "-q", "-p", "no:cacheprovider", *tests],
+        cwd=check,
+        env=dict(env, MUTANT_UNDER_TEST=""),
+        capture_output=True,
+        text=True,
+        check=False,
+    )
+    if base.returncode != 0:
+        print(
+            f"{name:<11} today's tests fail on the sources of the last run with no mutant "
+            f"switched on (pytest exit {base.returncode}): the sources changed since; run "
+            f"the module again instead of --recheck"
+        )
+        print(base.stdout[-1500:], base.stderr[-1500:], sep="\n")
+        shutil.rmtree(check, ignore_errors=True)
+        return
     still: list[str] = []
     for i, mutant in enumerate(live, 1):
         proc = subprocess.run(

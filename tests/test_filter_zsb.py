@@ -8,6 +8,8 @@ The reference below is written independently of ``zsb_replay.filter``: Python fl
 from __future__ import annotations
 
 import math
+import re
+import warnings
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -25,6 +27,12 @@ from zsb_replay.filter import (
     process_noise,
     zsb_filter,
     zsb_step,
+)
+from zsb_replay.filter.zsb import (
+    NIS_TUNE_ADVICE,
+    finish_output,
+    nis_consistency_warning,
+    writable_f64,
 )
 
 TOL = 1e-12
@@ -785,3 +793,252 @@ def test_a_one_candidate_grid_is_the_middle_of_the_range() -> None:
     assert ZsbParams.make_grid(-0.02, 0.04, 4).tolist() == pytest.approx([-0.02, 0.0, 0.02, 0.04])
     with pytest.raises(ValueError, match=r"^grid count must be >= 1, got 0$"):
         ZsbParams.make_grid(-0.02, 0.04, 0)
+
+
+# --- what the mutation run of this module showed unchecked -----------------------------
+
+
+def test_a_gated_epoch_of_the_flight_form_holds_the_prior_and_reports_its_innovation() -> None:
+    # h0 and a far from 0, so each term of the collapsed innovation shows: at every gated
+    # epoch the flight form reports (z_b - h0) - (1 + a_prev)(z_ref - h0) - b_pred and
+    # P_pred + R_o + (1 + a_prev)^2 R_ref, holds a, b, cov_ab and grows a's spread by Q_a.
+    fixes, outliers = _gate_scenario()
+    shifted = FixInputs(
+        fixes.z_baro_m + 350.0, fixes.z_ref_m + 350.0, fixes.r_ref_m2, fixes.dt_s, fixes.dl_m
+    )
+    params = _params(nis_gate=100.0, h0_m=350.0, a_init=0.3, r_o_m2=0.8)
+    out = zsb_filter(params, shifted)
+    assert out.gated is not None and np.flatnonzero(out.gated).tolist() == outliers
+    for k in outliers:
+        prev = k - 1
+        a_prev, b_pred = float(out.a[prev]), float(out.b_m[prev])
+        p_pred = float(out.p_b_m2[prev]) + float(out.q_b[k])
+        g = 1.0 + a_prev
+        zb, zr = float(shifted.z_baro_m[k]), float(shifted.z_ref_m[k])
+        assert out.innovation_m[k] == pytest.approx(
+            (zb - 350.0) - g * (zr - 350.0) - b_pred, rel=1e-12
+        )
+        assert out.innovation_var_m2[k] == pytest.approx(
+            p_pred + 0.8 + g * g * float(shifted.r_ref_m2[k]), rel=1e-12
+        )
+        assert out.a_var[k] == pytest.approx(float(out.a_var[prev]) + float(out.q_a[k]), rel=1e-12)
+        assert out.cov_ab_m[k] == out.cov_ab_m[prev] and math.isfinite(float(out.cov_ab_m[k]))
+        assert np.all(np.isnan(out.alpha[k]))
+    # The step form gates the same fixes with the same numbers.
+    filt = ZsbFilter(params)
+    for k, row in enumerate(fix_rows(shifted)):
+        step = filt.step(*row)
+        assert step.gated == bool(out.gated[k])
+        for f in ("a", "a_var", "b_m", "p_b_m2", "cov_ab_m", "innovation_m", "innovation_var_m2"):
+            assert close(getattr(step, f), float(getattr(out, f)[k])), (k, f)
+
+
+@pytest.mark.parametrize("gate", [0.5, 0.9])
+def test_a_gate_below_one_is_still_a_gate(gate: float) -> None:
+    # A gate under 1 refuses most fixes of a consistent filter: every form applies it as set.
+    fixes, _ = _gate_scenario()
+    out = zsb_filter(_params(nis_gate=gate), fixes)
+    assert out.gated is not None
+    expected = out.nis > gate
+    expected[0] = False  # never the first fix
+    assert out.gated.any() and np.array_equal(out.gated, expected)
+
+
+def test_a_fix_exactly_on_the_gate_is_used() -> None:
+    # innovation^2 = 4 = gate * S exactly: not above the gate, so the fix is used.
+    params = make_params(nis_gate=1.0, b_init_m=0.0, p_b_init_m2=1.0, r_o_m2=1.0)
+    state = ZsbState(0.0, 0.0, 1.0, True, 0.0, 0.0)
+    # S = P_pred (1) + R_o (1) + R_ref (2) = 4, innovation = 12 - 10 - 0 = 2.
+    _, step = zsb_step(params, state, 12.0, 10.0, 2.0, 0.0, 0.0)
+    assert (step.innovation_m, step.innovation_var_m2) == (2.0, 4.0)
+    assert not step.gated
+    _, step = zsb_step(params, state, 12.0 + 1e-9, 10.0, 2.0, 0.0, 0.0)
+    assert step.gated
+
+
+def test_small_innovation_variances_are_fine() -> None:
+    # S = P_pred + R_o + (1 + a)^2 R_ref below 1 m^2 is a precise receiver, not an error.
+    fixes, _ = _gate_scenario()
+    small = FixInputs(fixes.z_baro_m, fixes.z_ref_m, np.full(len(fixes), 0.01), fixes.dt_s,
+                      fixes.dl_m)  # fmt: skip
+    params = _params(r_o_m2=0.01, p_b_init_m2=0.05, q_b_per_s=1e-4, q_b_per_m=0.0)
+    out = zsb_filter(params, small)
+    assert np.all(out.innovation_var_m2 < 1.0) and np.all(np.isfinite(out.b_m))
+    ref = ref_filter(to_ref(params), fix_rows(small))
+    assert all(close(float(out.b_m[k]), ref[k].values["b_m"]) for k in range(len(small)))
+
+
+def test_a_zero_innovation_variance_is_refused_with_its_causes() -> None:
+    params = make_params(r_o_m2=0.0, p_b_init_m2=0.0)
+    fixes = FixInputs(np.ones(2), np.ones(2), np.zeros(2), np.zeros(2), np.zeros(2))
+    message = (
+        "ZSB innovation variance is not positive (P_pred, R_o and R_ref are all 0 or a "
+        "measurement is not finite)"
+    )
+    with pytest.raises(ValueError, match=f"^{re.escape(message)}$"):
+        zsb_filter(params, fixes)
+
+
+def test_a_transition_prior_that_overflows_warns_nothing() -> None:
+    # Q_a the smallest subnormal: d^2 / Q_a overflows to inf for every candidate but the
+    # nearest (weight 0, as meant), without a floating-point warning.
+    params = make_params(q_a_per_s=5e-324, q_a_per_m=0.0)
+    fixes, _ = _gate_scenario()
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        out = zsb_filter(params, first_fix_moves(fixes))
+    assert np.all(np.isfinite(out.b_m)) and np.all(np.isfinite(out.alpha))
+
+
+@pytest.mark.parametrize("which", ["z_baro_m", "z_ref_m"])
+def test_a_non_finite_altitude_in_either_stream_is_refused(which: str) -> None:
+    fixes, _ = _gate_scenario()
+    arrays = {
+        f: getattr(fixes, f).copy() for f in ("z_baro_m", "z_ref_m", "r_ref_m2", "dt_s", "dl_m")
+    }
+    arrays[which][5] = math.nan
+    with pytest.raises(ValueError, match=r"^FixInputs altitudes must be finite$"):
+        zsb_filter(make_params(), FixInputs(**arrays))
+
+
+def test_fix_inputs_are_float64_and_one_dimensional() -> None:
+    fixes = FixInputs([500, 510], [498, 507], [4, 4], [0, 1], [0, 10])  # type: ignore[arg-type]
+    for f in ("z_baro_m", "z_ref_m", "r_ref_m2", "dt_s", "dl_m"):
+        assert getattr(fixes, f).dtype == np.float64, f
+    with pytest.raises(ValueError, match=r"^FixInputs\.z_ref_m must be 1-D, got shape \(1, 2\)$"):
+        FixInputs(np.ones(2), np.ones((1, 2)), np.ones(2), np.ones(2), np.ones(2))
+
+
+def test_process_noise_of_an_array_of_intervals_and_one_distance() -> None:
+    params = make_params(q_a_per_m=1e-9, q_a_per_s=2e-8, q_b_per_m=1e-3, q_b_per_s=0.02)
+    q_a, q_b = process_noise(params, np.array([1.0, 2.0]), 10.0)  # type: ignore[call-overload]
+    np.testing.assert_allclose(q_a, [1e-8 + 2e-8, 1e-8 + 4e-8], rtol=1e-15)
+    np.testing.assert_allclose(q_b, [0.01 + 0.02, 0.01 + 0.04], rtol=1e-15)
+
+
+def _nis_message(mean: float, n: int, side: str) -> str:
+    if side == "below":
+        tail = (
+            "is below 0.5: the noise levels do not fit this log (set too high: the reported "
+            "uncertainty is too large); lower measurement.gps_var / process_noise"
+        )
+    else:
+        tail = (
+            "is above 2: the noise levels do not fit this log (set too low: the filter is "
+            "overconfident); raise measurement.gps_var / process_noise"
+        )
+    return f"NIS mean {mean:.3g} over {n} fixes {tail}" + NIS_TUNE_ADVICE
+
+
+def test_the_nis_warning_counts_only_used_finite_fixes() -> None:
+    # 50 used fixes with NIS 1, 50 gated ones with NIS 10 and one non-finite NIS: the mean
+    # over the used fixes is 1, in the band; any other set of fixes would leave it.
+    nis = np.r_[np.ones(50), np.full(50, 10.0), math.inf]
+    gated = np.r_[np.zeros(50, bool), np.ones(50, bool), False]
+    assert nis_consistency_warning(nis, gated) is None
+    assert nis_consistency_warning(nis[:100], None) == _nis_message(5.5, 100, "above")
+
+
+@pytest.mark.parametrize(
+    ("nis", "expected"),
+    [
+        (np.full(50, 10.0), _nis_message(10.0, 50, "above")),
+        (np.full(50, 0.1), _nis_message(0.1, 50, "below")),
+        (np.full(49, 10.0), None),  # too few fixes to judge
+        (np.full(60, 0.5), None),  # on the band's edges: inside
+        (np.full(60, 2.0), None),
+    ],
+)
+def test_the_nis_warning_band_and_its_minimum_count(nis: np.ndarray, expected: str | None) -> None:
+    assert nis_consistency_warning(nis, np.zeros(nis.size, bool)) == expected
+
+
+def _cols(nis: np.ndarray) -> np.ndarray:
+    cols = np.zeros((7, nis.size))
+    cols[5], cols[6] = np.sqrt(nis), 1.0  # innovation, its variance: NIS = innovation^2
+    return cols
+
+
+def test_the_flight_output_carries_the_nis_warning_of_its_used_fixes() -> None:
+    params = make_params()
+    n = 60
+    q = np.zeros(n)
+    alpha = np.full((n, params.m), 1.0 / params.m)
+    out = finish_output(params, _cols(np.full(n, 9.0)), alpha, np.zeros(n, bool), q, q)
+    assert _nis_message(9.0, n, "above") in out.warnings
+    gated = np.r_[np.zeros(50, bool), np.ones(10, bool)]
+    nis = np.r_[np.ones(50), np.full(10, 100.0)]
+    out = finish_output(params, _cols(nis), alpha, gated, q, q)
+    assert not any(w.startswith("NIS mean") for w in out.warnings)
+    assert any(w.startswith("10 of 60 fix(es) failed the innovation gate") for w in out.warnings)
+
+
+def test_the_pinning_warning_with_two_epochs_and_on_its_threshold() -> None:
+    params = make_params(a_grid=np.array([-0.125, 0.0, 0.125]))
+    assert grid_pinning_warning(params, np.zeros(2)) is not None  # Q_a 0 after the first
+    # sqrt(Q_a) exactly spacing / PINNING_SPACING_FACTOR (0.125 / 4 = 2^-5): not below it.
+    assert params.grid_spacing / PINNING_SPACING_FACTOR == 2.0**-5
+    assert grid_pinning_warning(params, np.full(5, 2.0**-10)) is None
+    assert grid_pinning_warning(params, np.full(5, 2.0**-10 * 0.99)) is not None
+
+
+@pytest.mark.parametrize(
+    ("over", "message"),
+    [
+        ({"a_grid": np.array([0.0, math.nan])}, "ZsbParams.a_grid must be finite"),
+        ({"a_grid": np.array([0.0, 0.0])}, "ZsbParams.a_grid must be strictly ascending"),
+        ({"a_grid": np.array([0.01, 0.0])}, "ZsbParams.a_grid must be strictly ascending"),
+        ({"a_grid": np.array([-1.0, 0.0])}, "ZsbParams.a_grid needs 1 + a > 0, got a = -1.0"),
+        (
+            {"a_grid": np.zeros((2, 2))},
+            "ZsbParams.a_grid must be a non-empty 1-D array, got (2, 2)",
+        ),
+        ({"h0_m": math.inf}, "ZsbParams.h0_m must be finite, got inf"),
+        ({"a_init": -1.0}, "ZsbParams.a_init must be finite with 1 + a > 0, got -1.0"),
+        ({"a_init": math.nan}, "ZsbParams.a_init must be finite with 1 + a > 0, got nan"),
+        ({"b_init_m": math.inf}, "ZsbParams.b_init_m must be finite or None, got inf"),
+        ({"form": "kalman"}, "ZsbParams.form must be one of ('moving', 'paper'), got 'kalman'"),
+        ({"p_a_init": -1e-6}, "ZsbParams.p_a_init must be a finite variance >= 0, got -1e-06"),
+        ({"gps_tau_s": -1.0}, "ZsbParams.gps_tau_s must be a finite variance >= 0, got -1.0"),
+        ({"gps_share": 1.0}, "ZsbParams.gps_share must be in [0, 1), got 1.0"),
+        ({"gps_share": 1.5}, "ZsbParams.gps_share must be in [0, 1), got 1.5"),
+        ({"gps_share": -0.1}, "ZsbParams.gps_share must be in [0, 1), got -0.1"),
+        ({"node_span": 0.0}, "ZsbParams.node_span must be > 0, got 0.0"),
+        ({"node_span": -2.0}, "ZsbParams.node_span must be > 0, got -2.0"),
+        ({"reacquire_fixes": -1}, "ZsbParams.reacquire_fixes must be >= 0, got -1"),
+        ({"nis_gate": -1.0}, "ZsbParams.nis_gate must be a finite variance >= 0, got -1.0"),
+    ],
+)
+def test_params_name_the_field_and_the_value(over: dict[str, object], message: str) -> None:
+    with pytest.raises(ValueError, match=f"^{re.escape(message)}$"):
+        make_params(**over)
+
+
+def test_params_accept_the_edges_of_their_ranges() -> None:
+    params = make_params(
+        a_grid=[-0.5, 0, 1],  # ints: stored as float64
+        a_init=-0.999,
+        p_a_init=0.0,
+        gps_tau_s=0.0,
+        gps_share=0.0,
+        node_span=0.5,
+        reacquire_fixes=0,
+        r_o_m2=0.0,
+    )
+    assert params.a_grid.dtype == np.float64 and params.a_grid.tolist() == [-0.5, 0.0, 1.0]
+    assert params.p_a_prior == 0.0
+    assert make_params(p_a_init=2e-4, gps_share=0.999).p_a_prior == 2e-4
+    assert make_params(a_grid=[0]).a_grid.dtype == np.float64  # one candidate: no order
+
+
+def test_writable_f64_gives_the_compiled_kernels_one_layout() -> None:
+    read_only = np.arange(6.0)
+    read_only.setflags(write=False)
+    strided = np.arange(12.0)[::2]
+    for given in (read_only, strided, np.arange(6)):
+        got = writable_f64(given)
+        assert got.dtype == np.float64 and got.flags.writeable and got.flags.c_contiguous
+        assert got.tolist() == np.asarray(given, dtype=np.float64).tolist()
+        assert not np.shares_memory(got, given)
+    plain = np.zeros(3)
+    assert writable_f64(plain) is plain  # already the layout: no copy

@@ -142,7 +142,7 @@ class ZsbParams:
         if grid.size > 1 and not np.all(np.diff(grid) > 0.0):
             raise ValueError("ZsbParams.a_grid must be strictly ascending")
         if not grid[0] > -1.0:
-            raise ValueError(f"ZsbParams.a_grid needs 1 + a > 0, got a = {grid[0]!r}")
+            raise ValueError(f"ZsbParams.a_grid needs 1 + a > 0, got a = {float(grid[0])!r}")
         grid.setflags(write=False)
         object.__setattr__(self, "a_grid", grid)
         for name in (
