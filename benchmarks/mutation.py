@@ -64,8 +64,19 @@ MODULES: dict[str, tuple[str | list[str], list[str]]] = {
         "zsb_replay/filter/rts.py",
         ["tests/test_filter_smoother_reference.py", "tests/test_filter_smoother.py"],
     ),
-    "outage": ("zsb_replay/filter/outage.py", ["tests/test_validate.py", "tests/test_tune.py"]),
-    "tune": ("zsb_replay/filter/tune.py", ["tests/test_tune.py", "tests/test_validate.py"]),
+    "outage": (
+        "zsb_replay/filter/outage.py",
+        ["tests/test_outage.py", "tests/test_validate.py", "tests/test_tune.py"],
+    ),
+    "tune": (
+        "zsb_replay/filter/tune.py",
+        [
+            "tests/test_tune_parts.py",
+            "tests/test_tune.py",
+            "tests/test_validate.py",
+            "tests/test_outage.py",
+        ],
+    ),
     "imm": ("zsb_replay/filter/imm.py", ["tests/test_filter_imm.py"]),
     "align": (
         "zsb_replay/align.py",
@@ -235,6 +246,7 @@ EQUIVALENT: dict[str, str] = {
     "zsb_replay.filter.zsb.x_zsb_filter__mutmut_80": "alpha[k] = None: None in a float64 array is NaN",
     "zsb_replay.filter.zsb.x_grid_pinning_warning__mutmut_3": "Q_a's dtype: np.maximum(q, 0.0) and np.sqrt give float64 whatever it is",
     "zsb_replay.filter.zsb.x_grid_pinning_warning__mutmut_5": "Q_a's dtype: np.maximum(q, 0.0) and np.sqrt give float64 whatever it is",
+    "zsb_replay.filter.outage.x_bridge_heights__mutmut_103": "causal=None for the KF2 RTS rows: None is False, the value given",
     "zsb_replay.filter.rts.x_rts_backward__mutmut_40": "the clip also entered at diag == 0: np.maximum(diag, 0) changes only negative entries",
     "zsb_replay.filter.rts.x_rts_backward__mutmut_41": "the clip also entered at diag < 1: np.maximum(diag, 0) changes only negative entries",
     "zsb_replay.align.xǁAlignedFlightǁsegment_bounds__mutmut_15": "fix_segment is always row_segment[fix_row] (align and segment() build it so)",

@@ -1,0 +1,411 @@
+"""The parts of tuning (``zsb_replay.filter.tune``, algorithm.md §9) held to what they say.
+
+``test_tune.py`` checks what tuning finds on simulated flights; here each rule is checked on
+its own: the cross-validation score's definition, the delay's start value, the moments'
+theta, the ``ml-cv`` choice (with the filter runs replaced by given scores), the filter-run
+count and the kernel handed down, and the result's JSON.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import inspect
+import math
+import re
+import warnings
+from typing import Any
+
+import numpy as np
+import pytest
+from test_tune import Q_B_DEFAULT, _params, synthetic
+
+from zsb_replay.config import Config
+from zsb_replay.filter import outage
+from zsb_replay.filter import tune as tune_mod
+from zsb_replay.filter.outage import FixSeries, bridge_heights, window_mask
+from zsb_replay.filter.tune import (
+    Moments,
+    Theta,
+    TuneResult,
+    cv_rms,
+    cv_rms_folds,
+    cv_windows,
+    delay_resolvable,
+    delay_start,
+    log_likelihood,
+    moment_theta,
+    tune,
+)
+
+# --- the cross-validation score -------------------------------------------------------
+
+
+def _fixes(n: int = 400) -> FixSeries:
+    data = synthetic(Q_B_DEFAULT, duration_s=float(n + 2))
+    return data.series(Theta(gps_share=0.0))
+
+
+def test_the_cv_score_is_the_rms_of_the_smoothed_bridge_against_the_withheld_gps() -> None:
+    s = _fixes()
+    windows = [(100.0, 160.0), (250.0, 300.0)]
+    held = window_mask(s.t_s, windows)
+    h, _ = bridge_heights(_params(), s, ~held, ("smooth",), kernel="numpy")["smooth"]
+    expected = math.sqrt(float(np.mean((h[held] - s.z_ref_m[held]) ** 2)))
+    assert cv_rms(_params(), s, windows, kernel="numpy") == pytest.approx(expected, rel=1e-12)
+    # Folds pool their withheld fixes; a fold that withholds nothing, or everything, is
+    # left out (it has nothing to score, or nothing to run on).
+    every = [(-1.0, 1e9)]
+    folds = [[(-10.0, -5.0)], windows, every]
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        assert cv_rms_folds(_params(), s, folds, kernel="numpy") == pytest.approx(
+            expected, rel=1e-12
+        )
+        assert math.isnan(cv_rms_folds(_params(), s, [[(-10.0, -5.0)], every], kernel="numpy"))
+        assert math.isnan(cv_rms_folds(_params(), s, [], kernel="numpy"))
+
+
+# --- the delay ------------------------------------------------------------------------
+
+
+def test_the_delay_is_fitted_from_two_baro_samples_at_a_short_interval() -> None:
+    assert delay_resolvable(np.array([0.0, 0.2]))
+    assert not delay_resolvable(np.array([0.0]))
+    assert not delay_resolvable(np.array([0.0, 4.0]))
+
+
+@pytest.mark.parametrize("delay_s", [0.5, 1.2])
+def test_the_delay_start_recovers_a_known_delay(delay_s: float) -> None:
+    data = synthetic(Q_B_DEFAULT, delay_s=delay_s, duration_s=1200.0)
+    assert delay_start(data) == pytest.approx(delay_s, abs=0.1)
+
+
+def test_the_delay_start_is_clipped_to_its_range() -> None:
+    data = synthetic(Q_B_DEFAULT, delay_s=2.6, duration_s=1200.0)
+    assert delay_start(data) == 2.0
+    assert delay_start(data, hi_s=3.0) == pytest.approx(2.6, abs=0.15)
+
+
+def test_a_level_flight_or_few_fixes_keep_the_aligned_delay() -> None:
+    data = synthetic(Q_B_DEFAULT, delay_s=0.8, duration_s=1200.0)
+    level = dataclasses.replace(
+        data,
+        row_baro_m=np.full(data.row_t_s.size, 500.0) + 0.05 * np.sin(data.row_t_s / 10.0),
+        base_delay_s=0.3,
+    )
+    assert delay_start(level) == 0.3
+    few = dataclasses.replace(data.decimated(19), base_delay_s=0.3)
+    assert few.fix_t_s.size == 19 and delay_start(few) == 0.3
+    twenty = data.decimated(20)
+    assert twenty.fix_t_s.size == 20 and delay_start(twenty) != twenty.base_delay_s
+
+
+# --- the structure-function fit's theta -----------------------------------------------
+
+
+def _moments(white: float = 2.0, correlated: float = 6.0, drift: float = 0.01) -> Moments:
+    return Moments(white, correlated, 70.0, drift, np.zeros(0), np.zeros(0))
+
+
+def _flat(t: np.ndarray, r_ref: float = 4.0, z: float = 800.0) -> FixSeries:
+    return FixSeries(t, np.full(t.size, z), np.full(t.size, z), np.full(t.size, r_ref),
+                     np.full(t.size, 20.0))  # fmt: skip
+
+
+def test_the_moments_theta_from_the_fit() -> None:
+    p = dataclasses.replace(_params(), q_b_per_m=1e-4, q_a_per_m=1e-10, h0_m=100.0)
+    t = np.arange(0.0, 1000.0)
+    theta = moment_theta(p, _flat(t), Theta(), _moments())
+    speed, height2 = 20.0 * 1000 / 999.0, 700.0**2  # dl summed over the span; z - h0
+    k0 = p.q_b_per_s + p.q_b_per_m * speed + (p.q_a_per_s + p.q_a_per_m * speed) * height2
+    assert theta.q_b_scale == pytest.approx(0.01 / k0, rel=1e-12)
+    assert theta.q_a_scale == theta.q_b_scale
+    assert theta.gps_scale == pytest.approx(8.0 / 4.0, rel=1e-12)
+    assert theta.gps_share == pytest.approx(0.75, rel=1e-12)
+    assert theta.gps_tau_s == 70.0
+    # The time origin and the datum do not matter: the same flight later, or higher with
+    # its h0.
+    later = moment_theta(p, _flat(t + 5e4), Theta(), _moments())
+    assert later == theta
+    raised = moment_theta(dataclasses.replace(p, h0_m=1100.0), _flat(t, z=1800.0), Theta(),
+                          _moments())  # fmt: skip
+    assert raised.q_b_scale == pytest.approx(theta.q_b_scale, rel=1e-12)
+
+
+def test_the_moments_theta_where_a_ratio_has_no_denominator() -> None:
+    p = dataclasses.replace(_params(), q_b_per_m=1e-4)  # speed matters through q_b_per_m
+    one = np.array([10.0])  # one fix: no span, speed 0
+    theta = moment_theta(p, _flat(one), Theta(), _moments())
+    assert theta.q_b_scale == pytest.approx(0.01 / (p.q_b_per_s + p.q_a_per_s * 800.0**2))
+    half = np.array([10.0, 10.5])  # a span under a second: a speed like any other
+    theta = moment_theta(p, _flat(half), Theta(), _moments())
+    speed = 40.0 / 0.5
+    k0 = p.q_b_per_s + p.q_b_per_m * speed + p.q_a_per_s * 800.0**2
+    assert theta.q_b_scale == pytest.approx(0.01 / k0, rel=1e-12)
+    still = dataclasses.replace(_params(), q_b_per_s=0.0, q_a_per_s=0.0)  # k0 = 0
+    theta = moment_theta(still, _flat(np.arange(100.0)), Theta(), _moments())
+    assert (theta.q_b_scale, theta.q_a_scale) == (1.0, 1.0)
+    no_gps_error = moment_theta(_params(), _flat(np.arange(100.0)), Theta(), _moments(0.0, 0.0))
+    assert (no_gps_error.gps_scale, no_gps_error.gps_share) == (1.0, 0.0)
+    no_r_ref = moment_theta(_params(), _flat(np.arange(100.0), r_ref=0.0), Theta(), _moments())
+    assert no_r_ref.gps_scale == 1.0
+    # Small but positive variances are ratios like any other.
+    small = moment_theta(_params(), _flat(np.arange(100.0), r_ref=0.25), Theta(),
+                         _moments(0.2, 0.3))  # fmt: skip
+    assert small.gps_scale == pytest.approx(2.0, rel=1e-12)
+    assert small.gps_share == pytest.approx(0.6, rel=1e-12)
+
+
+# --- tune(): what it runs and records --------------------------------------------------
+
+
+def test_tune_refuses_an_unknown_component_by_name() -> None:
+    data = synthetic(Q_B_DEFAULT, duration_s=600.0)
+    with pytest.raises(ValueError, match=re.escape("unknown theta component(s) ['q_c_scale']")):
+        tune(_params(), data, Theta(), names=("q_b_scale", "q_c_scale"))
+
+
+def _count_runs(monkeypatch: pytest.MonkeyPatch) -> list[str]:
+    kernels: list[str] = []
+    for module in (tune_mod, outage):
+        real = module.run_zsb_filter
+
+        def run(params: Any, fixes: Any, kernel: str = "auto", _real: Any = real) -> Any:
+            kernels.append(kernel)
+            return _real(params, fixes, "numpy")
+
+        monkeypatch.setattr(module, "run_zsb_filter", run)
+    return kernels
+
+
+@pytest.mark.parametrize("method", ["ml", "cv", "ml-cv"])
+def test_tune_counts_its_filter_runs_and_hands_down_its_kernel(
+    monkeypatch: pytest.MonkeyPatch, method: str
+) -> None:
+    data = synthetic(Q_B_DEFAULT, duration_s=1800.0)
+    kernels = _count_runs(monkeypatch)
+    out = tune(_params(), data, Theta(gps_share=0.0), method=method, names=("q_b_scale",),
+               max_evals=4, cv_width_s=200.0, cv_folds=2, kernel="given")  # fmt: skip
+    assert out.evaluations == len(kernels) and set(kernels) == {"given"}
+    assert len(kernels) <= 1 + 4 * 2 + 4 * 2 + 2  # default, searches within their budget
+    assert out.n_fixes == data.decimated(1200).fix_t_s.size
+
+
+def test_tune_decimates_and_records_how_many_fixes_it_used() -> None:
+    data = synthetic(Q_B_DEFAULT, duration_s=1800.0)
+    out = tune(_params(), data, Theta(gps_share=0.0), method="ml", names=("q_b_scale",),
+               max_fixes=500, max_evals=2)  # fmt: skip
+    assert out.n_fixes == data.decimated(500).fix_t_s.size < data.fix_t_s.size
+
+
+def test_the_ml_fit_starts_from_the_delay_start_and_reports_its_own_likelihood() -> None:
+    data = synthetic(Q_B_DEFAULT, delay_s=0.8, duration_s=1200.0)
+    small = data.decimated(1200)
+    d0 = delay_start(small)
+    out = tune(_params(), data, Theta(gps_share=0.0), method="ml", names=("gps_delay_s",),
+               max_evals=1)  # fmt: skip
+    assert out.delay_start_s == d0 and out.choice == "ml"
+    assert out.theta.gps_delay_s == pytest.approx(d0, abs=1e-12)  # the start, not moved
+    ll = log_likelihood(tune_mod.apply_theta(_params(), out.theta),
+                        small.series(out.theta).inputs())  # fmt: skip
+    assert out.loglik == pytest.approx(ll, rel=1e-12) and out.loglik > out.loglik_default
+
+
+def test_an_ml_fit_no_better_than_the_default_keeps_the_default() -> None:
+    data = synthetic(Q_B_DEFAULT, duration_s=1200.0)
+    out = tune(_params(), data, Theta(gps_share=0.0), method="ml", names=("q_b_scale",),
+               max_evals=1)  # fmt: skip
+    assert (out.choice, out.theta, out.loglik) == ("default", out.default, out.loglik_default)
+
+
+def test_an_ml_fit_on_a_bound_is_warned_about_by_name() -> None:
+    # Baro bias frozen: q_b wants to go to 0, beyond the lower bound (as in test_tune.py).
+    data = synthetic(1e-9, seed=3, duration_s=900.0)
+    out = tune(_params(q_b_per_s=1.0), data, Theta(gps_share=0.0), method="ml",
+               names=("q_b_scale",), max_evals=25)  # fmt: skip
+    assert out.theta.q_b_scale == pytest.approx(0.01) and out.choice == "ml"
+    assert out.warnings == [
+        "tuning: the maximum-likelihood q_b_scale ran into its lower bound 0.01; the flight "
+        "may need a value outside the range (set it in the config and tune the rest)"
+    ]
+
+
+def test_the_cv_windows_of_each_fold_are_those_of_cv_windows(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    seen: list[list[list[tuple[float, float]]]] = []
+    real = tune_mod.cv_rms_folds
+
+    def spy(params: Any, series: Any, folds: Any, kernel: str = "auto") -> float:
+        seen.append([list(f) for f in folds])
+        return real(params, series, folds, kernel)
+
+    monkeypatch.setattr(tune_mod, "cv_rms_folds", spy)
+    data = synthetic(Q_B_DEFAULT, duration_s=1800.0)
+    tune(_params(), data, Theta(gps_share=0.0), method="cv", names=("q_b_scale",), max_evals=2,
+         cv_count=3, cv_width_s=150.0, cv_folds=2)  # fmt: skip
+    t = data.decimated(1200).fix_t_s
+    expected = [cv_windows(t, 3, 150.0, 0, 2), cv_windows(t, 3, 150.0, 1, 2)]
+    assert seen and all(folds == expected for folds in seen)
+    assert expected[0] != expected[1]
+
+
+# --- the ml-cv choice, with given scores ----------------------------------------------
+
+
+def _choose(monkeypatch: pytest.MonkeyPatch, scores: list[float], nis: float) -> TuneResult:
+    """ml-cv with the candidates' CV scores (default, midpoint, ml, moments) given."""
+    queue = list(scores)
+    monkeypatch.setattr(tune_mod, "cv_rms_folds", lambda *a, **k: queue.pop(0))
+    real = tune_mod.likelihood_and_nis
+    monkeypatch.setattr(tune_mod, "likelihood_and_nis", lambda *a, **k: (real(*a, **k)[0], nis))
+    data = synthetic(Q_B_DEFAULT, duration_s=1200.0)
+    out = tune(_params(q_b_per_s=0.2), data, Theta(gps_share=0.0), method="ml-cv",
+               names=("q_b_scale", "gps_scale"), max_evals=6)  # fmt: skip
+    assert not queue, "every candidate scored once"
+    assert [c["name"] for c in out.candidates] == ["default", "midpoint", "ml", "moments"]
+    assert [c["cv_rms_m"] for c in out.candidates] == scores
+    assert out.cv_rms_default_m == scores[0]
+    return out
+
+
+@pytest.mark.parametrize(
+    ("scores", "nis", "choice"),
+    [
+        ([10.0, 9.6, 9.7, 9.8], 1.0, "default"),  # none 5 % better
+        ([10.0, 9.5, 9.7, 9.8], 1.0, "default"),  # exactly 5 % better is not better
+        ([10.0, 9.4, 9.0, 9.5], 1.0, "ml"),  # the best of those 5 % better
+        ([10.0, 11.0, 9.8, 12.0], 1.0, "default"),  # the bar is the default's, not another's
+        ([10.0, 9.6, 9.7, 9.8], 0.5, "default"),  # the NIS band's edges: the default fits
+        ([10.0, 9.6, 9.7, 9.8], 2.0, "default"),
+        ([10.0, 9.6, 9.7, 9.8], 3.0, "midpoint"),  # a default that does not fit: best wins
+        ([10.0, 9.0, 9.5, 12.0], 3.0, "midpoint"),
+        ([10.0, 11.0, 12.0, 13.0], 1.0, "default"),  # all worse
+    ],
+)
+def test_ml_cv_takes_a_candidate_over_the_default_only_by_its_margin(
+    monkeypatch: pytest.MonkeyPatch, scores: list[float], nis: float, choice: str
+) -> None:
+    out = _choose(monkeypatch, scores, nis)
+    assert out.choice == choice
+    best = {"default": 0, "midpoint": 1, "ml": 2, "moments": 3}[choice]
+    assert out.cv_rms_m == scores[best]
+    theta = out.candidates[best]["theta"]
+    assert out.theta.to_dict() == theta
+    if choice == "default":
+        assert out.loglik == out.loglik_default
+
+
+# --- the result as JSON ---------------------------------------------------------------
+
+
+def test_a_tuning_result_as_json_names_every_field_and_writes_nan_as_none() -> None:
+    res = TuneResult("ml-cv", Theta(q_b_scale=2.0), Theta(), -10.0, -12.0, cv_rms_m=math.nan,
+                     cv_rms_default_m=3.5, candidates=[{"name": "default"}], evaluations=7,
+                     n_fixes=900, delay_start_s=0.25, warnings=["w"], choice="ml",
+                     nis_mean_default=math.nan)  # fmt: skip
+    assert res.to_dict() == {
+        "method": "ml-cv",
+        "choice": "ml",
+        "theta": Theta(q_b_scale=2.0).to_dict(),
+        "default": Theta().to_dict(),
+        "loglik": -10.0,
+        "loglik_default": -12.0,
+        "cv_rms_m": None,
+        "cv_rms_default_m": 3.5,
+        "candidates": [{"name": "default"}],
+        "evaluations": 7,
+        "n_fixes": 900,
+        "delay_start_s": 0.25,
+        "warnings": ["w"],
+        "nis_mean_default": None,
+    }
+    assert tune_mod._clean(math.nan) is None and tune_mod._clean(1.5) == 1.5
+
+
+def test_tunes_defaults_are_the_configs() -> None:
+    # The replay hands every [tune] value down; a direct call of tune() gets the same.
+    tc = Config().tune
+    defaults = {k: p.default for k, p in inspect.signature(tune).parameters.items()}
+    assert defaults["method"] == tc.method
+    assert defaults["max_fixes"] == tc.max_fixes
+    assert defaults["max_evals"] == tc.max_evals
+    assert defaults["cv_width_s"] == tc.cv_window_s
+    assert defaults["cv_margin"] == tc.cv_margin
+    assert defaults["moments_candidate"] == tc.moments
+
+
+# --- the searches' stopping rules ------------------------------------------------------
+
+
+def _u_of(params: Any) -> float:
+    """q_b_scale of tuned params in unit coordinates ([0.01, 100] in log space)."""
+    scale = params.q_b_per_s / _params().q_b_per_s
+    return (math.log10(scale) + 2.0) / 4.0
+
+
+def test_the_likelihood_search_moves_for_gains_above_a_tenth(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    # A log-likelihood peaked at u = 0.7: from 0.5 the steps of 0.125 and 0.0625 gain
+    # 0.3-0.5, enough to move (the search stops for gains under 0.1), so it ends near 0.7.
+    monkeypatch.setattr(
+        tune_mod, "log_likelihood", lambda p, f, k="auto": -100.0 * (_u_of(p) - 0.7) ** 2
+    )
+    data = synthetic(Q_B_DEFAULT, duration_s=600.0)
+    out = tune(_params(), data, Theta(gps_share=0.0), method="ml", names=("q_b_scale",),
+               max_evals=30)  # fmt: skip
+    assert out.choice == "ml"
+    assert abs((math.log10(out.theta.q_b_scale) + 2.0) / 4.0 - 0.7) < 0.02
+
+
+def test_the_cv_search_moves_for_relative_gains_above_half_a_percent(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    # A CV score of 10 m at its best (u = 0.7) and 11.6 m at the start: steps that gain more
+    # than 0.5 % of the default's score (0.058 m) are taken.
+    monkeypatch.setattr(
+        tune_mod, "cv_rms_folds", lambda p, s, f, k="auto": 10.0 + 40.0 * (_u_of(p) - 0.7) ** 2
+    )
+    data = synthetic(Q_B_DEFAULT, duration_s=600.0)
+    out = tune(_params(), data, Theta(gps_share=0.0), method="cv", names=("q_b_scale",),
+               max_evals=30)  # fmt: skip
+    assert out.cv_rms_default_m == pytest.approx(11.6, rel=1e-9)
+    assert out.choice == "cv" and out.cv_rms_m < 10.01
+    assert abs((math.log10(out.theta.q_b_scale) + 2.0) / 4.0 - 0.7) < 0.03
+
+
+# --- the delay start, against its formula ----------------------------------------------
+
+
+def _ref_high_pass(t: np.ndarray, x: np.ndarray, span_s: float = 300.0) -> np.ndarray:
+    out = np.empty_like(x)
+    for i, ti in enumerate(t):
+        near = (t >= ti - span_s / 2) & (t <= ti + span_s / 2)
+        out[i] = x[i] - float(np.mean(x[near]))
+    return out
+
+
+def _ref_delay_start(data: Any, lo_s: float = -1.0, hi_s: float = 2.0) -> float:
+    """delay_start's docstring as plain code: two passes of d -= sum(y v) / sum(v^2)."""
+    t, rows, baro_rows = data.fix_t_s, data.row_t_s, data.row_baro_m
+    delay = data.base_delay_s
+    for _ in range(2):
+        at = np.minimum(np.maximum(t + (data.base_delay_s - delay), rows[0]), rows[-1])
+        rate = 0.5 * (np.interp(at + 1.0, rows, baro_rows) - np.interp(at - 1.0, rows, baro_rows))
+        v = _ref_high_pass(t, rate)
+        y = _ref_high_pass(t, data.fix_gps_m - np.interp(at, rows, baro_rows))
+        if math.sqrt(float(np.mean(v * v))) < 0.2:
+            return float(data.base_delay_s)
+        delay = min(max(delay - float(np.sum(y * v)) / float(np.sum(v * v)), lo_s), hi_s)
+    return delay
+
+
+@pytest.mark.parametrize(("delay_s", "base_s"), [(0.9, 0.0), (0.4, 1.8), (-0.6, -0.9)])
+def test_the_delay_start_is_its_formula(delay_s: float, base_s: float) -> None:
+    # The fixes reach past the baro rows at both ends once shifted (the clip matters).
+    data = dataclasses.replace(
+        synthetic(Q_B_DEFAULT, delay_s=delay_s, duration_s=900.0).decimated(400),
+        base_delay_s=base_s,
+    )
+    assert delay_start(data) == pytest.approx(_ref_delay_start(data), rel=1e-12, abs=1e-12)
