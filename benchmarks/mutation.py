@@ -247,6 +247,57 @@ EQUIVALENT: dict[str, str] = {
     "zsb_replay.filter.zsb.x_grid_pinning_warning__mutmut_3": "Q_a's dtype: np.maximum(q, 0.0) and np.sqrt give float64 whatever it is",
     "zsb_replay.filter.zsb.x_grid_pinning_warning__mutmut_5": "Q_a's dtype: np.maximum(q, 0.0) and np.sqrt give float64 whatever it is",
     "zsb_replay.filter.outage.x_bridge_heights__mutmut_103": "causal=None for the KF2 RTS rows: None is False, the value given",
+    "zsb_replay.filter.imm.x_imm_filter__mutmut_46": "numpy's default dtype (float64): the same array",
+    "zsb_replay.filter.imm.x_imm_filter__mutmut_48": "numpy's default dtype (float64): the same array",
+    "zsb_replay.filter.imm.x_imm_filter__mutmut_52": "numpy's default dtype (float64): the same array",
+    "zsb_replay.filter.imm.x_imm_filter__mutmut_54": "numpy's default dtype (float64): the same array",
+    "zsb_replay.filter.imm.x_imm_filter__mutmut_57": "numpy's default dtype (float64): the same array",
+    "zsb_replay.filter.imm.x_imm_filter__mutmut_59": "numpy's default dtype (float64): the same array",
+    "zsb_replay.filter.imm.x_imm_filter__mutmut_62": "numpy's default dtype (float64): the same array",
+    "zsb_replay.filter.imm.x_imm_filter__mutmut_64": "numpy's default dtype (float64): the same array",
+    "zsb_replay.filter.imm.x_imm_filter__mutmut_50": "the state arrays before the first fix as None: the first fix sets b, P and mu without reading them",
+    "zsb_replay.filter.imm.x_imm_filter__mutmut_55": "the state arrays before the first fix as None: the first fix sets b, P and mu without reading them",
+    "zsb_replay.filter.imm.x_imm_filter__mutmut_60": "the state arrays before the first fix as None: the first fix sets b, P and mu without reading them",
+    "zsb_replay.filter.imm.x_imm_filter__mutmut_108": "Q_a = 0 through the transition branch: T is then the identity, and the mixing gives mu, b and P back (to rounding)",
+    "zsb_replay.filter.imm.x_imm_filter__mutmut_111": "no transition-matrix cache: T recomputed at every fix, the same matrix",
+    "zsb_replay.filter.imm.x_imm_filter__mutmut_112": "the cache looked up by None: never found, T recomputed, the same matrix",
+    "zsb_replay.filter.imm.x_imm_filter__mutmut_114": "the cache evicts one entry later: only its size changes",
+    "zsb_replay.filter.imm.x_imm_filter__mutmut_136": "2.0 for 1.0 where c = 0: those entries are replaced by np.where(reach, ..., b or P)",
+    "zsb_replay.filter.imm.x_imm_filter__mutmut_166": "einsum subscripts in capitals: the same contraction",
+    "zsb_replay.filter.tune.xǁThetaǁwith_unit__mutmut_11": "zip's strict changes nothing: u is to_unit(names) or a search point of that size",
+    "zsb_replay.filter.tune.xǁThetaǁwith_unit__mutmut_14": "zip's strict changes nothing: u is to_unit(names) or a search point of that size",
+    "zsb_replay.filter.tune.xǁThetaǁwith_unit__mutmut_15": "zip's strict changes nothing: u is to_unit(names) or a search point of that size",
+    "zsb_replay.filter.tune.x__bound_warnings__mutmut_4": "zip's strict changes nothing: u is to_unit(names) or a search point of that size",
+    "zsb_replay.filter.tune.x__bound_warnings__mutmut_7": "zip's strict changes nothing: u is to_unit(names) or a search point of that size",
+    "zsb_replay.filter.tune.x__bound_warnings__mutmut_9": "zip's strict changes nothing: u is to_unit(names) or a search point of that size",
+    "zsb_replay.filter.tune.x__bound_warnings__mutmut_11": "a component on a bound sits on it exactly (u = 0 or 1, clipped there): never at 1e-9 itself",
+    "zsb_replay.filter.tune.x__bound_warnings__mutmut_12": "a component on a bound sits on it exactly (u = 0 or 1, clipped there): never at 1e-9 itself",
+    "zsb_replay.filter.tune.x_compass_search__mutmut_83": "a point on a bound sits on it exactly (u = 0 or 1, clipped there): never at 1e-9 itself",
+    "zsb_replay.filter.tune.x_compass_search__mutmut_84": "a point on a bound sits on it exactly (u = 0 or 1, clipped there): never at 1e-9 itself",
+    "zsb_replay.filter.tune.x_compass_search__mutmut_19": "the start is float64 already (to_unit): the same array",
+    "zsb_replay.filter.tune.x_compass_search__mutmut_21": "the start is float64 already (to_unit): the same array",
+    "zsb_replay.filter.tune.x_compass_search__mutmut_34": "improved = None: None is False",
+    "zsb_replay.filter.tune.x_cv_windows__mutmut_26": "the index floor(q (n - 1)) lies in [0, n - 2] already (0 < q < 1)",
+    "zsb_replay.filter.tune.x_cv_windows__mutmut_27": "the index floor(q (n - 1)) lies in [0, n - 2] already (0 < q < 1)",
+    "zsb_replay.filter.tune.x_cv_windows__mutmut_36": "the index floor(q (n - 1)) lies in [0, n - 2] already (0 < q < 1)",
+    "zsb_replay.filter.tune.x_cv_windows__mutmut_37": "the index floor(q (n - 1)) lies in [0, n - 2] already (0 < q < 1)",
+    "zsb_replay.filter.tune.x_tune__mutmut_223": "the label without a finite candidate is read only by the tests against 'ml' and 'moments' that follow",
+    "zsb_replay.filter.tune.x_tune__mutmut_224": "the label without a finite candidate is read only by the tests against 'ml' and 'moments' that follow",
+    "zsb_replay.filter.tune.x_tune__mutmut_225": "the label without a finite candidate is read only by the tests against 'ml' and 'moments' that follow",
+    "zsb_replay.filter.tune.x_tune__mutmut_228": "min over the (score, label, theta) tuples: the labels' order (default, midpoint, ml, moments) is alphabetical, so a tie goes the same way",
+    "zsb_replay.filter.tune.x_tune__mutmut_230": "min over the (score, label, theta) tuples: the labels' order (default, midpoint, ml, moments) is alphabetical, so a tie goes the same way",
+    "zsb_replay.filter.tune.x_tune__mutmut_236": "the .get default is read only for midpoint and moments, whose loglik is computed next",
+    "zsb_replay.filter.tune.x_tune__mutmut_238": "the .get default is read only for midpoint and moments, whose loglik is computed next",
+    "zsb_replay.filter.tune.x_fit_moments__mutmut_5": "x + h0 for x - h0: a constant shift of the regressor, absorbed by the fit's intercept",
+    "zsb_replay.filter.tune.x_fit_moments__mutmut_7": "GPS + baro for GPS - baro: they differ by 2 baro, linear in the regressor and removed by the fit",
+    "zsb_replay.filter.tune.x_fit_moments__mutmut_16": "rcond=None dropped: numpy's default is None",
+    "zsb_replay.filter.tune.x_fit_moments__mutmut_33": "span >= 6 dt for >: with >= 50 fixes at least 25 intervals are >= the median one, so the span exceeds 24 of them",
+    "zsb_replay.filter.tune.x_fit_moments__mutmut_35": "span > 7 dt for 6 dt: with >= 50 fixes at least 25 intervals are >= the median one, so the span exceeds 24 of them",
+    "zsb_replay.filter.tune.x_cv_rms_folds__mutmut_23": "every estimator run instead of the smoother only: the same smoothed heights, more work",
+    "zsb_replay.filter.tune.x_delay_start__mutmut_65": "vv >= 0 for > 0: vv = 0 then fails the RMS test that follows, the same return",
+    "zsb_replay.filter.tune.xǁTuneDataǁdecimated__mutmut_35": "the smoothed baro not handed on: TuneData recomputes it from the same rows, the same values",
+    "zsb_replay.filter.tune.xǁTuneDataǁdecimated__mutmut_43": "the smoothed baro not handed on: TuneData recomputes it from the same rows, the same values",
+    "zsb_replay.filter.tune.x_tune__mutmut_78": "evals = 1 for evals += 1: evals is 0 there (no filter run before the default's)",
     "zsb_replay.filter.rts.x_rts_backward__mutmut_40": "the clip also entered at diag == 0: np.maximum(diag, 0) changes only negative entries",
     "zsb_replay.filter.rts.x_rts_backward__mutmut_41": "the clip also entered at diag < 1: np.maximum(diag, 0) changes only negative entries",
     "zsb_replay.align.xǁAlignedFlightǁsegment_bounds__mutmut_15": "fix_segment is always row_segment[fix_row] (align and segment() build it so)",
@@ -418,35 +469,29 @@ def _prepare(name: str, fresh: bool) -> Path:
     return work
 
 
-def _counts(work: Path) -> dict[str, int]:
+def _results(work: Path, *, every: bool = False) -> list[tuple[str, str]]:
+    """(mutant, status) of ``mutmut results`` (``every``: killed ones too)."""
     out = subprocess.run(
-        [sys.executable, "-m", "mutmut", "results", "--all", "true"],
+        [sys.executable, "-m", "mutmut", "results", *(["--all", "true"] if every else [])],
         cwd=work,
         capture_output=True,
         text=True,
         check=False,
     ).stdout
+    pairs = (line.rsplit(":", 1) for line in out.splitlines() if ":" in line)
+    return [(name.strip(), status.strip()) for name, status in pairs]
+
+
+def _counts(work: Path) -> dict[str, int]:
     counts: dict[str, int] = {}
-    for line in out.splitlines():
-        if ":" in line:
-            status = line.rsplit(":", 1)[1].strip()
-            counts[status] = counts.get(status, 0) + 1
+    for _, status in _results(work, every=True):
+        counts[status] = counts.get(status, 0) + 1
     return counts
 
 
 def _survivors(work: Path, *, timeouts: bool = True) -> list[str]:
-    out = subprocess.run(
-        [sys.executable, "-m", "mutmut", "results"],
-        cwd=work,
-        capture_output=True,
-        text=True,
-        check=False,
-    ).stdout
-    return [
-        line.rsplit(":", 1)[0].strip()
-        for line in out.splitlines()
-        if line.strip().endswith((": survived", ": timeout") if timeouts else ": survived")
-    ]
+    wanted = ("survived", "timeout") if timeouts else ("survived",)
+    return [name for name, status in _results(work) if status in wanted]
 
 
 def _print_survivors(work: Path, names: list[str], show: bool) -> None:
@@ -513,18 +558,21 @@ def run_module(
 
 def _untested(work: Path) -> list[str]:
     """The mutants mutmut ran no test for (no test of the selection reached their function)."""
-    out = subprocess.run(
-        [sys.executable, "-m", "mutmut", "results"],
-        cwd=work,
+    return [name for name, status in _results(work) if status == "no tests"]
+
+
+def _pytest(
+    cwd: Path, env: dict[str, str], tests: list[str], mutant: str
+) -> subprocess.CompletedProcess[str]:
+    """The tests in a fresh pytest with ``mutant`` switched on ("" for none), -x."""
+    return subprocess.run(
+        [sys.executable, "-m", "pytest", "-x", "-q", "-p", "no:cacheprovider", *tests],
+        cwd=cwd,
+        env=dict(env, MUTANT_UNDER_TEST=mutant),
         capture_output=True,
         text=True,
         check=False,
-    ).stdout
-    return [
-        line.rsplit(":", 1)[0].strip()
-        for line in out.splitlines()
-        if line.strip().endswith(": no tests")
-    ]
+    )
 
 
 def recheck_module(
@@ -585,14 +633,7 @@ def recheck_module(
     env = dict(os.environ, ZSB_REPLAY_KERNEL="numpy", PYTHONPATH=str(check))
     # First with no mutant switched on: tests that fail on the run's own sources (written
     # for a newer source) would "kill" every mutant.
-    base = subprocess.run(
-        [sys.executable, "-m", "pytest", "-x", "-q", "-p", "no:cacheprovider", *tests],
-        cwd=check,
-        env=dict(env, MUTANT_UNDER_TEST=""),
-        capture_output=True,
-        text=True,
-        check=False,
-    )
+    base = _pytest(check, env, tests, "")
     if base.returncode != 0:
         print(
             f"{name:<11} today's tests fail on the sources of the last run with no mutant "
@@ -604,14 +645,7 @@ def recheck_module(
         return
     still: list[str] = []
     for i, mutant in enumerate(live, 1):
-        proc = subprocess.run(
-            [sys.executable, "-m", "pytest", "-x", "-q", "-p", "no:cacheprovider", *tests],
-            cwd=check,
-            env=dict(env, MUTANT_UNDER_TEST=mutant),
-            capture_output=True,
-            text=True,
-            check=False,
-        )
+        proc = _pytest(check, env, tests, mutant)
         if proc.returncode == 0:
             still.append(mutant)
         elif proc.returncode != 1:

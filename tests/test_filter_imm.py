@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import warnings
 from collections.abc import Callable
 
 import numpy as np
@@ -398,3 +399,37 @@ def test_non_finite_gps_altitude_is_refused() -> None:
         bad[1] = math.nan
         with pytest.raises(ValueError, match=r"^FixInputs altitudes must be finite$"):
             check_imm_fixes(dataclasses.replace(ok, **{field: bad}))
+
+
+def test_zero_innovation_variance_is_refused_with_its_message() -> None:
+    no_noise = _params(r_o_m2=0.0, p_b_init_m2=0.0, q_b_per_m=0.0, q_b_per_s=0.0)
+    # One fix: refused at it (not one fix later, where a NaN from 0 / 0 would also fail).
+    fixes = FixInputs(np.full(1, 100.0), np.full(1, 90.0), np.zeros(1), np.zeros(1), np.zeros(1))
+    with pytest.raises(
+        ValueError,
+        match=r"^IMM innovation variance is not positive \(P, R_o and R_ref are all 0\)$",
+    ):
+        imm_filter(no_noise, fixes)
+
+
+def test_unreachable_modes_and_a_wild_fix_raise_no_floating_point_warning() -> None:
+    # log(0) for the modes the walk cannot reach is -inf by design (divide ignored), and a
+    # fix 2 km off (every mode's log-likelihood near -1e5) must still normalise: the weights
+    # are exp(log_mu - max log_mu).
+    params = _params(a_grid=ZsbParams.make_grid(-0.05, 0.05, 101), q_a_per_s=1e-9, q_a_per_m=0.0)
+    rng = np.random.default_rng(37)
+    fixes = _random_fixes(rng, 80)
+    z_ref = fixes.z_ref_m.copy()
+    z_ref[40] += 2000.0
+    wild = FixInputs(fixes.z_baro_m, z_ref, fixes.r_ref_m2, fixes.dt_s, fixes.dl_m)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        out = imm_filter(params, wild)
+    assert np.all(np.isfinite(out.mu)) and np.any(out.mu == 0.0)
+    np.testing.assert_allclose(out.mu.sum(axis=1), 1.0, atol=1e-13)
+    assert_matches_plain(out, _plain_imm(params, wild))
+
+
+def test_an_imm_output_has_one_row_per_fix() -> None:
+    fixes = _random_fixes(np.random.default_rng(38), 12)
+    assert len(imm_filter(_params(), fixes)) == 12

@@ -27,11 +27,13 @@ from zsb_replay.filter.tune import (
     Moments,
     Theta,
     TuneResult,
+    compass_search,
     cv_rms,
     cv_rms_folds,
     cv_windows,
     delay_resolvable,
     delay_start,
+    fit_moments,
     log_likelihood,
     moment_theta,
     tune,
@@ -187,7 +189,12 @@ def test_tune_counts_its_filter_runs_and_hands_down_its_kernel(
     out = tune(_params(), data, Theta(gps_share=0.0), method=method, names=("q_b_scale",),
                max_evals=4, cv_width_s=200.0, cv_folds=2, kernel="given")  # fmt: skip
     assert out.evaluations == len(kernels) and set(kernels) == {"given"}
-    assert len(kernels) <= 1 + 4 * 2 + 4 * 2 + 2  # default, searches within their budget
+    budget = {  # the default, then each search within its 4 runs (x 2 folds for the CV)
+        "ml": 1 + 4,
+        "cv": 1 + 2 + 4 * 2 + 1,  # + the chosen theta's likelihood
+        "ml-cv": 1 + 4 + 4 * 2 + 2,  # + the 4 candidates' CV, 2 likelihoods
+    }[method]
+    assert len(kernels) <= budget
     assert out.n_fixes == data.decimated(1200).fix_t_s.size
 
 
@@ -254,14 +261,18 @@ def test_the_cv_windows_of_each_fold_are_those_of_cv_windows(
 
 
 def _choose(monkeypatch: pytest.MonkeyPatch, scores: list[float], nis: float) -> TuneResult:
-    """ml-cv with the candidates' CV scores (default, midpoint, ml, moments) given."""
+    """ml-cv with the candidates' CV scores (default, midpoint, ml, moments) given.
+
+    The flight is the bound case of test_tune.py: its ML fit runs into q_b's lower bound, so
+    the ML fit's warning shows whether it is kept (only when the ML fit is chosen).
+    """
     queue = list(scores)
     monkeypatch.setattr(tune_mod, "cv_rms_folds", lambda *a, **k: queue.pop(0))
     real = tune_mod.likelihood_and_nis
     monkeypatch.setattr(tune_mod, "likelihood_and_nis", lambda *a, **k: (real(*a, **k)[0], nis))
-    data = synthetic(Q_B_DEFAULT, duration_s=1200.0)
-    out = tune(_params(q_b_per_s=0.2), data, Theta(gps_share=0.0), method="ml-cv",
-               names=("q_b_scale", "gps_scale"), max_evals=6)  # fmt: skip
+    data = synthetic(1e-9, seed=3, duration_s=900.0)
+    out = tune(_params(q_b_per_s=1.0), data, Theta(gps_share=0.0), method="ml-cv",
+               names=("q_b_scale",), max_evals=25)  # fmt: skip
     assert not queue, "every candidate scored once"
     assert [c["name"] for c in out.candidates] == ["default", "midpoint", "ml", "moments"]
     assert [c["cv_rms_m"] for c in out.candidates] == scores
@@ -275,6 +286,7 @@ def _choose(monkeypatch: pytest.MonkeyPatch, scores: list[float], nis: float) ->
         ([10.0, 9.6, 9.7, 9.8], 1.0, "default"),  # none 5 % better
         ([10.0, 9.5, 9.7, 9.8], 1.0, "default"),  # exactly 5 % better is not better
         ([10.0, 9.4, 9.0, 9.5], 1.0, "ml"),  # the best of those 5 % better
+        ([10.0, 9.4, 9.6, 9.0], 1.0, "moments"),
         ([10.0, 11.0, 9.8, 12.0], 1.0, "default"),  # the bar is the default's, not another's
         ([10.0, 9.6, 9.7, 9.8], 0.5, "default"),  # the NIS band's edges: the default fits
         ([10.0, 9.6, 9.7, 9.8], 2.0, "default"),
@@ -288,12 +300,65 @@ def test_ml_cv_takes_a_candidate_over_the_default_only_by_its_margin(
 ) -> None:
     out = _choose(monkeypatch, scores, nis)
     assert out.choice == choice
-    best = {"default": 0, "midpoint": 1, "ml": 2, "moments": 3}[choice]
+    best = ["default", "midpoint", "ml", "moments"].index(choice)
     assert out.cv_rms_m == scores[best]
-    theta = out.candidates[best]["theta"]
-    assert out.theta.to_dict() == theta
-    if choice == "default":
-        assert out.loglik == out.loglik_default
+    assert out.theta.to_dict() == out.candidates[best]["theta"]
+    small = synthetic(1e-9, seed=3, duration_s=900.0).decimated(1200)
+    ll = log_likelihood(tune_mod.apply_theta(_params(q_b_per_s=1.0), out.theta),
+                        small.series(out.theta).inputs())  # fmt: skip
+    assert out.loglik == pytest.approx(ll, rel=1e-9)  # the chosen theta's own likelihood
+    if choice == "ml":
+        assert any("maximum-likelihood q_b_scale ran into its lower bound" in w
+                   for w in out.warnings)  # fmt: skip
+    elif choice != "moments":
+        assert out.warnings == []  # the ML fit's bound does not matter when not chosen
+
+
+def test_the_cv_search_ignores_gains_under_half_a_percent(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    # A nearly flat CV score: its best is 0.02 % below the default's, under the 0.5 % a
+    # step must gain, so the search stays at the default.
+    out = _cv_tuned(monkeypatch, lambda p: 10.0 + 0.05 * (_u_of(p) - 0.7) ** 2)
+    assert out.choice == "default" and out.theta == out.default
+    assert out.cv_rms_m == out.cv_rms_default_m
+
+
+def test_the_cv_search_from_a_default_without_a_score_still_searches(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    # The default's CV score is NaN (no gain to ask for): any finite score beats it, and the
+    # search goes on to the best.
+    def score(p: Any, s: Any, f: Any, k: str = "auto") -> float:
+        u = _u_of(p)
+        return math.nan if abs(u - 0.5) < 1e-9 else 10.0 + 40.0 * (u - 0.7) ** 2
+
+    monkeypatch.setattr(tune_mod, "cv_rms_folds", score)
+    data = synthetic(Q_B_DEFAULT, duration_s=600.0)
+    out = tune(_params(), data, Theta(gps_share=0.0), method="cv", names=("q_b_scale",),
+               max_evals=30)  # fmt: skip
+    assert math.isnan(out.cv_rms_default_m) and out.choice == "cv"
+    assert abs((math.log10(out.theta.q_b_scale) + 2.0) / 4.0 - 0.7) < 0.03
+
+
+def test_a_cv_fit_on_a_bound_is_warned_about_and_scored_by_likelihood(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    monkeypatch.setattr(
+        tune_mod, "cv_rms_folds", lambda p, s, f, k="auto": 10.0 + 10.0 * (1.0 - _u_of(p))
+    )
+    data = synthetic(Q_B_DEFAULT, duration_s=600.0)
+    out = tune(_params(), data, Theta(gps_share=0.0), method="cv", names=("q_b_scale",),
+               max_evals=30)  # fmt: skip
+    assert out.choice == "cv" and out.theta.q_b_scale == pytest.approx(100.0)
+    assert out.warnings == [
+        "tuning: the cross-validated q_b_scale ran into its upper bound 100; the flight may "
+        "need a value outside the range (set it in the config and tune the rest)"
+    ]
+    small = data.decimated(1200)
+    ll = log_likelihood(tune_mod.apply_theta(_params(), out.theta),
+                        small.series(out.theta).inputs())  # fmt: skip
+    assert out.loglik == pytest.approx(ll, rel=1e-12)
 
 
 # --- the result as JSON ---------------------------------------------------------------
@@ -330,7 +395,9 @@ def test_tunes_defaults_are_the_configs() -> None:
     assert defaults["method"] == tc.method
     assert defaults["max_fixes"] == tc.max_fixes
     assert defaults["max_evals"] == tc.max_evals
+    assert defaults["cv_count"] == tc.cv_windows
     assert defaults["cv_width_s"] == tc.cv_window_s
+    assert defaults["cv_folds"] == tc.cv_folds
     assert defaults["cv_margin"] == tc.cv_margin
     assert defaults["moments_candidate"] == tc.moments
 
@@ -342,6 +409,14 @@ def _u_of(params: Any) -> float:
     """q_b_scale of tuned params in unit coordinates ([0.01, 100] in log space)."""
     scale = params.q_b_per_s / _params().q_b_per_s
     return (math.log10(scale) + 2.0) / 4.0
+
+
+def _cv_tuned(monkeypatch: pytest.MonkeyPatch, score: Any) -> TuneResult:
+    """A CV tuning of q_b_scale whose CV score is ``score(params)``."""
+    monkeypatch.setattr(tune_mod, "cv_rms_folds", lambda p, s, f, k="auto": score(p))
+    data = synthetic(Q_B_DEFAULT, duration_s=600.0)
+    return tune(_params(), data, Theta(gps_share=0.0), method="cv", names=("q_b_scale",),
+                max_evals=30)  # fmt: skip
 
 
 def test_the_likelihood_search_moves_for_gains_above_a_tenth(
@@ -364,12 +439,7 @@ def test_the_cv_search_moves_for_relative_gains_above_half_a_percent(
 ) -> None:
     # A CV score of 10 m at its best (u = 0.7) and 11.6 m at the start: steps that gain more
     # than 0.5 % of the default's score (0.058 m) are taken.
-    monkeypatch.setattr(
-        tune_mod, "cv_rms_folds", lambda p, s, f, k="auto": 10.0 + 40.0 * (_u_of(p) - 0.7) ** 2
-    )
-    data = synthetic(Q_B_DEFAULT, duration_s=600.0)
-    out = tune(_params(), data, Theta(gps_share=0.0), method="cv", names=("q_b_scale",),
-               max_evals=30)  # fmt: skip
+    out = _cv_tuned(monkeypatch, lambda p: 10.0 + 40.0 * (_u_of(p) - 0.7) ** 2)
     assert out.cv_rms_default_m == pytest.approx(11.6, rel=1e-9)
     assert out.choice == "cv" and out.cv_rms_m < 10.01
     assert abs((math.log10(out.theta.q_b_scale) + 2.0) / 4.0 - 0.7) < 0.03
@@ -401,11 +471,160 @@ def _ref_delay_start(data: Any, lo_s: float = -1.0, hi_s: float = 2.0) -> float:
     return delay
 
 
-@pytest.mark.parametrize(("delay_s", "base_s"), [(0.9, 0.0), (0.4, 1.8), (-0.6, -0.9)])
+@pytest.mark.parametrize(
+    ("delay_s", "base_s"), [(0.9, 0.0), (0.4, 1.8), (-0.6, -0.9), (-0.9, 2.0), (1.9, -1.0)]
+)
 def test_the_delay_start_is_its_formula(delay_s: float, base_s: float) -> None:
-    # The fixes reach past the baro rows at both ends once shifted (the clip matters).
+    # The last two: the second pass shifts the fixes past the baro rows' end, and before
+    # their start (the clip to the rows matters).
     data = dataclasses.replace(
-        synthetic(Q_B_DEFAULT, delay_s=delay_s, duration_s=900.0).decimated(400),
-        base_delay_s=base_s,
+        synthetic(Q_B_DEFAULT, delay_s=delay_s, duration_s=600.0), base_delay_s=base_s
     )
     assert delay_start(data) == pytest.approx(_ref_delay_start(data), rel=1e-12, abs=1e-12)
+
+
+# --- the compass search, the CV windows and the bound warnings -------------------------
+
+
+def _recorded(f: Any) -> tuple[Any, list[list[float]]]:
+    seen: list[list[float]] = []
+
+    def g(u: np.ndarray) -> float:
+        seen.append([float(x) for x in u])
+        return float(f(u))
+
+    return g, seen
+
+
+def test_the_compass_search_polls_each_coordinate_plus_then_minus_in_order() -> None:
+    flat, seen = _recorded(lambda u: 1.0)
+    found = compass_search(flat, np.array([0.5, 0.5, 0.5]), max_evals=7)
+    assert seen == [
+        [0.5, 0.5, 0.5],
+        [0.625, 0.5, 0.5], [0.375, 0.5, 0.5],
+        [0.5, 0.625, 0.5], [0.5, 0.375, 0.5],
+        [0.5, 0.5, 0.625], [0.5, 0.5, 0.375],
+    ]  # fmt: skip
+    assert found.x.tolist() == [0.5, 0.5, 0.5]  # a flat objective: no move (not <=)
+
+
+def test_the_compass_search_at_a_bound_polls_the_other_side_and_clips_its_start() -> None:
+    f, seen = _recorded(lambda u: (u[0] - 0.2) ** 2)
+    compass_search(f, np.array([1.5]), max_evals=2)
+    assert seen == [[1.0], [0.875]]  # the start clipped to 1, the + poll skipped
+    f, seen = _recorded(lambda u: 1.0)
+    compass_search(f, np.array([0.95]), max_evals=2)
+    assert seen == [[0.95], [1.0]]  # + step clipped to the box
+    f, seen = _recorded(lambda u: 1.0)
+    compass_search(f, np.array([-0.5]), max_evals=1)
+    assert seen == [[0.0]]
+
+
+def test_the_compass_search_budget_ends_a_poll_at_once() -> None:
+    for budget in (2, 3):
+        f, seen = _recorded(lambda u: 1.0)
+        assert compass_search(f, np.full(3, 0.5), max_evals=budget).evaluations == budget
+        assert len(seen) == budget
+
+
+def test_the_compass_search_polls_at_the_smallest_step_too() -> None:
+    # Steps 0.125, 0.0625, 0.03125 (= min_step): three polls of two trials after the start.
+    f, seen = _recorded(lambda u: 1.0)
+    compass_search(f, np.array([0.5]), step=0.125, min_step=0.03125, max_evals=100)
+    assert len(seen) == 7
+
+
+def test_the_compass_search_needs_a_gain_above_min_gain_and_leaves_nan() -> None:
+    f = lambda u: 1.0 - 0.05 * u[0]  # noqa: E731  (0.00625 a step: under the 0.01 asked)
+    assert compass_search(f, np.array([0.5]), min_gain=0.01, max_evals=20).x.tolist() == [0.5]
+    nan_start = compass_search(
+        lambda u: math.nan if u[0] > 0.55 else (u[0] - 0.3) ** 2, np.array([0.6]), max_evals=40
+    )
+    assert nan_start.x[0] <= 0.55 and math.isfinite(nan_start.value)
+
+
+def test_the_compass_search_flags_either_bound() -> None:
+    up = compass_search(lambda u: -float(u[0]), np.array([0.5]), max_evals=50)
+    assert up.x.tolist() == [1.0] and up.at_bound == (True,)
+    down = compass_search(lambda u: float(u[0]), np.array([0.5]), max_evals=50)
+    assert down.x.tolist() == [0.0] and down.at_bound == (True,)
+
+
+def test_theta_from_unit_coordinates_is_clipped_to_the_box() -> None:
+    assert Theta().with_unit(("q_b_scale",), np.array([1.5])).q_b_scale == pytest.approx(100.0)
+    assert Theta().with_unit(("q_b_scale",), np.array([-0.5])).q_b_scale == pytest.approx(0.01)
+
+
+def test_cv_windows_by_hand() -> None:
+    # 100 fixes at 1 s, 2 windows: centres at the fixes 1/3 and 2/3 of the way (33, 66), the
+    # width shrunk to a third... of the centres' spacing 99 / 3 = 33 s over 1.5: 22 s.
+    t = np.arange(0.0, 100.0)
+    assert cv_windows(t, 2, 1000.0) == [(22.0, 44.0), (55.0, 77.0)]
+    assert cv_windows(t, 2, 10.0) == [(28.0, 38.0), (61.0, 71.0)]
+    # 4 fixes, 4 windows, fold 0 of 2: q = (i + 0.75) / 5, fix index floor(3 q) = 0, 1, 1, 2.
+    t4 = np.array([0.0, 10.0, 20.0, 30.0])
+    assert cv_windows(t4, 4, 100.0, 0, 2) == [(-2.0, 2.0), (8.0, 12.0), (8.0, 12.0), (18.0, 22.0)]
+    assert cv_windows(t4, 1, 100.0) != []
+    assert cv_windows(t4[:3], 1, 100.0) == [] and cv_windows(t, 0, 100.0) == []
+
+
+def test_bound_warnings_go_on_past_a_skipped_component() -> None:
+    at = Theta(gps_share=0.0, gps_tau_s=1800.0, q_b_scale=100.0)
+    for names in (("gps_share", "q_b_scale"), ("gps_tau_s", "q_b_scale")):
+        got = tune_mod._bound_warnings("maximum-likelihood", names, at)
+        assert len(got) == 1 and "q_b_scale ran into its upper bound 100" in got[0], names
+
+
+def test_the_structure_function_fit_needs_50_fixes_at_distinct_times_and_no_time_origin() -> None:
+    rng = np.random.default_rng(8)
+    t = np.arange(0.0, 3000.0, 5.0)
+    baro = 800.0 + 300.0 * np.sin(t / 400.0)
+    gps = baro + 3.0 + rng.normal(0.0, 2.0, t.size)
+    s = FixSeries(t, baro, gps, np.full(t.size, 4.0), np.zeros(t.size))
+    got = fit_moments(s, 0.0)
+    assert got is not None
+    later = fit_moments(FixSeries(t + 1e5, baro, gps, s.r_ref_m2, s.dl_m), 0.0)
+    assert later is not None
+    assert (later.white_m2, later.correlated_m2, later.tau_s, later.drift_m2_per_s) == (
+        pytest.approx(got.white_m2, rel=1e-9, abs=1e-12),
+        pytest.approx(got.correlated_m2, rel=1e-9, abs=1e-12),
+        pytest.approx(got.tau_s, rel=1e-9),
+        pytest.approx(got.drift_m2_per_s, rel=1e-9, abs=1e-15),
+    )
+    fifty = FixSeries(*(a[:50] for a in (t, baro, gps, s.r_ref_m2, s.dl_m)))
+    assert fit_moments(fifty, 0.0) is not None
+    assert (
+        fit_moments(FixSeries(*(a[:49] for a in (t, baro, gps, s.r_ref_m2, s.dl_m))), 0.0) is None
+    )
+    paired = np.repeat(t[:60], 2)  # every time twice: the median interval is 0
+    twice = FixSeries(paired, np.repeat(baro[:60], 2), np.repeat(gps[:60], 2), np.full(120, 4.0),
+                      np.zeros(120))  # fmt: skip
+    assert fit_moments(twice, 0.0) is None
+
+
+def test_decimation_keeps_every_fix_under_the_cap_and_one_at_a_cap_of_one() -> None:
+    data = synthetic(Q_B_DEFAULT, duration_s=300.0)
+    assert data.decimated(10**6).fix_t_s.tolist() == data.fix_t_s.tolist()
+    assert data.decimated(1).fix_t_s.size == 1
+    half = data.decimated(data.fix_t_s.size // 2)
+    assert half.fix_t_s.tolist() == data.fix_t_s[::2].tolist()
+
+
+def test_cv_rms_hands_down_its_kernel_and_windows_do_not_depend_on_the_time_origin(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    seen: list[str] = []
+    monkeypatch.setattr(tune_mod, "cv_rms_folds", lambda p, s, f, k="auto": seen.append(k) or 1.0)
+    cv_rms(_params(), _fixes(50), [(10.0, 20.0)], kernel="given")
+    assert seen == ["given"]
+    t = np.arange(0.0, 100.0)
+    shifted = cv_windows(t + 1000.0, 2, 1000.0)
+    assert shifted == [(lo + 1000.0, hi + 1000.0) for lo, hi in cv_windows(t, 2, 1000.0)]
+
+
+def test_tune_uses_at_most_1200_fixes_by_default() -> None:
+    data = synthetic(Q_B_DEFAULT, duration_s=1203.0)  # 1201 fixes: every 2nd is taken
+    assert data.fix_t_s.size == 1201
+    out = tune(_params(), data, Theta(gps_share=0.0), method="ml", names=("q_b_scale",),
+               max_evals=1)  # fmt: skip
+    assert out.n_fixes == 601

@@ -728,11 +728,11 @@ def tune(
     names: Sequence[str] = tuple(THETA_BOUNDS),
     max_fixes: int = 1200,
     max_evals: int = 30,
-    cv_count: int = 4,
+    cv_count: int = 6,
     cv_width_s: float = 600.0,
     cv_gain: float = 0.005,
     cv_margin: float = 0.05,
-    cv_folds: int = 1,
+    cv_folds: int = 2,
     moments_candidate: bool = True,
     kernel: str = "auto",
 ) -> TuneResult:
