@@ -628,3 +628,50 @@ def test_tune_uses_at_most_1200_fixes_by_default() -> None:
     out = tune(_params(), data, Theta(gps_share=0.0), method="ml", names=("q_b_scale",),
                max_evals=1)  # fmt: skip
     assert out.n_fixes == 601
+
+
+# --- the likelihood ---------------------------------------------------------------------
+
+
+def _likelihood_by_hand(out: Any) -> tuple[float, float]:
+    """§9's prediction-error log-likelihood and the NIS mean, from a filter's output."""
+    total, nis = 0.0, []
+    for k in range(1, len(out.innovation_m)):  # the first fix only initialises the bias
+        r, s = float(out.innovation_m[k]), float(out.innovation_var_m2[k])
+        if out.gated[k]:
+            total += -0.5 * (math.log(2.0 * math.pi) + math.log(s) + r * r / s)
+        else:
+            total += float(out.loglik[k])
+            nis.append(r * r / s)
+    return total, (float(np.mean(nis)) if len(nis) >= 50 else math.nan)
+
+
+@pytest.mark.parametrize("n", [51, 40, 600])
+def test_the_likelihood_and_nis_mean_by_hand(n: int) -> None:
+    # 600 fixes with a wild one (gated: it counts with the collapsed prior's density); 51
+    # fixes leave exactly 50 used ones after the first (the NIS mean's minimum); 40 too few.
+    data = synthetic(Q_B_DEFAULT, duration_s=float(n + 2))
+    fixes = data.series(Theta(gps_share=0.0)).inputs()
+    if n == 600:
+        z_ref = fixes.z_ref_m.copy()
+        z_ref[300] += 300.0
+        fixes = tune_mod.FixInputs(fixes.z_baro_m, z_ref, fixes.r_ref_m2, fixes.dt_s, fixes.dl_m)
+    out = tune_mod.run_zsb_filter(_params(), fixes, "numpy")
+    assert out.gated is not None and bool(out.gated.any()) == (n == 600)
+    ll, nis_mean = tune_mod.likelihood_and_nis(_params(), fixes)  # its default kernel
+    want_ll, want_nis = _likelihood_by_hand(out)
+    assert ll == pytest.approx(want_ll, rel=1e-12)
+    if n == 40:
+        assert math.isnan(nis_mean) and math.isnan(want_nis)
+    else:
+        assert nis_mean == pytest.approx(want_nis, rel=1e-12)
+
+
+def test_the_likelihood_needs_the_moving_form() -> None:
+    fixes = synthetic(Q_B_DEFAULT, duration_s=100.0).series(Theta()).inputs()
+    paper = dataclasses.replace(_params(), form="paper")
+    with pytest.raises(
+        ValueError,
+        match=r"^log_likelihood needs the moving form \(its output carries loglik\)$",
+    ):
+        log_likelihood(paper, fixes)
