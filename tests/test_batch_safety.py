@@ -14,6 +14,7 @@ from typing import Any
 import pyarrow.parquet as pq
 import pytest
 from conftest import make_streams
+from test_batch_worker_parts import log_task
 
 from zsb_replay.batch import runner, worker
 from zsb_replay.batch.command import _sigterm_as_interrupt
@@ -84,21 +85,10 @@ def test_sidecar_is_removed_first_and_written_last(archive: Path, tmp_path: Path
 
 
 def test_stopped_log_leaves_no_parquet_without_its_sidecar(tmp_path: Path) -> None:
-    task = worker.LogTask(
-        rel="x.mcap",
-        log_path=str(tmp_path / "x.mcap"),
-        output=str(tmp_path / "x.mcap.parquet"),
-        sidecar=str(tmp_path / "x.mcap.json"),
+    task = dataclasses.replace(
+        log_task(tmp_path, tmp_path / "x.mcap"),
         report_path=str(tmp_path / "x.mcap.html"),
-        outdir=str(tmp_path),
-        config=BatchOptions().config,
-        read_options=BatchOptions().read_options,
-        smooth=False,
-        compare=(),
         report="html",
-        force=False,
-        key="k",
-        log_level=None,
     )
     Path(task.output).write_bytes(b"new parquet")
     Path(task.report_path or "").write_text("report")
@@ -191,22 +181,7 @@ def test_a_log_stopped_after_its_commit_is_read_back_from_its_sidecar(tmp_path: 
     summary still lists the log, from the sidecar (a race a loaded machine shows)."""
     log = tmp_path / "x.mcap"
     write_flight(log, make_streams(), "mcap")
-    task = worker.LogTask(
-        rel="x.mcap",
-        log_path=str(log),
-        output=str(tmp_path / "x.mcap.parquet"),
-        sidecar=str(tmp_path / "x.mcap.json"),
-        report_path=None,
-        outdir=str(tmp_path),
-        config=BatchOptions().config,
-        read_options=BatchOptions().read_options,
-        smooth=False,
-        compare=(),
-        report="none",
-        force=False,
-        key="k",
-        log_level=None,
-    )
+    task = log_task(tmp_path, log)
     assert worker.committed_outcome(task) is None  # nothing committed yet
     done = worker.process_log(task)
     assert done.result == "ok"

@@ -22,7 +22,8 @@ from zsb_replay.batch.runner import BatchOptions
 from zsb_replay.writers import write_flight
 
 
-def _task(tmp_path: Path, log: Path) -> worker.LogTask:
+def log_task(tmp_path: Path, log: Path) -> worker.LogTask:
+    """A batch task for one log with the default options, its outputs in ``tmp_path``."""
     return worker.LogTask(
         rel=log.name,
         log_path=str(log),
@@ -54,7 +55,7 @@ def _fields(out: worker.LogOutcome) -> dict[str, object]:
 def test_a_committed_log_reads_back_as_it_was_reported(tmp_path: Path) -> None:
     log = tmp_path / "x.csv"
     write_flight(log, make_streams(), "csv")
-    task = _task(tmp_path, log)
+    task = log_task(tmp_path, log)
     done = worker.process_log(task)
     assert done.status == "ok" and done.warnings and done.message == ""
     assert done.processed_at is not None and done.processed_at.endswith("Z")
@@ -84,7 +85,7 @@ def test_a_committed_error_reads_back_with_its_message_and_no_figures(tmp_path: 
     log = tmp_path / "no_gps.csv"
     lines = ["time_s,baro_pressure_pa"] + [f"{t / 10:.1f},{95000 + t:.1f}" for t in range(300)]
     log.write_text("\n".join(lines) + "\n")
-    task = _task(tmp_path, log)
+    task = log_task(tmp_path, log)
     done = worker.process_log(task)
     assert (done.status, done.result) == ("error", "error") and done.message
     assert done.format == "csv" and Path(task.sidecar).is_file()
@@ -103,7 +104,7 @@ def test_a_committed_error_reads_back_with_its_message_and_no_figures(tmp_path: 
 def test_remove_uncommitted_removes_outputs_only_without_their_sidecar(tmp_path: Path) -> None:
     log = tmp_path / "x.csv"
     log.write_text("not read\n")
-    task = _task(tmp_path, log)  # no report
+    task = log_task(tmp_path, log)  # no report
     output, sidecar = Path(task.output), Path(task.sidecar)
     output.write_bytes(b"parquet")
     sidecar.write_text("{}")
@@ -146,7 +147,7 @@ def test_validate_in_the_worker_scores_the_log_or_says_why_not(
     log = tmp_path / "x.csv"
     params = SimulationParams(duration_s=seconds, baro_rate_hz=10.0, gps_rate_hz=2.0)
     write_flight(log, simulate_flight(params, seed=1).streams, "csv")
-    task = _task(tmp_path, log)
+    task = log_task(tmp_path, log)
     config = dataclasses.replace(
         task.config, tune=dataclasses.replace(task.config.tune, enabled=False)
     )
@@ -168,7 +169,7 @@ def test_a_crash_in_the_worker_is_an_outcome_with_its_traceback_and_no_outputs(
 ) -> None:
     log = tmp_path / "x.csv"
     write_flight(log, make_streams(), "csv")
-    task = _task(tmp_path, log)
+    task = log_task(tmp_path, log)
     written = [Path(task.output), Path(task.sidecar)]
 
     def buggy(task: worker.LogTask, path: Path, t0: float) -> worker.LogOutcome:
@@ -213,7 +214,7 @@ def test_a_stored_result_stands_only_for_the_same_version_key_result_size_and_ha
 ) -> None:
     log = tmp_path / "x.csv"
     write_flight(log, make_streams(), "csv")
-    task = _task(tmp_path, log)
+    task = log_task(tmp_path, log)
     assert worker.process_log(task).status == "ok"
     doc = json.loads(Path(task.sidecar).read_text(encoding="utf-8"))
 
@@ -254,7 +255,7 @@ def test_reports_are_built_beside_the_output_and_rebuilt_when_missing_on_a_skip(
     log = tmp_path / "x.csv"
     write_flight(log, make_streams(), "csv")
     report = tmp_path / "x.csv.html"
-    task = dataclasses.replace(_task(tmp_path, log), report_path=str(report), report="html")
+    task = dataclasses.replace(log_task(tmp_path, log), report_path=str(report), report="html")
     done = worker.process_log(task)
     assert done.status == "ok" and done.has_report
     assert built == [(Path(task.output), report, True)]
@@ -288,7 +289,7 @@ def test_an_error_log_gets_no_report_on_a_skip(
     lines = ["time_s,baro_pressure_pa"] + [f"{t / 10:.1f},{95000 + t:.1f}" for t in range(300)]
     log.write_text("\n".join(lines) + "\n")
     report = tmp_path / "no_gps.csv.html"
-    task = dataclasses.replace(_task(tmp_path, log), report_path=str(report), report="html")
+    task = dataclasses.replace(log_task(tmp_path, log), report_path=str(report), report="html")
     assert worker.process_log(task).status == "error"
     again = worker.process_log(task)
     assert (again.status, again.result, again.has_report) == ("skipped", "error", False)
@@ -300,7 +301,7 @@ def test_summary_figures_of_a_replayed_log(tmp_path: Path) -> None:
 
     log = tmp_path / "x.csv"
     write_flight(log, make_streams(), "csv")
-    task = _task(tmp_path, log)
+    task = log_task(tmp_path, log)
     figures = worker.process_log(task).figures
     assert set(figures) == set(worker.FIGURE_COLUMNS)
     t_s = pq.read_table(task.output, columns=["t_s"]).column("t_s").to_numpy()
@@ -370,7 +371,7 @@ def test_the_replay_uses_the_tasks_config_options_smoothing_and_comparators(
 
     log = tmp_path / "x.csv"
     write_flight(log, make_streams(), "csv")
-    base = _task(tmp_path, log)
+    base = log_task(tmp_path, log)
     measurement = dataclasses.replace(base.config.measurement, nis_gate=9.0)
     config = dataclasses.replace(base.config, measurement=measurement)
     task = dataclasses.replace(base, config=config, smooth=True, compare=("kf2",))
@@ -416,7 +417,7 @@ def test_a_tuned_replay_reports_its_tuning_and_its_own_time(tmp_path: Path) -> N
     log = tmp_path / "x.csv"
     params = SimulationParams(duration_s=120.0, baro_rate_hz=10.0, gps_rate_hz=2.0)
     write_flight(log, simulate_flight(params, seed=1).streams, "csv")
-    task = _task(tmp_path, log)
+    task = log_task(tmp_path, log)
     tune = dataclasses.replace(task.config.tune, min_span_s=60.0, max_evals=10)
     out = worker.process_log(
         dataclasses.replace(task, config=dataclasses.replace(task.config, tune=tune))
@@ -458,7 +459,7 @@ def test_an_outdir_reached_through_a_link_is_refused_for_a_top_level_output(
 def test_the_sidecar_records_the_log_its_run_and_its_result(tmp_path: Path) -> None:
     log = tmp_path / "x.csv"
     write_flight(log, make_streams(), "csv")
-    task = dataclasses.replace(_task(tmp_path, log), smooth=True, compare=("kf2",))
+    task = dataclasses.replace(log_task(tmp_path, log), smooth=True, compare=("kf2",))
     done = worker.process_log(task)
     doc = json.loads(Path(task.sidecar).read_text(encoding="utf-8"))
     assert doc["format"] == worker.SIDECAR_FORMAT and doc["tool"] == "zsb-replay batch"
@@ -492,7 +493,7 @@ def test_remove_leaves_folders_and_swallows_a_failed_unlink(
 def test_a_sidecar_through_a_link_or_unreadable_is_not_trusted(tmp_path: Path) -> None:
     log = tmp_path / "x.csv"
     write_flight(log, make_streams(), "csv")
-    task = _task(tmp_path, log)
+    task = log_task(tmp_path, log)
     assert worker.process_log(task).status == "ok"
     sidecar = Path(task.sidecar)
     assert worker._read_sidecar(sidecar) is not None
@@ -525,7 +526,7 @@ def test_a_failed_log_leaves_no_stale_report_and_an_unusable_output_is_its_error
     log.write_text("\n".join(lines) + "\n")
     report = tmp_path / "no_gps.csv.html"
     report.write_text("a report of an earlier run")
-    task = dataclasses.replace(_task(tmp_path, log), report_path=str(report), report="html")
+    task = dataclasses.replace(log_task(tmp_path, log), report_path=str(report), report="html")
     Path(task.output).write_bytes(b"an output of an earlier run")
     failed = worker.process_log(task)
     assert failed.status == "error" and not report.exists() and not Path(task.output).exists()
@@ -559,7 +560,7 @@ def test_a_sidecar_that_cannot_be_written_makes_the_log_an_error(
 
     log = tmp_path / "x.csv"
     write_flight(log, make_streams(), "csv")
-    task = _task(tmp_path, log)
+    task = log_task(tmp_path, log)
 
     def full(path: Path, doc: object) -> None:
         raise OutputError(path, "no space left on device")
@@ -580,7 +581,7 @@ def test_the_worker_captures_records_at_the_tasks_level(
 ) -> None:
     log = tmp_path / "x.csv"
     write_flight(log, make_streams(), "csv")
-    task = dataclasses.replace(_task(tmp_path, log), log_level=level)
+    task = dataclasses.replace(log_task(tmp_path, log), log_level=level)
 
     def noisy(task: worker.LogTask, path: Path, t0: float) -> worker.LogOutcome:
         logging.getLogger("zsb_replay.pipeline").info("a note")
