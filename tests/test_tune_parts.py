@@ -425,7 +425,9 @@ def test_the_likelihood_search_moves_for_gains_above_a_tenth(
     # A log-likelihood peaked at u = 0.7: from 0.5 the steps of 0.125 and 0.0625 gain
     # 0.3-0.5, enough to move (the search stops for gains under 0.1), so it ends near 0.7.
     monkeypatch.setattr(
-        tune_mod, "log_likelihood", lambda p, f, k="auto": -100.0 * (_u_of(p) - 0.7) ** 2
+        tune_mod,
+        "likelihood_and_nis",
+        lambda p, f, k="auto": (-100.0 * (_u_of(p) - 0.7) ** 2, math.nan),
     )
     data = synthetic(Q_B_DEFAULT, duration_s=600.0)
     out = tune(_params(), data, Theta(gps_share=0.0), method="ml", names=("q_b_scale",),

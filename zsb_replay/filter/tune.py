@@ -776,11 +776,14 @@ def tune(
     d0 = delay_start(small) if "gps_delay_s" in names else default.gps_delay_s
     start = dataclasses.replace(default, gps_delay_s=d0)
 
-    def ll_of(theta: Theta) -> float:
+    def ll_nis_of(theta: Theta) -> tuple[float, float]:
         nonlocal evals
         evals += 1
         series = small.series(theta)
-        return log_likelihood(apply_theta(params, theta), series.inputs(), kernel)
+        return likelihood_and_nis(apply_theta(params, theta), series.inputs(), kernel)
+
+    def ll_of(theta: Theta) -> float:
+        return ll_nis_of(theta)[0]
 
     folds = [
         cv_windows(small.fix_t_s, cv_count, cv_width_s, fold, cv_folds) for fold in range(cv_folds)
@@ -791,10 +794,7 @@ def tune(
         evals += len(folds)
         return cv_rms_folds(apply_theta(params, theta), small.series(theta), folds, kernel)
 
-    evals += 1
-    ll_default, nis_default = likelihood_and_nis(
-        apply_theta(params, default), small.series(default).inputs(), kernel
-    )
+    ll_default, nis_default = ll_nis_of(default)
     result = TuneResult(method, default, default, ll_default, ll_default)
     result.nis_mean_default = nis_default
     result.n_fixes = small.fix_t_s.size
