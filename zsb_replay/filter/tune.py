@@ -49,7 +49,7 @@ import numpy as np
 
 from .dispatch import run_zsb_filter
 from .outage import FixSeries, bridge_heights, window_mask
-from .zsb import F64, NIS_BAND, NIS_MIN_FIXES, FixInputs, ZsbParams
+from .zsb import F64, NIS_BAND, FixInputs, ZsbParams, nis_mean
 
 __all__ = [
     "METHODS",
@@ -257,9 +257,7 @@ def likelihood_and_nis(
     ll[gated] = -0.5 * (_LOG_2PI + np.log(s[gated]) + r[gated] ** 2 / s[gated])
     used = ~gated
     used[0] = False
-    nis = r[used] ** 2 / s[used]
-    nis_mean = float(np.mean(nis)) if nis.size >= NIS_MIN_FIXES else math.nan
-    return float(np.sum(ll[1:])), nis_mean
+    return float(np.sum(ll[1:])), nis_mean(r * r / s, used)[0]
 
 
 def cv_windows(

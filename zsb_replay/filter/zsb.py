@@ -55,6 +55,7 @@ __all__ = [
     "grid_pinning_warning",
     "initial_state",
     "nis_consistency_warning",
+    "nis_mean",
     "process_noise",
     "writable_f64",
     "zsb_filter",
@@ -806,6 +807,20 @@ NIS_MIN_FIXES = 50
 NIS_TUNE_ADVICE = ", or let zsb-replay learn them (--tune)"
 
 
+def nis_mean(nis: F64, used: NDArray[np.bool_]) -> tuple[float, int]:
+    """The NIS mean over the used fixes, and their count.
+
+    Args:
+        nis: (n,) normalised innovation squared per fix.
+        used: (n,) the fixes that count.
+
+    Returns:
+        (mean, count); the mean is NaN below :data:`NIS_MIN_FIXES` fixes (too few to judge).
+    """
+    n_used = int(np.count_nonzero(used))
+    return (float(np.mean(nis[used])) if n_used >= NIS_MIN_FIXES else math.nan), n_used
+
+
 def nis_consistency_warning(nis: F64, gated: NDArray[np.bool_] | None) -> str | None:
     """Say so when the NIS mean of the used fixes is outside :data:`NIS_BAND`.
 
@@ -819,10 +834,9 @@ def nis_consistency_warning(nis: F64, gated: NDArray[np.bool_] | None) -> str | 
     used = np.isfinite(nis)
     if gated is not None:
         used &= ~gated
-    n_used = int(np.count_nonzero(used))
+    mean, n_used = nis_mean(nis, used)
     if n_used < NIS_MIN_FIXES:
         return None
-    mean = float(np.mean(nis[used]))
     lo, hi = NIS_BAND
     if mean < lo:
         return (
