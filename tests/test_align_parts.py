@@ -444,22 +444,21 @@ def test_a_pressure_that_overflows_its_unit_conversion_is_rejected_quietly() -> 
     assert f.counts["baro_rejected"] == {"nan": 1} and f.counts["baro_samples"] == 20
 
 
-def test_logged_altitudes_out_of_range_are_rejected_unless_most_are() -> None:
+def test_logged_altitudes_out_of_range_are_rejected_and_most_is_a_unit_error() -> None:
     alt = np.r_[np.full(40, 500.0), -1000.0, -1000.5, 60_000.0, 60_000.5]
     log = make_log(np.arange(44.0), alt=alt, gps_t_s=[1.0], gps_alt=[500.0])
     f = align(log, Config())
     assert f.counts["baro_rejected"]["altitude_out_of_range"] == 2
     assert "baro: 2 of 44 sample(s) rejected (2 altitude out of range)" in f.warnings
     assert -1000.5 not in f.baro_alt_m and 60_000.5 not in f.baro_alt_m
-    # Four of five out of range (the median, 0 m, is plausible): none is rejected for it.
+    # Four of five out of range, on both sides (the median, 0 m, is plausible): no flight
+    # does that, the unit or the field is wrong.
     most = make_log(
         np.arange(0.0, 500.0, 100.0), alt=[-2000.0, -2000.0, 0.0, 70_000.0, 70_000.0],
         gps_t_s=[200.0], gps_alt=[0.0],
     )  # fmt: skip
-    f = align(most, Config())
-    rejected = f.counts.get("baro_rejected", {})
-    assert "altitude_out_of_range" not in rejected
-    assert f.counts["baro_samples"] + rejected.get("spike", 0) == 5  # only spikes go
+    with pytest.raises(DataError, match="has median magnitude 2000 m, not a plausible altitude"):
+        align(most, Config())
 
 
 @pytest.mark.parametrize(

@@ -498,14 +498,22 @@ def _clean_baro(
             pressure = np.where(plausible, pressure, np.nan)
         if np.any(keep):
             med_abs = float(np.median(np.abs(alt[keep])))
-            if med_abs <= MAX_PLAUSIBLE_ALT_M:  # beyond it: the unit message below
+            if med_abs <= MAX_PLAUSIBLE_ALT_M:  # beyond it: the range rule below refuses it
                 _check_median_altitude(path, topic, alt[keep], from_pressure=False)
     a_lo, a_hi = BARO_ALT_RANGE_M
     with np.errstate(invalid="ignore"):
         alt_bad = keep & ((alt < a_lo) | (alt > a_hi))
-    if np.any(alt_bad) and np.count_nonzero(alt_bad) <= 0.5 * np.count_nonzero(keep):
-        _count_reject(counts, "baro", "altitude_out_of_range", alt_bad)
-        keep &= ~alt_bad
+    if np.count_nonzero(alt_bad) > 0.5 * np.count_nonzero(keep):
+        # Most samples outside the altitude range: the unit or the field is wrong, even
+        # where the median band above passed (+-100 km samples have a median near 0).
+        med = float(np.median(np.abs(alt[keep])))
+        raise DataError(
+            path,
+            f"baro altitude on {topic} has median magnitude {med:.6g} m, not a plausible "
+            "altitude: check the unit (mm? ft?) or the field named with --baro-field",
+        )
+    _count_reject(counts, "baro", "altitude_out_of_range", alt_bad)
+    keep &= ~alt_bad
     if not np.any(keep):
         rejected = counts.get("baro_rejected", {})
         why = ", ".join(f"{v} {k.replace('_', ' ')}" for k, v in rejected.items())
@@ -519,13 +527,6 @@ def _clean_baro(
         warnings.append(f"baro: {n_bad} of {n_read} sample(s) rejected ({why})")
     t_ns = baro.t_ns[keep]
     alt = alt[keep]
-    med = float(np.median(np.abs(alt)))
-    if med > MAX_PLAUSIBLE_ALT_M:
-        raise DataError(
-            path,
-            f"baro altitude on {topic} has median magnitude {med:.6g} m, not a plausible "
-            "altitude: check the unit (mm? ft?) or the field named with --baro-field",
-        )
     cols = [alt] if pressure is None else [alt, pressure[keep]]
     t_ns, cols = _sort_dedupe(t_ns, cols, "baro", counts, warnings)
     spikes = baro_spikes(t_ns, cols[0], config.alignment.max_vertical_speed_m_s)
