@@ -91,7 +91,7 @@ MODULES: dict[str, tuple[str | list[str], list[str]]] = {
     "csv_reader": (
         # the reader and the parts it was split into (roles, sniffing, parsing, time)
         ["zsb_replay/readers/csv_reader.py", "zsb_replay/readers/_csv_*.py"],
-        ["tests/test_csv_reader.py"],
+        ["tests/test_csv_reader.py", "tests/test_csv_parts.py", "tests/test_csv_messages.py"],
     ),
     # The batch tests replay whole archives (test_batch.py alone takes 30-100 s): the batch
     # modules get the in-process tests that reach each function, not the CLI ones.
