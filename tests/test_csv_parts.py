@@ -209,3 +209,19 @@ def test_a_format_pandas_refuses_names_the_option() -> None:
 def test_a_format_matching_no_cell_gives_no_times() -> None:
     t, v = _ns(["nothing", "here"], "iso", "%Y-%m-%d %H:%M:%S.%f")
     assert v == [False, False] and t == [0, 0]
+
+
+def test_float_nanoseconds_round_half_to_even() -> None:
+    t, v = _ns([3.5, 2.5, -1.5], "ns")
+    assert t == [4, 2, -2] and v == [True, True, True]
+
+
+def test_a_zone_name_goes_to_pandas() -> None:
+    t, v = _ns(["2023-11-14 22:13:20 UTC"], "iso", "%Y-%m-%d %H:%M:%S %Z")
+    assert t == [1_700_000_000_000_000_000] and v == [True]
+
+
+def test_a_fraction_after_an_unparseable_head_is_no_time() -> None:
+    fmt = "%d/%m/%Y %H:%M:%S.%f"
+    t, v = _ns(["99/99/2023 22:13:20.25", "14/11/2023 22:13:20.5"], "iso", fmt)
+    assert v == [False, True] and t == [0, 1_700_000_000_500_000_000]
