@@ -313,3 +313,26 @@ def test_untimed_rows_between_timed_ones_are_interpolated_and_warned_about(
         "row position between their timed neighbours" in w
         for w in log.source.warnings
     )
+
+
+def test_a_headerless_column_wider_than_the_sniffed_rows_is_found(tmp_path: Path) -> None:
+    # 300 rows of 3 cells (more than the 200 rows sniffed), then one of 4: column 4 exists.
+    rows = [f"{T0 + i * 10**9},100,101" for i in range(300)] + [f"{T0 + 300 * 10**9},100,102,7"]
+    path = _csv(tmp_path, "\n".join(rows) + "\n")
+    log = _reader(
+        path,
+        header=False,
+        columns={"time": "1", "baro_alt": "2", "gps_alt": "3", "lat": "4"},
+        units={"time": "ns"},
+    ).read()
+    assert log.gps.lat_deg[-1] == 7.0 and np.isnan(log.gps.lat_deg[0])
+
+
+def test_a_column_named_with_its_bracketed_unit_is_found(tmp_path: Path) -> None:
+    path = _csv(tmp_path, f"timestamp_ns,Static (hPa),GPS Alt\n{T0},950,101\n")
+    log = _reader(path, columns={"baro_pressure": "Static (hPa)", "gps_alt": "gps alt"}).read()
+    assert log.baro.pressure_pa is not None and log.baro.pressure_pa[0] == 95000.0
+    assert log.source.selection[1] == (
+        "baro: column 2 ('Static (hPa)') as pressure in hPa "
+        "(--csv-column baro_pressure=Static (hPa))"
+    )
