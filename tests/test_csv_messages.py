@@ -336,3 +336,28 @@ def test_a_column_named_with_its_bracketed_unit_is_found(tmp_path: Path) -> None
         "baro: column 2 ('Static (hPa)') as pressure in hPa "
         "(--csv-column baro_pressure=Static (hPa))"
     )
+
+
+def test_a_numeric_time_unit_with_a_date_column_is_refused(tmp_path: Path) -> None:
+    path = _csv(tmp_path, "day,clock,baro_alt_m,gps_alt_m\n2023-11-14,22:13:20,100,101\n")
+    with pytest.raises(ConfigError, match="time unit 's' is numeric, but a date column") as err:
+        _reader(path, columns={"date": "day", "time": "clock"}, units={"time": "s"}).read()
+    assert err.value.key == "--csv-unit time"
+
+
+def test_a_date_column_is_not_read_as_numbers(tmp_path: Path) -> None:
+    path = _csv(tmp_path, "day,clock,baro_alt_m,gps_alt_m\n2023-11-14,22:13:20,100,101\n")
+    log = _reader(path, columns={"date": "day", "time": "clock"}).read()
+    assert log.source.warnings == []
+
+
+def test_a_short_row_does_not_decide_the_time_unit(tmp_path: Path) -> None:
+    path = _csv(tmp_path, "baro_alt_m,gps_alt_m,time\n100,101,5\n100,101\n")
+    log = _reader(path).read()
+    assert list(log.baro.t_ns) == [5 * 10**9]
+
+
+def test_decimal_commas_with_semicolons(tmp_path: Path) -> None:
+    path = _csv(tmp_path, f"timestamp_ns;baro_alt_m;gps_alt_m\n{T0};100,5;101,25\n")
+    log = _reader(path).read()
+    assert log.baro.alt_m[0] == 100.5 and log.gps.alt_m[0] == 101.25
