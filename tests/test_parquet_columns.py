@@ -229,3 +229,25 @@ def test_reading_some_columns_keeps_only_those_the_file_has(
     assert whole.num_columns > 20
     none, _ = parquet.read_output(out, columns=[])
     assert none.num_columns == 0
+
+
+def test_open_output_reads_the_metadata_and_refuses_other_files(
+    result: ReplayResult, tmp_path: Path
+) -> None:
+    from zsb_replay.errors import LogError
+
+    out = tmp_path / "open.parquet"
+    parquet.write_parquet(result, out)
+    pf, meta = parquet.open_output(out)
+    assert pf.metadata.num_rows == result.flight.n_rows
+    assert meta == parquet.read_output(out)[1]
+    with pytest.raises(LogError, match="no such file; give a Parquet file written by zsb-replay"):
+        parquet.open_output(tmp_path / "missing.parquet")
+    text = tmp_path / "text.parquet"
+    text.write_text("not parquet")
+    with pytest.raises(LogError, match=r"not a readable Parquet file \("):
+        parquet.open_output(text)
+    plain = tmp_path / "plain.parquet"
+    pq.write_table(pa.table({"x": [1.0]}), plain)
+    with pytest.raises(LogError, match="not a zsb-replay output \\(no 'zsb_replay' metadata\\)"):
+        parquet.open_output(plain)
