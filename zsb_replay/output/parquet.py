@@ -193,7 +193,7 @@ def _metadata_json(result: ReplayResult) -> bytes:
 def _json_default(obj: object) -> object:
     if isinstance(obj, np.generic):
         return obj.item()
-    raise TypeError(f"not JSON serialisable: {type(obj).__name__}")  # pragma: no cover
+    raise TypeError(f"not JSON serialisable: {type(obj).__name__}")
 
 
 def write_parquet(result: ReplayResult, path: Path, *, force: bool = False) -> None:
