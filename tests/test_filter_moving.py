@@ -5,7 +5,8 @@
   pure step are held to the whole-flight form at every step (filterpy style).
 * The linear-Gaussian special case (a fixed and known) equals batch least squares to 1e-9.
 * A matched-model Monte Carlo over 30 short seeded flights: the height NEES is consistent and
-  the smoother is never worse than the forward filter.
+  the smoother is never worse than the forward filter; another over 40 flights with a GPS
+  outage: the smoother bridges it at about half the forward error.
 * The gate rejects a fix kilometres off; agreeing gated fixes re-acquire the bias.
 """
 
@@ -501,6 +502,45 @@ def test_matched_model_monte_carlo(share: float) -> None:
         # Correlated GPS leaves a 300-fix flight few independent errors: the smoother is
         # better in expectation, not on every draw (measured worse on 3 of 30, by up to 44 %).
         assert float(np.mean(mse_s_arr < mse_f_arr)) >= 0.85
+
+
+@pytest.mark.parametrize("share", [0.0, 0.6])
+def test_matched_model_monte_carlo_through_an_outage(share: float) -> None:
+    """40 seeded flights with a 150 s GPS outage: the smoother bridges it better than holding.
+
+    Inside the outage no fix constrains the bias: the forward filter holds its last estimate,
+    the smoother bridges the two ends. Over the 40 flights (pooled RMS) the smoothed height
+    is 0.47x (white) and 0.55x (correlated GPS) the forward one, and the forward h_std is
+    honest there (NEES 1.05 and 1.25). The smoothed row variance is the documented upper
+    bound of the bridge (interpolate_rows), so its NEES sits below 1 (0.69 and 0.88).
+    A single draw can go either way (the truth may wander off the bridge): 10-flight blocks
+    give 0.36-0.65, so only the pooled figure is asserted.
+    """
+    params = _params(gps_share=share, gps_tau_s=20.0)
+    n, lo, hi = 500, 250, 400  # fixes lo..hi-1 withheld; the baro rows stay
+    keep = np.r_[0:lo, hi:n]
+    t_s = np.arange(n, dtype=np.float64)
+    mse_f, mse_s, nees_f, nees_s = [], [], [], []
+    for seed in range(40):
+        full, h, _, _ = _flight(300 + seed, params, n=n)
+        dt = np.diff(t_s[keep], prepend=0.0)
+        fixes = FixInputs(
+            full.z_baro_m[keep], full.z_ref_m[keep], full.r_ref_m2[keep], dt, 12.0 * dt
+        )
+        fwd = moving_filter(params, fixes)
+        sm = zsb_smooth(params, fixes, fwd)
+        grid = (t_s[keep], keep.astype(np.int64), dt, 12.0 * dt, t_s, full.z_baro_m)
+        rows_f = compensate(params, fwd, *grid)
+        rows_s = smooth_rows(params, sm, *grid)
+        ef, es = rows_f.h_m[lo:hi] - h[lo:hi], rows_s.h_m[lo:hi] - h[lo:hi]
+        mse_f.append(float(np.mean(ef * ef)))
+        mse_s.append(float(np.mean(es * es)))
+        nees_f.append(float(np.mean((ef / rows_f.h_std_m[lo:hi]) ** 2)))
+        nees_s.append(float(np.mean((es / rows_s.h_std_m[lo:hi]) ** 2)))
+    ratio = math.sqrt(sum(mse_s) / sum(mse_f))
+    assert ratio <= 0.65  # measured 0.47 (white), 0.55 (correlated)
+    assert 0.7 <= float(np.mean(nees_f)) <= 1.4
+    assert 0.5 <= float(np.mean(nees_s)) <= 1.2  # conservative: below 1, never far above
 
 
 def test_scale_factor_is_really_estimated() -> None:
