@@ -214,7 +214,7 @@ def test_metadata_is_strict_json_with_numpy_scalars_as_numbers(
     with pytest.raises(ValueError, match="Out of range float values are not JSON compliant"):
         parquet.build_table(result)
     monkeypatch.setattr(type(result), "metadata", lambda self: {"x": object()})
-    with pytest.raises(TypeError, match="^not JSON serialisable: object$"):
+    with pytest.raises(TypeError, match=r"^not JSON serialisable: object$"):
         parquet.build_table(result)
 
 
@@ -244,7 +244,7 @@ def test_open_output_reads_the_metadata_and_refuses_other_files(
     pf, meta = parquet.open_output(out)
     assert pf.metadata.num_rows == result.flight.n_rows
     assert meta == parquet.read_output(out)[1]
-    with pytest.raises(LogError, match="no such file; give a Parquet file written by zsb-replay$"):
+    with pytest.raises(LogError, match=r"no such file; give a Parquet file written by zsb-replay$"):
         parquet.open_output(tmp_path / "missing.parquet")
     text = tmp_path / "text.parquet"
     text.write_text("not parquet")
