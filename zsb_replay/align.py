@@ -506,12 +506,7 @@ def _clean_baro(
     if np.count_nonzero(alt_bad) > 0.5 * np.count_nonzero(keep):
         # Most samples outside the altitude range: the unit or the field is wrong, even
         # where the median band above passed (+-100 km samples have a median near 0).
-        med = float(np.median(np.abs(alt[keep])))
-        raise DataError(
-            path,
-            f"baro altitude on {topic} has median magnitude {med:.6g} m, not a plausible "
-            "altitude: check the unit (mm? ft?) or the field named with --baro-field",
-        )
+        raise _unit_error(path, f"baro altitude on {topic}", alt[keep], "mm? ft?", "--baro-field")
     _count_reject(counts, "baro", "altitude_out_of_range", alt_bad)
     keep &= ~alt_bad
     if not np.any(keep):
@@ -541,6 +536,16 @@ def _clean_baro(
         )
     counts["baro_samples"] = int(t_ns.shape[0])
     return t_ns, cols[0], (cols[1] if pressure is not None else None)
+
+
+def _unit_error(path: Any, what: str, alt_m: F64, units: str, option: str) -> DataError:
+    """The error for altitudes whose magnitude shows a wrong unit or field (exit 3)."""
+    med = float(np.median(np.abs(alt_m)))
+    return DataError(
+        path,
+        f"{what} has median magnitude {med:.6g} m, not a plausible altitude: check the unit "
+        f"({units}) or the field named with {option}",
+    )
 
 
 def _check_median_altitude(path: Any, topic: str, alt_m: F64, *, from_pressure: bool) -> None:
@@ -651,12 +656,7 @@ def align(log: SensorLog, config: Config, *, pressure_unit: str | None = None) -
     ok = gps.fix_ok & gps_in_time & np.isfinite(gps.alt_m)
     implausible = ok & (np.abs(gps.alt_m) > MAX_PLAUSIBLE_ALT_M)
     if np.any(ok) and np.count_nonzero(implausible) > 0.5 * np.count_nonzero(ok):
-        med = float(np.median(np.abs(gps.alt_m[ok])))
-        raise DataError(
-            path,
-            f"GPS altitude on {gps_topic} has median magnitude {med:.6g} m, not a plausible "
-            "altitude: check the unit (mm?) or the field named with --gps-field",
-        )
+        raise _unit_error(path, f"GPS altitude on {gps_topic}", gps.alt_m[ok], "mm?", "--gps-field")
     _count_reject(counts, "fixes", "implausible_altitude", implausible)
     ok &= ~implausible
 
