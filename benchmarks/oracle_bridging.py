@@ -16,16 +16,14 @@ ratios to the offset.
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import sys
 
 import numpy as np
 
-from zsb_replay.align import align
 from zsb_replay.config import Config
-from zsb_replay.filter.outage import offset_baseline, outage_windows, window_mask
+from zsb_replay.filter.outage import offset_baseline
 from zsb_replay.pipeline import default_theta, longest_segment, make_params, tune_data
-from zsb_replay.readers import ReadOptions, open_log
+from zsb_replay.validate import cut_windows, read_flight
 
 FITS = {"line": ("t",), "line + scale": ("t", "z"), "quadratic + scale": ("t", "t2", "z")}
 
@@ -33,12 +31,10 @@ FITS = {"line": ("t",), "line + scale": ("t", "z"), "quadratic + scale": ("t", "
 def bridging_floor(path: str, count: int, width_s: float) -> dict[str, float]:
     """RMS (m) of the offset baseline and of each oracle fit inside the windows."""
     config = Config()
-    options = dataclasses.replace(ReadOptions(), time_source=config.alignment.time_source)
-    flight = longest_segment(align(open_log(path, options).read(), config))
+    flight = longest_segment(read_flight(path, config))
     data = tune_data(flight, config)
     base = data.series(default_theta(config, make_params(config, flight.h0_m)))
-    windows = outage_windows(base.t_s, count, width_s)
-    held = window_mask(base.t_s, windows)
+    windows, held = cut_windows(base, count, width_s, path)
     offset = offset_baseline(base, windows, ~held)
     diff = base.z_ref_m - base.z_baro_m
     errors: dict[str, list[np.ndarray]] = {"offset": [], **{k: [] for k in FITS}}

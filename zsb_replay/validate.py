@@ -31,6 +31,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from numpy.typing import NDArray
 
 from .align import AlignedFlight, align
 from .config import Config
@@ -198,15 +199,7 @@ def validate_flight(
     for estimator in dict.fromkeys(estimators):
         select_kernel(kernel, estimator)  # compiled kernels loaded behind the compile lock
     base = data.series(default_theta(config, params0))
-    try:
-        windows = outage_windows(base.t_s, count, width_s)
-    except ValueError as exc:
-        raise DataError(
-            flight_path(flight), f"cannot validate: {exc}; use fewer or shorter windows"
-        ) from None
-    held = window_mask(base.t_s, windows)
-    if not np.any(held):
-        raise DataError(flight_path(flight), "cannot validate: the windows hold no GPS fix")
+    windows, held = cut_windows(base, count, width_s, flight_path(flight))
     tuning: TuneResult | None = None
     if (config.tune.enabled if tune is None else tune) and tunable(base.t_s[~held], config):
         train = data.decimated(int(np.count_nonzero(~held)), keep=~held)
@@ -245,6 +238,33 @@ def validate_flight(
     )
 
 
+def cut_windows(
+    series: FixSeries, count: int, width_s: float, path: str
+) -> tuple[list[tuple[float, float]], NDArray[np.bool_]]:
+    """The K windows of W s :func:`validate_flight` cuts in, and the fixes they withhold.
+
+    Args:
+        series: The flight's fixes.
+        count: Number of windows K.
+        width_s: Window length W (s).
+        path: The log, for the messages.
+
+    Returns:
+        (the windows (start, end) in s, the mask of the withheld fixes).
+
+    Raises:
+        DataError: The windows do not fit in the flight, or hold no fix.
+    """
+    try:
+        windows = outage_windows(series.t_s, count, width_s)
+    except ValueError as exc:
+        raise DataError(path, f"cannot validate: {exc}; use fewer or shorter windows") from None
+    held = window_mask(series.t_s, windows)
+    if not np.any(held):
+        raise DataError(path, "cannot validate: the windows hold no GPS fix")
+    return windows, held
+
+
 def _with_var(series: FixSeries, base: FixSeries) -> FixSeries:
     """``series`` with the GPS variance of ``base``."""
     return FixSeries(series.t_s, series.z_baro_m, series.z_ref_m, base.r_ref_m2, series.dl_m)
@@ -270,15 +290,27 @@ def validate_log(
         ZsbError: Any problem with the log or the configuration; DataError when the
             windows do not fit.
     """
-    path = Path(path)
     config = config or Config()
+    flight = read_flight(path, config, read_options)
+    return validate_flight(flight, config, count=count, width_s=width_s, tune=tune)
+
+
+def read_flight(
+    path: Path | str, config: Config, read_options: ReadOptions | None = None
+) -> AlignedFlight:
+    """Read and align a log as ``validate`` does (the time source and pressure unit given).
+
+    Raises:
+        ZsbError: Any problem with the log or the configuration.
+    """
+    path = Path(path)
     options = dataclasses.replace(
         read_options or ReadOptions(), time_source=config.alignment.time_source
     )
     log = open_log(path, options).read()
     flight = align(log, config, pressure_unit=options.pressure_unit)
     flight.counts.setdefault("path", str(path))
-    return validate_flight(flight, config, count=count, width_s=width_s, tune=tune)
+    return flight
 
 
 def validate_result(
