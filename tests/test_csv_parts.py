@@ -181,21 +181,23 @@ def test_format_times_with_and_without_fractions() -> None:
         assert t == [base + 250_000_000, 0] and v == [True, False], sep
 
 
+_T0_NS = 1_700_000_000_000_000_000
+_T0_25_NS = 1_700_000_000_250_000_000
+
+
 @pytest.mark.parametrize(
-    ("cell", "fmt"),
+    ("cell", "fmt", "t_ns"),
     [
-        ("2023-11-14 23:13:20 +0100", "%Y-%m-%d %H:%M:%S %z"),  # a zone: pandas
-        ("20231114221320.25", "%Y%m%d%H%M%S.%f"),  # fraction after the seconds
-        ("22:13:20.250000 14/11/2023", "%H:%M:%S.%f %d/%m/%Y"),  # %f not at the end
-        ("2023-11-14 22:13:20;25", "%Y-%m-%d %H:%M:%S;%f"),  # an unusual separator
-        ("% 2023-11-14 22:13:20.25", "%% %Y-%m-%d %H:%M:%S.%f"),  # a literal %
+        ("2023-11-14 23:13:20 +0100", "%Y-%m-%d %H:%M:%S %z", _T0_NS),  # a zone: pandas
+        ("20231114221320.25", "%Y%m%d%H%M%S.%f", _T0_25_NS),  # digits run together: Arrow
+        ("22:13:20.250000 14/11/2023", "%H:%M:%S.%f %d/%m/%Y", _T0_25_NS),  # %f inside: pandas
+        ("2023-11-14 22:13:20;25", "%Y-%m-%d %H:%M:%S;%f", _T0_25_NS),  # separator ';': pandas
+        ("% 2023-11-14 22:13:20.25", "%% %Y-%m-%d %H:%M:%S.%f", _T0_25_NS),  # '%%': pandas
     ],
 )
-def test_formats_arrow_cannot_take_are_parsed_by_pandas(cell: str, fmt: str) -> None:
+def test_formats_with_zones_and_fractions_are_parsed(cell: str, fmt: str, t_ns: int) -> None:
     t, v = _ns([cell], "iso", fmt)
-    assert v == [True] and t == [
-        1_700_000_000_250_000_000 if ".25" in cell or ";25" in cell else 1_700_000_000_000_000_000
-    ]
+    assert v == [True] and t == [t_ns]
 
 
 def test_a_format_pandas_refuses_names_the_option() -> None:
