@@ -135,3 +135,19 @@ def write_container(kind: str, where: Path, streams: FlightStreams, **kw: Any) -
         path = where / "flight"
         write_rosbag2(path, streams, storage=kind.split("-")[1], **kw)
     return path
+
+
+def load_benchmark(name: str) -> Any:
+    """The script ``benchmarks/<name>.py`` as a module (loaded once, kept in sys.modules)."""
+    import importlib.util
+    import sys
+
+    key = f"zsb_benchmark_{name}"
+    if key not in sys.modules:
+        path = Path(__file__).resolve().parents[1] / "benchmarks" / f"{name}.py"
+        spec = importlib.util.spec_from_file_location(key, path)
+        assert spec is not None and spec.loader is not None
+        module = importlib.util.module_from_spec(spec)
+        sys.modules[key] = module
+        spec.loader.exec_module(module)
+    return sys.modules[key]

@@ -9,13 +9,8 @@ traceback, an internal error, a hang, a signal, foreign output or an absurd resu
 
 from __future__ import annotations
 
-import importlib.util
-import sys
-from pathlib import Path
-
 import pytest
-
-REPO = Path(__file__).resolve().parents[1]
+from conftest import load_benchmark
 
 #: Cases per log (mutations in turn) and the seed base: new seeds, not the campaign's.
 CASES_PER_LOG = 8
@@ -26,16 +21,7 @@ SEED = 424242
 EXTRA = ("--set", "measurement.gps_correlated_share=0")
 
 
-def _fuzz():
-    spec = importlib.util.spec_from_file_location("zsb_fuzz", REPO / "benchmarks" / "fuzz.py")
-    assert spec is not None and spec.loader is not None
-    module = importlib.util.module_from_spec(spec)
-    sys.modules.setdefault("zsb_fuzz", module)
-    spec.loader.exec_module(module)
-    return module
-
-
-fuzz = _fuzz()
+fuzz = load_benchmark("fuzz")
 
 
 @pytest.fixture(scope="module")

@@ -5,7 +5,6 @@ escaped, readers and alignment hand over nothing physically impossible."""
 from __future__ import annotations
 
 import hashlib
-import importlib.util
 import json
 import os
 import shutil
@@ -16,7 +15,7 @@ import numpy as np
 import pyarrow.parquet as pq
 import pytest
 from click.testing import CliRunner
-from conftest import make_streams
+from conftest import load_benchmark, make_streams
 
 from zsb_replay.cli import main
 from zsb_replay.errors import EXIT_CONFIG, EXIT_LOG, EXIT_OUTPUT
@@ -29,16 +28,7 @@ REPO = Path(__file__).resolve().parents[1]
 REAL = Path(os.environ.get("ZSB_REAL_LOGS", REPO.parent / "shared" / "real_logs"))
 
 
-def _fuzz_module():
-    spec = importlib.util.spec_from_file_location("zsb_fuzz", REPO / "benchmarks" / "fuzz.py")
-    assert spec is not None and spec.loader is not None
-    module = importlib.util.module_from_spec(spec)
-    sys.modules["zsb_fuzz"] = module
-    spec.loader.exec_module(module)
-    return module
-
-
-fuzz = _fuzz_module()
+fuzz = load_benchmark("fuzz")
 
 
 def invoke(*args: object):

@@ -12,6 +12,7 @@ import numpy as np
 import pyarrow.parquet as pq
 import pytest
 from click.testing import CliRunner
+from conftest import load_benchmark
 
 from zsb_replay.align import align
 from zsb_replay.cli import main
@@ -310,14 +311,7 @@ def test_validate_reads_the_kernel_from_the_environment(
 def test_oracle_bridging_floor_is_nested_and_scores_the_validate_windows(sim_log: Path) -> None:
     # benchmarks/oracle_bridging.py bounds what bridging can reach (README, "Estimator
     # accuracy"): its fits are nested least squares, so each leaves no more than the last.
-    import sys
-
-    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
-    try:
-        from oracle_bridging import bridging_floor
-    finally:
-        sys.path.pop(0)
-    rms = bridging_floor(str(sim_log), 3, 100.0)
+    rms = load_benchmark("oracle_bridging").bridging_floor(str(sim_log), 3, 100.0)
     assert rms["quadratic + scale"] <= rms["line + scale"] <= rms["line"]
     assert 0.0 < rms["line"] < rms["offset"]  # a climbing flight: the offset misses the slope
     val = validate_flight(_flight(sim_log, Config()), Config(), count=3, width_s=100.0, tune=False)
