@@ -5,9 +5,10 @@
 For each log: the same windows and withheld fixes as ``zsb-replay validate LOG --windows K
 --window-s W`` (the longest segment, the defaults' GPS variance and delay), the interpolated
 offset's RMS against the withheld GPS, and the RMS left by least-squares fits of the withheld
-(GPS - baro) per window on [1, t], [1, t, baro height] and [1, t, t^2, baro height]: a bias
-that is a line (or a quadratic) in time, with and without a scale factor on the baro
-height. The fits see the answer, so no estimator of the baro's error (a bias and a scale
+(GPS - baro) per window on [1, t], [1, t, baro height], [1, t, t^2, baro height] and
+[1, t, baro height, baro vertical rate]: a bias that is a line (or a quadratic) in time,
+with and without a scale factor on the baro height, and with a GPS delay (the rate's
+coefficient is minus the delay, fitted per window as tuning fits one per flight). The fits see the answer, so no estimator of the baro's error (a bias and a scale
 factor) that does not see it can be expected below them: they bound what bridging can
 reach against GPS that has its own error. Prints one line per log and the mean of the
 ratios to the offset.
@@ -25,7 +26,12 @@ from zsb_replay.filter.outage import offset_baseline
 from zsb_replay.pipeline import default_theta, longest_segment, make_params, tune_data
 from zsb_replay.validate import cut_windows, read_flight
 
-FITS = {"line": ("t",), "line + scale": ("t", "z"), "quadratic + scale": ("t", "t2", "z")}
+FITS = {
+    "line": ("t",),
+    "line + scale": ("t", "z"),
+    "quadratic + scale": ("t", "t2", "z"),
+    "line + scale + delay": ("t", "z", "v"),
+}
 
 
 def bridging_floor(path: str, count: int, width_s: float) -> dict[str, float]:
@@ -42,7 +48,13 @@ def bridging_floor(path: str, count: int, width_s: float) -> dict[str, float]:
         m = held & (base.t_s >= lo) & (base.t_s < hi)
         t = (base.t_s[m] - base.t_s[m].mean()) / width_s
         z = base.z_baro_m[m] - base.z_baro_m[m].mean()
-        cols = {"t": t, "t2": t * t, "z": z}
+        # The baro's vertical rate (m/s): its coefficient is minus a delay of the GPS.
+        at = base.t_s[m]
+        v = 0.5 * (
+            np.interp(at + 1.0, data.row_t_s, data.row_baro_m)
+            - np.interp(at - 1.0, data.row_t_s, data.row_baro_m)
+        )
+        cols = {"t": t, "t2": t * t, "z": z, "v": v}
         errors["offset"].append(offset[m] - base.z_ref_m[m])
         for name, terms in FITS.items():
             x = np.column_stack([np.ones_like(t), *(cols[c] for c in terms)])

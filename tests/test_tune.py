@@ -290,7 +290,12 @@ def test_ml_cv_offers_the_moments_candidate() -> None:
     assert on.evaluations > off.evaluations
 
 
-def test_tune_flight_starts_from_white_gps_and_fits_the_delay_only_on_a_fast_baro() -> None:
+def test_tune_flight_starts_from_white_gps_and_measures_the_delay_on_any_baro(
+    caplog: pytest.LogCaptureFixture,
+) -> None:
+    """The likelihood searches the delay only on a fast baro; on a 1 Hz one the delay the
+    vertical rates show is given to every candidate (it bridges the internal outages
+    better), and with ``fit_delay = false`` neither happens."""
     from zsb_replay.config import load_config
     from zsb_replay.pipeline import tune_flight
 
@@ -298,14 +303,57 @@ def test_tune_flight_starts_from_white_gps_and_fits_the_delay_only_on_a_fast_bar
     assert config.measurement.gps_correlated_share == "auto"
     fast = synthetic(Q_B_DEFAULT, delay_s=0.6, seed=9, duration_s=1800.0)  # 5 Hz baro
     slow = dataclasses.replace(fast, row_t_s=fast.row_t_s[::5], row_baro_m=fast.row_baro_m[::5])
+    caplog.set_level("INFO", logger="zsb_replay")
     on_fast = tune_flight(_params(), fast, config)
+    assert "does not fit the GPS delay" not in caplog.text
     on_slow = tune_flight(_params(), slow, config)
+    assert "likelihood does not fit the GPS delay: the baro's median sample interval (1 s)" in (
+        caplog.text
+    )
+    assert "the vertical rates show a GPS delay of 0.6" in caplog.text
     for out in (on_fast, on_slow):
         assert out.default.gps_share == 0.0  # "auto": a correlated share must win the CV
-    assert on_fast.delay_start_s == pytest.approx(0.6, abs=0.15)
-    assert on_slow.delay_start_s == 0.0  # a 1 Hz baro cannot resolve a latency: not fitted
-    assert on_slow.theta.gps_delay_s == 0.0
-    assert all(c["theta"]["gps_delay_s"] == 0.0 for c in on_slow.candidates)
+        assert out.delay_start_s == pytest.approx(0.6, abs=0.15)
+        assert out.delay_applied and out.default.gps_delay_s == out.delay_start_s
+        assert out.cv_rms_default_m < 0.95 * out.cv_rms_configured_delay_m
+    # Only the fast baro's likelihood search moves the delay off the measured one.
+    assert {c["theta"]["gps_delay_s"] for c in on_slow.candidates} == {on_slow.delay_start_s}
+    assert on_slow.theta.gps_delay_s == on_slow.delay_start_s
+    off = tune_flight(_params(), slow, load_config(None, {"tune.fit_delay": False}))
+    assert off.delay_start_s == 0.0 and not off.delay_applied
+    assert math.isnan(off.delay_stderr_s) and math.isnan(off.cv_rms_configured_delay_m)
+    assert all(c["theta"]["gps_delay_s"] == 0.0 for c in off.candidates)
+
+
+@pytest.mark.parametrize(("gain", "applied"), [(0.10, True), (0.03, False)])
+def test_a_measured_delay_must_bridge_the_internal_outages_better(
+    monkeypatch: pytest.MonkeyPatch, gain: float, applied: bool
+) -> None:
+    """A significant delay that bridges less than cv_margin (5 %) better than the
+    configured one is a correlation with the vertical rate, not a latency: not applied."""
+    import zsb_replay.filter.tune as tune_module
+
+    data = synthetic(Q_B_DEFAULT, delay_s=0.8, seed=3, duration_s=1800.0)
+    unshifted = data.decimated(1200).series(Theta()).z_baro_m  # what tuning runs on
+
+    def fake_cv(params: ZsbParams, series: FixSeries, folds: object, kernel: str) -> float:
+        return 1.0 - gain if not np.allclose(series.z_baro_m, unshifted) else 1.0
+
+    monkeypatch.setattr(tune_module, "cv_rms_folds", fake_cv)
+    out = tune(_params(), data, Theta(gps_share=0.0), names=("q_b_scale",), max_evals=4,
+               cv_width_s=200.0, moments_candidate=False, measure_delay=True)  # fmt: skip
+    assert out.delay_start_s == pytest.approx(0.8, abs=0.1)
+    assert out.delay_stderr_s < 0.1 and out.delay_applied is applied
+    assert out.cv_rms_configured_delay_m == 1.0
+    delay = out.delay_start_s if applied else 0.0
+    assert out.default.gps_delay_s == delay and out.theta.gps_delay_s == delay
+    assert {c["theta"]["gps_delay_s"] for c in out.candidates} == {delay}
+    assert out.to_dict()["delay_applied"] is applied
+    # The likelihood alone has no outages to ask: a significant delay is applied.
+    ml = tune(_params(), data, Theta(gps_share=0.0), names=("q_b_scale",), max_evals=4,
+              method="ml", measure_delay=True)  # fmt: skip
+    assert ml.delay_applied and ml.default.gps_delay_s == ml.delay_start_s
+    assert math.isnan(ml.cv_rms_configured_delay_m)
 
 
 @pytest.mark.parametrize(("var_factor", "chosen"), [(1.0, "default"), (16.0, "ml")])

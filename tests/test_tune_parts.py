@@ -24,6 +24,7 @@ from zsb_replay.filter import outage
 from zsb_replay.filter import tune as tune_mod
 from zsb_replay.filter.outage import FixSeries, bridge_heights, window_mask
 from zsb_replay.filter.tune import (
+    DelayEstimate,
     Moments,
     Theta,
     TuneResult,
@@ -31,6 +32,7 @@ from zsb_replay.filter.tune import (
     cv_rms,
     cv_rms_folds,
     cv_windows,
+    delay_estimate,
     delay_resolvable,
     delay_start,
     fit_moments,
@@ -211,11 +213,16 @@ def test_the_ml_fit_starts_from_the_delay_start_and_reports_its_own_likelihood()
     d0 = delay_start(small)
     out = tune(_params(), data, Theta(gps_share=0.0), method="ml", names=("gps_delay_s",),
                max_evals=1)  # fmt: skip
-    assert out.delay_start_s == d0 and out.choice == "ml"
+    # The delay is significant, so the default takes it; the search starts there too.
+    assert out.delay_start_s == d0 and out.delay_applied and out.default.gps_delay_s == d0
     assert out.theta.gps_delay_s == pytest.approx(d0, abs=1e-12)  # the start, not moved
     ll = log_likelihood(tune_mod.apply_theta(_params(), out.theta),
                         small.series(out.theta).inputs())  # fmt: skip
-    assert out.loglik == pytest.approx(ll, rel=1e-12) and out.loglik > out.loglik_default
+    configured = Theta(gps_share=0.0)
+    ll_configured = log_likelihood(tune_mod.apply_theta(_params(), configured),
+                                   small.series(configured).inputs())  # fmt: skip
+    assert out.loglik == pytest.approx(ll, rel=1e-12) == out.loglik_default
+    assert ll > ll_configured + 10.0
 
 
 def test_an_ml_fit_no_better_than_the_default_keeps_the_default() -> None:
@@ -367,8 +374,9 @@ def test_a_cv_fit_on_a_bound_is_warned_about_and_scored_by_likelihood(
 def test_a_tuning_result_as_json_names_every_field_and_writes_nan_as_none() -> None:
     res = TuneResult("ml-cv", Theta(q_b_scale=2.0), Theta(), -10.0, -12.0, cv_rms_m=math.nan,
                      cv_rms_default_m=3.5, candidates=[{"name": "default"}], evaluations=7,
-                     n_fixes=900, delay_start_s=0.25, warnings=["w"], choice="ml",
-                     nis_mean_default=math.nan)  # fmt: skip
+                     n_fixes=900, delay_start_s=0.25, delay_stderr_s=0.05,
+                     delay_applied=True, cv_rms_configured_delay_m=math.nan, warnings=["w"],
+                     choice="ml", nis_mean_default=math.nan)  # fmt: skip
     assert res.to_dict() == {
         "method": "ml-cv",
         "choice": "ml",
@@ -382,6 +390,9 @@ def test_a_tuning_result_as_json_names_every_field_and_writes_nan_as_none() -> N
         "evaluations": 7,
         "n_fixes": 900,
         "delay_start_s": 0.25,
+        "delay_stderr_s": 0.05,
+        "delay_applied": True,
+        "cv_rms_configured_delay_m": None,
         "warnings": ["w"],
         "nis_mean_default": None,
     }
@@ -458,7 +469,7 @@ def _ref_high_pass(t: np.ndarray, x: np.ndarray, span_s: float = 300.0) -> np.nd
     return out
 
 
-def _ref_delay_start(data: Any, lo_s: float = -1.0, hi_s: float = 2.0) -> float:
+def _ref_delay_start(data: Any, lo_s: float = -3.0, hi_s: float = 2.0) -> float:
     """delay_start's docstring as plain code: two passes of d -= sum(y v) / sum(v^2)."""
     t, rows, baro_rows = data.fix_t_s, data.row_t_s, data.row_baro_m
     delay = data.base_delay_s
@@ -483,6 +494,91 @@ def test_the_delay_start_is_its_formula(delay_s: float, base_s: float) -> None:
         synthetic(Q_B_DEFAULT, delay_s=delay_s, duration_s=600.0), base_delay_s=base_s
     )
     assert delay_start(data) == pytest.approx(_ref_delay_start(data), rel=1e-12, abs=1e-12)
+
+
+def _ref_delay_estimate(data: Any) -> tuple[float, float, int]:
+    """delay_estimate's docstring as plain code: per 300 s block with >= 5 fixes and a
+    rate RMS >= 0.2 m/s, its own -sum(y v) / sum(v^2); the standard deviation of those
+    over the square root of their number."""
+    delay = _ref_delay_start(data)
+    t, rows, baro_rows = data.fix_t_s, data.row_t_s, data.row_baro_m
+    at = np.minimum(np.maximum(t + (data.base_delay_s - delay), rows[0]), rows[-1])
+    rate = 0.5 * (np.interp(at + 1.0, rows, baro_rows) - np.interp(at - 1.0, rows, baro_rows))
+    v = _ref_high_pass(t, rate)
+    y = _ref_high_pass(t, data.fix_gps_m - np.interp(at, rows, baro_rows))
+    own = []
+    for k in range(int((t[-1] - t[0]) // 300.0) + 1):
+        m = (t - t[0] >= 300.0 * k) & (t - t[0] < 300.0 * (k + 1))
+        if m.sum() >= 5 and math.sqrt(float(np.mean(v[m] ** 2))) >= 0.2:
+            own.append(-float(np.sum(y[m] * v[m])) / float(np.sum(v[m] ** 2)))
+    if len(own) < 4:
+        return delay, math.nan, len(own)
+    return delay, float(np.std(own, ddof=1)) / math.sqrt(len(own)), len(own)
+
+
+@pytest.mark.parametrize(("delay_s", "base_s"), [(0.8, 0.0), (-1.6, 0.0), (0.3, 0.5)])
+def test_the_delay_estimate_and_its_standard_error_are_their_formula(
+    delay_s: float, base_s: float
+) -> None:
+    data = dataclasses.replace(
+        synthetic(Q_B_DEFAULT, delay_s=delay_s, duration_s=1800.0), base_delay_s=base_s
+    )
+    # 1.6 s behind: a logger that filters its baro; inside the range (lower bound -3 s).
+    est = delay_estimate(data)
+    ref = _ref_delay_start(data), *_ref_delay_estimate(data)[1:]
+    assert (est.delay_s, est.stderr_s) == pytest.approx(ref[:2], rel=1e-9, abs=1e-12)
+    assert est.blocks == ref[2] == 6 and est.base_s == base_s
+    # The fixes were aligned with base_s: the measured delay is on top of it.
+    assert est.delay_s == pytest.approx(delay_s + base_s, abs=0.1) and est.stderr_s < 0.05
+    assert est.significant
+
+
+def test_blocks_that_are_level_or_nearly_empty_give_no_standard_error() -> None:
+    data = synthetic(Q_B_DEFAULT, delay_s=0.8, duration_s=1800.0)
+    # Four fixes a block: none counts.
+    sparse = data.decimated(24)
+    est = delay_estimate(sparse)
+    assert est.blocks == 0 and math.isnan(est.stderr_s) and not est.significant
+    # Level after 750 s: three blocks move (the high-pass reaches 150 s past it).
+    level = data.row_t_s > 750.0
+    at_750 = float(data.row_baro_m[np.flatnonzero(level)[0]])  # no step: no rate there
+    flat = dataclasses.replace(data, row_baro_m=np.where(level, at_750, data.row_baro_m))
+    est = delay_estimate(flat)
+    assert est.blocks == 3 and math.isnan(est.stderr_s) and not est.significant
+    few = delay_estimate(data.decimated(19))
+    assert (few.delay_s, few.blocks, few.base_s) == (0.0, 0, 0.0) and math.isnan(few.stderr_s)
+
+
+@pytest.mark.parametrize(
+    ("delay_s", "stderr_s", "blocks", "base_s", "significant"),
+    [
+        (0.75, 0.25, 4, 0.0, True),  # exactly 3 standard errors
+        (0.74, 0.25, 4, 0.0, False),
+        (0.75, 0.25, 3, 0.0, False),  # too few blocks
+        (0.75, math.nan, 9, 0.0, False),
+        (0.75, 0.125, 9, 0.5, False),  # 0.25 s from the configured delay: 2 errors
+        (-0.5, 0.125, 9, 0.0, True),
+    ],
+)
+def test_a_delay_is_significant_three_standard_errors_from_the_configured_one(
+    delay_s: float, stderr_s: float, blocks: int, base_s: float, significant: bool
+) -> None:
+    assert DelayEstimate(delay_s, stderr_s, blocks, base_s).significant is significant
+
+
+def test_a_measured_delay_on_its_bound_is_warned_about() -> None:
+    data = synthetic(Q_B_DEFAULT, delay_s=-3.6, duration_s=1800.0)
+    out = tune(_params(), data, Theta(gps_share=0.0), method="ml", names=("q_b_scale",),
+               max_evals=1, measure_delay=True)  # fmt: skip
+    assert out.delay_applied and out.theta.gps_delay_s == -3.0
+    assert out.warnings == [
+        "tuning: the measured gps_delay_s ran into its lower bound -3; the flight may need "
+        "a value outside the range (set it in the config and tune the rest)"
+    ]
+    inside = tune(_params(), synthetic(Q_B_DEFAULT, delay_s=-1.6, duration_s=1800.0),
+                  Theta(gps_share=0.0), method="ml", names=("q_b_scale",), max_evals=1,
+                  measure_delay=True)  # fmt: skip
+    assert inside.delay_applied and inside.warnings == []
 
 
 # --- the compass search, the CV windows and the bound warnings -------------------------

@@ -176,7 +176,8 @@ class TuneConfig:
         max_evals: Budget of filter runs of each search.
         cv_windows: Internal cross-validation windows.
         cv_window_s: Their length (s), shrunk to fit short flights.
-        fit_delay: Also fit the GPS delay (start value from the baro/GPS vertical rates).
+        fit_delay: Also learn the GPS delay: measured from the baro/GPS vertical rates on
+            every log, searched by the likelihood too on a baro sampled at <= 0.5 s.
         min_span_s: Flights whose GPS span is shorter are not tuned (too short to hold
             cross-validation outages); the configured values are used.
         cv_margin: ``ml-cv`` keeps the defaults unless another candidate's cross-validation
@@ -737,7 +738,7 @@ max_evals = 30       # filter runs per search
 cv_windows = 6       # internal cross-validation outages per fold ...
 cv_window_s = 600.0  # ... of this length (s), shrunk to fit short flights
 cv_folds = 2         # interleaved sets of those windows, one filter run each
-fit_delay = true     # also fit alignment.gps_delay_s, within [-1, 2] s
+fit_delay = true     # also learn alignment.gps_delay_s, within [-3, 2] s
 min_span_s = 300.0   # flights with a shorter GPS span are not tuned
 cv_margin = 0.05     # ml-cv keeps the defaults unless a fit bridges 5 % better (no margin
                      # when the defaults' NIS mean is outside [0.5, 2]: they do not fit)

@@ -228,9 +228,9 @@ def tune_flight(
         names.append("gps_delay_s")
     elif tc.fit_delay:
         logger.info(
-            "the GPS delay is not fitted: the baro's median sample interval (%.3g s) is above "
-            "%g s, too coarse to resolve a latency", float(np.median(np.diff(data.row_t_s))),
-            MAX_DELAY_BARO_INTERVAL_S,
+            "the likelihood does not fit the GPS delay: the baro's median sample interval "
+            "(%.3g s) is above %g s; the delay is measured from the vertical rates only",
+            float(np.median(np.diff(data.row_t_s))), MAX_DELAY_BARO_INTERVAL_S,
         )  # fmt: skip
     default = default_theta(config, params)
     if config.measurement.gps_correlated_share == "auto":
@@ -252,8 +252,14 @@ def tune_flight(
         cv_margin=tc.cv_margin,
         cv_folds=tc.cv_folds,
         moments_candidate=tc.moments,
+        measure_delay=tc.fit_delay,
         kernel=kernel,
     )
+    if result.delay_applied:
+        logger.info(
+            "tuning: the vertical rates show a GPS delay of %.2f s (+- %.2f s): the baro "
+            "is taken there for every candidate", result.delay_start_s, result.delay_stderr_s,
+        )  # fmt: skip
     for line in result.warnings:
         logger.warning("%s%s", f"{source}: " if source else "", line)
     return result

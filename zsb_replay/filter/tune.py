@@ -54,6 +54,7 @@ from .zsb import F64, NIS_BAND, FixInputs, ZsbParams, nis_mean
 __all__ = [
     "METHODS",
     "THETA_BOUNDS",
+    "DelayEstimate",
     "Moments",
     "SearchResult",
     "Theta",
@@ -64,6 +65,7 @@ __all__ = [
     "cv_rms",
     "cv_rms_folds",
     "cv_windows",
+    "delay_estimate",
     "delay_resolvable",
     "delay_start",
     "fit_moments",
@@ -85,7 +87,7 @@ THETA_BOUNDS: dict[str, tuple[float, float]] = {
     "gps_scale": (1.0e-2, 1.0e3),
     "gps_tau_s": (5.0, 1800.0),
     "gps_share": (0.0, 0.95),
-    "gps_delay_s": (-1.0, 2.0),
+    "gps_delay_s": (-3.0, 2.0),
 }
 _LOG_NAMES = ("q_b_scale", "q_a_scale", "gps_scale", "gps_tau_s")
 _AT_BOUND = 1e-9  # unit coordinates this close to 0 or 1 are on a bound
@@ -341,7 +343,24 @@ def delay_resolvable(row_t_s: F64, max_interval_s: float = MAX_DELAY_BARO_INTERV
     return bool(float(np.median(np.diff(row_t_s))) <= max_interval_s)
 
 
-def delay_start(data: TuneData, lo_s: float = -1.0, hi_s: float = 2.0) -> float:
+def _rate_and_difference(data: TuneData, delay_s: float) -> tuple[F64, F64]:
+    """The baro's vertical rate v and the GPS-minus-baro difference y at the fixes (m/s, m).
+
+    Both high-passed (their 300 s running means removed), the baro taken at ``delay_s``.
+    """
+    t = data.fix_t_s
+    at = np.clip(t + (data.base_delay_s - delay_s), data.row_t_s[0], data.row_t_s[-1])
+    baro = np.interp(at, data.row_t_s, data.row_baro_m)
+    ahead = np.interp(at + 1.0, data.row_t_s, data.row_baro_m)
+    behind = np.interp(at - 1.0, data.row_t_s, data.row_baro_m)
+    return _high_pass(t, 0.5 * (ahead - behind)), _high_pass(t, data.fix_gps_m - baro)
+
+
+def delay_start(
+    data: TuneData,
+    lo_s: float = THETA_BOUNDS["gps_delay_s"][0],
+    hi_s: float = THETA_BOUNDS["gps_delay_s"][1],
+) -> float:
     """A start value of the GPS delay from the baro and GPS vertical motion (s).
 
     A GPS delayed by d reads H(t - d) ~ H(t) - v(t) d, so the GPS-minus-baro difference
@@ -351,22 +370,87 @@ def delay_start(data: TuneData, lo_s: float = -1.0, hi_s: float = 2.0) -> float:
     [lo_s, hi_s]. Returns ``base_delay_s`` when the flight is level (the rate's RMS is
     below 0.2 m/s) or has fewer than 20 fixes.
     """
-    t = data.fix_t_s
-    if t.size < 20:
+    if data.fix_t_s.size < 20:
         return data.base_delay_s
     delay = data.base_delay_s
     for _ in range(2):
-        at = np.clip(t + (data.base_delay_s - delay), data.row_t_s[0], data.row_t_s[-1])
-        baro = np.interp(at, data.row_t_s, data.row_baro_m)
-        ahead = np.interp(at + 1.0, data.row_t_s, data.row_baro_m)
-        behind = np.interp(at - 1.0, data.row_t_s, data.row_baro_m)
-        v = _high_pass(t, 0.5 * (ahead - behind))
-        y = _high_pass(t, data.fix_gps_m - baro)
+        v, y = _rate_and_difference(data, delay)
         vv = float(np.sum(v * v))
-        if not vv > 0.0 or math.sqrt(vv / v.size) < 0.2:
+        if not vv > 0.0 or math.sqrt(vv / v.size) < MIN_DELAY_RATE_M_S:
             return data.base_delay_s
         delay = min(max(delay - float(np.sum(y * v)) / vv, lo_s), hi_s)
     return delay
+
+
+#: A flight (or block) whose high-passed baro rate has an RMS below this (m/s) says
+#: nothing about the delay.
+MIN_DELAY_RATE_M_S = 0.2
+#: The delay's standard error comes from blocks of this length (s)...
+DELAY_BLOCK_S = 300.0
+#: ...of which at least this many must show vertical motion...
+DELAY_MIN_BLOCKS = 4
+#: ...and the delay is applied when it differs from the configured one by this many
+#: standard errors.
+DELAY_SIGNIFICANCE = 3.0
+
+
+@dataclass(frozen=True)
+class DelayEstimate:
+    """The GPS delay the vertical rates show (:func:`delay_estimate`).
+
+    Attributes:
+        delay_s: The regression's delay (:func:`delay_start`), s.
+        stderr_s: Its standard error from the spread of the blocks' own delays (s); NaN
+            with fewer than :data:`DELAY_MIN_BLOCKS` blocks.
+        blocks: Blocks of :data:`DELAY_BLOCK_S` with vertical motion.
+        base_s: The delay the fixes were aligned with (the configured one), s.
+    """
+
+    delay_s: float
+    stderr_s: float
+    blocks: int
+    base_s: float
+
+    @property
+    def significant(self) -> bool:
+        """Whether the delay differs from ``base_s`` by :data:`DELAY_SIGNIFICANCE` errors."""
+        if self.blocks < DELAY_MIN_BLOCKS or not math.isfinite(self.stderr_s):
+            return False
+        return abs(self.delay_s - self.base_s) >= DELAY_SIGNIFICANCE * self.stderr_s
+
+
+def delay_estimate(
+    data: TuneData,
+    lo_s: float = THETA_BOUNDS["gps_delay_s"][0],
+    hi_s: float = THETA_BOUNDS["gps_delay_s"][1],
+) -> DelayEstimate:
+    """The GPS delay the vertical rates show, and how sure it is (s).
+
+    The delay is :func:`delay_start`'s. At that delay the flight is cut into blocks of
+    :data:`DELAY_BLOCK_S`; each block with at least 5 fixes and a rate RMS of
+    :data:`MIN_DELAY_RATE_M_S` gives its own correction -sum(y v) / sum(v^2), and the
+    standard error is their standard deviation over the square root of their number.
+    The regression is a property of the log, not of the noise levels, so one estimate
+    serves every candidate theta: a logger that filters its baro (a baro lagging by
+    1.6 s reads as a GPS delay of -1.6 s) is corrected whatever noise levels win.
+    """
+    delay = delay_start(data, lo_s, hi_s)
+    t = data.fix_t_s
+    if t.size < 20:
+        return DelayEstimate(delay, math.nan, 0, data.base_delay_s)
+    v, y = _rate_and_difference(data, delay)
+    block = np.floor((t - t[0]) / DELAY_BLOCK_S).astype(np.int64)
+    vv = np.bincount(block, weights=v * v)
+    yv = np.bincount(block, weights=y * v)
+    n = np.bincount(block)
+    moving = (n >= 5) & (vv > 0.0)
+    moving[moving] &= np.sqrt(vv[moving] / n[moving]) >= MIN_DELAY_RATE_M_S
+    own = -yv[moving] / vv[moving]
+    blocks = int(own.size)
+    if blocks < DELAY_MIN_BLOCKS:
+        return DelayEstimate(delay, math.nan, blocks, data.base_delay_s)
+    stderr = float(np.std(own, ddof=1)) / math.sqrt(blocks)
+    return DelayEstimate(delay, stderr, blocks, data.base_delay_s)
 
 
 @dataclass(frozen=True)
@@ -661,7 +745,8 @@ class TuneResult:
     Attributes:
         method: The method that ran.
         theta: The chosen theta.
-        default: The starting (configured) theta.
+        default: The starting theta: the configured one, at the measured delay when
+            that was significant (``delay_applied``).
         loglik: Log-likelihood of the chosen theta on the tuning fixes.
         loglik_default: That of the default.
         cv_rms_m: Internal cross-validation RMS of the chosen theta (m), NaN if not run.
@@ -670,6 +755,14 @@ class TuneResult:
         evaluations: Filter runs made.
         n_fixes: Fixes the tuning used (after decimation).
         delay_start_s: The cross-correlation start value of the delay (s).
+        delay_stderr_s: Its standard error (s), NaN when not measured or too few blocks.
+        delay_applied: Whether that delay was given to every candidate (the defaults
+            included): it is significant (:attr:`DelayEstimate.significant`) and, for
+            ``cv`` and ``ml-cv``, the defaults bridge the internal outages ``cv_margin``
+            better at it than at the configured delay. Otherwise every candidate but the
+            likelihood's search keeps the configured delay.
+        cv_rms_configured_delay_m: The defaults' CV RMS at the configured delay (m), NaN
+            when the measured delay was not significant or not cross-validated.
         warnings: Fits that ran into a bound, one line each.
         choice: Which theta won: ``default``, ``ml``, ``midpoint`` or ``cv``.
         nis_mean_default: The default's NIS mean on the tuning fixes (NaN with too few).
@@ -689,6 +782,9 @@ class TuneResult:
     evaluations: int = 0
     n_fixes: int = 0
     delay_start_s: float = 0.0
+    delay_stderr_s: float = math.nan
+    delay_applied: bool = False
+    cv_rms_configured_delay_m: float = math.nan
     warnings: list[str] = field(default_factory=list)
     choice: str = "default"
     nis_mean_default: float = math.nan
@@ -712,6 +808,9 @@ class TuneResult:
             "evaluations": self.evaluations,
             "n_fixes": self.n_fixes,
             "delay_start_s": self.delay_start_s,
+            "delay_stderr_s": clean(self.delay_stderr_s),
+            "delay_applied": self.delay_applied,
+            "cv_rms_configured_delay_m": clean(self.cv_rms_configured_delay_m),
             "warnings": list(self.warnings),
             "nis_mean_default": clean(self.nis_mean_default),
         }
@@ -732,6 +831,7 @@ def tune(
     cv_margin: float = 0.05,
     cv_folds: int = 2,
     moments_candidate: bool = True,
+    measure_delay: bool = False,
     kernel: str = "auto",
 ) -> TuneResult:
     """Choose theta for one flight (see the module docstring for the methods).
@@ -740,7 +840,8 @@ def tune(
         params: The configured filter parameters (their q values are what the scales
             multiply; tau and share are replaced by theta's).
         data: The flight's baro and fixes.
-        default: The configured theta (scales 1, the configured tau, share and delay).
+        default: The configured theta (scales 1, the configured tau, share and delay);
+            it takes the measured delay when that is significant.
         method: One of :data:`METHODS`.
         names: The theta components to fit (the others stay at ``default``).
         max_fixes: At most this many fixes are used (every k-th).
@@ -755,6 +856,10 @@ def tune(
             RMS pooled).
         moments_candidate: ``ml-cv``: also offer the structure-function fit
             (:func:`fit_moments`, :func:`moment_theta`) to the cross-validation.
+        measure_delay: Measure the GPS delay from the vertical rates
+            (:func:`delay_estimate`) even when ``gps_delay_s`` is not in ``names`` (a
+            baro too sparse for the likelihood to fit it). Either way, a significant
+            delay is given to every candidate, the defaults included.
         kernel: Kernel of the ZSB loop.
 
     Returns:
@@ -771,8 +876,10 @@ def tune(
     names = tuple(names)
     small = data.decimated(max_fixes)
     evals = 0
-    d0 = delay_start(small) if "gps_delay_s" in names else default.gps_delay_s
-    start = dataclasses.replace(default, gps_delay_s=d0)
+    d0, stderr, significant = default.gps_delay_s, math.nan, False
+    if "gps_delay_s" in names or measure_delay:
+        measured = delay_estimate(small)
+        d0, stderr, significant = measured.delay_s, measured.stderr_s, measured.significant
 
     def ll_nis_of(theta: Theta) -> tuple[float, float]:
         nonlocal evals
@@ -787,16 +894,38 @@ def tune(
         cv_windows(small.fix_t_s, cv_count, cv_width_s, fold, cv_folds) for fold in range(cv_folds)
     ]
 
+    cv_seen: dict[Theta, float] = {}
+
     def cv_of(theta: Theta) -> float:
         nonlocal evals
-        evals += len(folds)
-        return cv_rms_folds(apply_theta(params, theta), small.series(theta), folds, kernel)
+        if theta not in cv_seen:
+            evals += len(folds)
+            series = small.series(theta)
+            cv_seen[theta] = cv_rms_folds(apply_theta(params, theta), series, folds, kernel)
+        return cv_seen[theta]
 
+    # The configured noise levels at the delay the log shows become the candidate the
+    # others must beat, when that delay is significant and (for the methods that
+    # cross-validate) bridges the internal outages cv_margin better than the configured
+    # delay: a latency of the logger is corrected whatever noise levels then win, but a
+    # correlation with the vertical rate that is not a latency must not be.
+    applied, cv_configured = significant, math.nan
+    if significant and method != "ml":
+        cv_configured = cv_of(default)
+        cv_d0 = cv_of(dataclasses.replace(default, gps_delay_s=d0))
+        applied = math.isfinite(cv_d0) and (
+            not math.isfinite(cv_configured) or cv_d0 < cv_configured * (1.0 - cv_margin)
+        )
+    if applied:
+        default = dataclasses.replace(default, gps_delay_s=d0)
+    # The likelihood's delay search (when it has one) starts from the regression's value.
+    start = dataclasses.replace(default, gps_delay_s=d0) if "gps_delay_s" in names else default
     ll_default, nis_default = ll_nis_of(default)
     result = TuneResult(method, default, default, ll_default, ll_default)
     result.nis_mean_default = nis_default
     result.n_fixes = small.fix_t_s.size
-    result.delay_start_s = d0
+    result.delay_start_s, result.delay_stderr_s, result.delay_applied = d0, stderr, applied
+    result.cv_rms_configured_delay_m = cv_configured
     if method in ("ml", "ml-cv"):
         found = compass_search(
             lambda u: -ll_of(start.with_unit(names, u)),
@@ -865,6 +994,8 @@ def tune(
             result.warnings.extend(_bound_warnings("cross-validated", names, cv_theta))
         else:
             result.cv_rms_m = result.cv_rms_default_m
+    if applied and "gps_delay_s" not in names:
+        result.warnings.extend(_bound_warnings("measured", ("gps_delay_s",), result.theta))
     result.evaluations = evals
     return result
 
