@@ -617,7 +617,8 @@ def _prepare(name: str, fresh: bool) -> Path:
     if fresh and work.exists():
         shutil.rmtree(work)
     work.mkdir(parents=True, exist_ok=True)
-    for sub in ("zsb_replay", "tests", "sample_logs"):
+    # benchmarks/: tests load some of its scripts (conftest.load_benchmark).
+    for sub in ("zsb_replay", "tests", "sample_logs", "benchmarks"):
         dst = work / sub
         if dst.exists():
             shutil.rmtree(dst)
@@ -629,6 +630,7 @@ def _prepare(name: str, fresh: bool) -> Path:
     section = (
         "\n[tool.mutmut]\n"
         'source_paths = ["zsb_replay"]\n'
+        'also_copy = ["benchmarks"]\n'
         f"only_mutate = {json.dumps(targets)}\n"
         f"pytest_add_cli_args_test_selection = {json.dumps(tests)}\n"
         'pytest_add_cli_args = ["-x", "-q", "-p", "no:cacheprovider"]\n'
@@ -777,6 +779,7 @@ def recheck_module(
     shutil.copytree(work / "mutants" / "zsb_replay", check / "zsb_replay", ignore=ignore)
     shutil.copytree(ROOT / "tests", check / "tests", ignore=ignore)
     shutil.copytree(ROOT / "sample_logs", check / "sample_logs", ignore=ignore)
+    shutil.copytree(ROOT / "benchmarks", check / "benchmarks", ignore=ignore)
     shutil.copy(work / "mutants" / "pyproject.toml", check / "pyproject.toml")
     counts = _counts(work)
     killed = counts.get("killed", 0) + counts.get("caught by type check", 0)
