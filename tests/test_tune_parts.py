@@ -485,11 +485,12 @@ def _ref_delay_start(data: Any, lo_s: float = -3.0, hi_s: float = 2.0) -> float:
 
 
 @pytest.mark.parametrize(
-    ("delay_s", "base_s"), [(0.9, 0.0), (0.4, 1.8), (-0.6, -0.9), (-0.9, 2.0), (1.9, -1.0)]
+    ("delay_s", "base_s"),
+    [(0.9, 0.0), (0.4, 1.8), (-0.6, -0.9), (-0.9, 2.0), (1.9, -1.0), (-2.5, 0.0)],
 )
 def test_the_delay_start_is_its_formula(delay_s: float, base_s: float) -> None:
-    # The last two: the second pass shifts the fixes past the baro rows' end, and before
-    # their start (the clip to the rows matters).
+    # (1.9, -1.0): the second pass shifts the fixes before the baro rows' start; (-2.5, 0):
+    # a lagging baro, past their end by 0.7 s (the clip to the rows matters).
     data = dataclasses.replace(
         synthetic(Q_B_DEFAULT, delay_s=delay_s, duration_s=600.0), base_delay_s=base_s
     )
@@ -545,6 +546,7 @@ def test_blocks_that_are_level_or_nearly_empty_give_no_standard_error() -> None:
     flat = dataclasses.replace(data, row_baro_m=np.where(level, at_750, data.row_baro_m))
     est = delay_estimate(flat)
     assert est.blocks == 3 and math.isnan(est.stderr_s) and not est.significant
+    assert est.base_s == 0.0
     few = delay_estimate(data.decimated(19))
     assert (few.delay_s, few.blocks, few.base_s) == (0.0, 0, 0.0) and math.isnan(few.stderr_s)
 
@@ -564,6 +566,22 @@ def test_a_delay_is_significant_three_standard_errors_from_the_configured_one(
     delay_s: float, stderr_s: float, blocks: int, base_s: float, significant: bool
 ) -> None:
     assert DelayEstimate(delay_s, stderr_s, blocks, base_s).significant is significant
+
+
+def test_blocks_of_five_fixes_count_and_the_range_is_the_callers() -> None:
+    data = synthetic(Q_B_DEFAULT, delay_s=0.8, duration_s=1800.0)
+    # Exactly 20 fixes, 5 in each of four 300 s blocks: the least that gives an error.
+    keep = np.zeros(data.fix_t_s.size, dtype=bool)
+    for k in range(4):
+        keep[np.flatnonzero(data.fix_t_s >= 300.0 * k + 1.0)[:50:10]] = True
+    twenty = data.decimated(20, keep)
+    assert twenty.fix_t_s.size == 20
+    est = delay_estimate(twenty)
+    assert est.blocks == 4 and math.isfinite(est.stderr_s)
+    assert est.stderr_s == pytest.approx(_ref_delay_estimate(twenty)[1], rel=1e-9)
+    late = synthetic(Q_B_DEFAULT, delay_s=2.6, duration_s=1200.0)
+    assert delay_estimate(late).delay_s == 2.0
+    assert delay_estimate(late, hi_s=3.0).delay_s == pytest.approx(2.6, abs=0.15)
 
 
 def test_a_measured_delay_on_its_bound_is_warned_about() -> None:
