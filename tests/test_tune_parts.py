@@ -375,7 +375,9 @@ def test_a_tuning_result_as_json_names_every_field_and_writes_nan_as_none() -> N
     res = TuneResult("ml-cv", Theta(q_b_scale=2.0), Theta(), -10.0, -12.0, cv_rms_m=math.nan,
                      cv_rms_default_m=3.5, candidates=[{"name": "default"}], evaluations=7,
                      n_fixes=900, delay_start_s=0.25, delay_stderr_s=0.05,
-                     delay_applied=True, cv_rms_configured_delay_m=math.nan, warnings=["w"],
+                     delay_applied=True, cv_rms_configured_delay_m=math.nan,
+                     speed_term_s2_per_m=0.002, speed_stderr_s2_per_m=math.nan,
+                     speed_applied=False, cv_rms_without_speed_m=2.5, warnings=["w"],
                      choice="ml", nis_mean_default=math.nan)  # fmt: skip
     assert res.to_dict() == {
         "method": "ml-cv",
@@ -393,6 +395,10 @@ def test_a_tuning_result_as_json_names_every_field_and_writes_nan_as_none() -> N
         "delay_stderr_s": 0.05,
         "delay_applied": True,
         "cv_rms_configured_delay_m": None,
+        "speed_term_s2_per_m": 0.002,
+        "speed_stderr_s2_per_m": None,
+        "speed_applied": False,
+        "cv_rms_without_speed_m": 2.5,
         "warnings": ["w"],
         "nis_mean_default": None,
     }

@@ -181,7 +181,8 @@ def test_run_with_tune_and_validate_stores_both(sim_log: Path, tmp_path: Path) -
     assert tuning["method"] == "ml-cv"
     assert isinstance(tuning["loglik"], float) and isinstance(tuning["loglik_default"], float)
     assert set(tuning["theta"]) == {
-        "q_b_scale", "q_a_scale", "gps_scale", "gps_tau_s", "gps_share", "gps_delay_s"
+        "q_b_scale", "q_a_scale", "gps_scale", "gps_tau_s", "gps_share", "gps_delay_s",
+        "speed_term_s2_per_m",
     }  # fmt: skip
     assert set(meta["validation"]["estimators"]) == set(VALIDATE_ESTIMATORS)
     from zsb_replay.report import build_report

@@ -120,6 +120,9 @@ class AlignedFlight:
         row_segment: Segment of each row (int32, 0, 1, ...; a new one after each logger
             gap longer than ``alignment.max_gap_s``). None means one segment.
         fix_segment: Segment of each fix (int32, non-decreasing). None means one segment.
+        baro_correction_m: Per row, what the filter adds to the baro (m): the speed term
+            tuning found (``pipeline.correct_speed``); None for none. ``baro_alt_m``
+            stays as logged.
     """
 
     t_ns: I64
@@ -140,6 +143,7 @@ class AlignedFlight:
     warnings: list[str] = field(default_factory=list)
     row_segment: NDArray[np.int32] | None = None
     fix_segment: NDArray[np.int32] | None = None
+    baro_correction_m: F64 | None = None
 
     @property
     def segments(self) -> NDArray[np.int32]:
@@ -193,6 +197,9 @@ class AlignedFlight:
             warnings=list(self.warnings),
             row_segment=np.zeros(seg.shape[0], dtype=np.int32),
             fix_segment=np.zeros(self.fix_t_ns[fixes].shape[0], dtype=np.int32),
+            baro_correction_m=(
+                None if self.baro_correction_m is None else self.baro_correction_m[rows]
+            ),
         )
 
     def row_gps_between(self, start: int, stop: int) -> tuple[F64, F64]:
@@ -249,8 +256,18 @@ class AlignedFlight:
 
     @property
     def filter_baro_m(self) -> F64:
-        """Row baro altitudes on the filter's datum (relative baro shifted by the datum)."""
-        return self.baro_alt_m + self.baro_datum_m
+        """Row baro altitudes on the filter's datum, ``baro_correction_m`` added (m).
+
+        A relative baro is shifted by its datum.
+        """
+        return self.filter_baro_between(0, self.n_rows)
+
+    def filter_baro_between(self, start: int, stop: int) -> F64:
+        """:attr:`filter_baro_m` of rows ``start:stop`` only."""
+        out: F64 = self.baro_alt_m[start:stop] + self.baro_datum_m
+        if self.baro_correction_m is not None:
+            out = out + self.baro_correction_m[start:stop]
+        return out
 
 
 def _sort_dedupe(

@@ -178,6 +178,8 @@ class TuneConfig:
         cv_window_s: Their length (s), shrunk to fit short flights.
         fit_delay: Also learn the GPS delay: measured from the baro/GPS vertical rates on
             every log, searched by the likelihood too on a baro sampled at <= 0.5 s.
+        fit_speed: Also learn the baro's speed term c V^2 (a static-pressure error growing
+            with the squared ground speed), measured from the fixes like the delay.
         min_span_s: Flights whose GPS span is shorter are not tuned (too short to hold
             cross-validation outages); the configured values are used.
         cv_margin: ``ml-cv`` keeps the defaults unless another candidate's cross-validation
@@ -196,6 +198,7 @@ class TuneConfig:
     cv_windows: int = 6
     cv_window_s: float = 600.0
     fit_delay: bool = True
+    fit_speed: bool = True
     min_span_s: float = 300.0
     cv_margin: float = 0.05
     cv_folds: int = 2
@@ -739,6 +742,7 @@ cv_windows = 6       # internal cross-validation outages per fold ...
 cv_window_s = 600.0  # ... of this length (s), shrunk to fit short flights
 cv_folds = 2         # interleaved sets of those windows, one filter run each
 fit_delay = true     # also learn alignment.gps_delay_s, within [-3, 2] s
+fit_speed = true     # also learn the baro's speed term c V^2 (static-pressure error)
 min_span_s = 300.0   # flights with a shorter GPS span are not tuned
 cv_margin = 0.05     # ml-cv keeps the defaults unless a fit bridges 5 % better (no margin
                      # when the defaults' NIS mean is outside [0.5, 2]: they do not fit)

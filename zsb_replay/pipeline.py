@@ -253,12 +253,19 @@ def tune_flight(
         cv_folds=tc.cv_folds,
         moments_candidate=tc.moments,
         measure_delay=tc.fit_delay,
+        measure_speed=tc.fit_speed,
         kernel=kernel,
     )
     if result.delay_applied:
         logger.info(
             "tuning: the vertical rates show a GPS delay of %.2f s (+- %.2f s): the baro "
             "is taken there for every candidate", result.delay_start_s, result.delay_stderr_s,
+        )  # fmt: skip
+    if result.speed_applied:
+        logger.info(
+            "tuning: the baro reads %.3g m low per (m/s)^2 of ground speed (+- %.2g): that "
+            "speed term is added to the baro for every candidate", result.speed_term_s2_per_m,
+            result.speed_stderr_s2_per_m,
         )  # fmt: skip
     for line in result.warnings:
         logger.warning("%s%s", f"{source}: " if source else "", line)
@@ -284,6 +291,34 @@ def tuned_config(config: Config, theta: Theta) -> Config:
             gps_var=meas.gps_var * theta.gps_scale,
         ),
         alignment=dataclasses.replace(config.alignment, gps_delay_s=theta.gps_delay_s),
+    )
+
+
+def correct_speed(flight: AlignedFlight, speed_term_s2_per_m: float) -> AlignedFlight:
+    """The flight with tuning's speed term c V^2 added to the baro the filter sees.
+
+    V^2 is the squared ground speed of the fixes (:func:`~zsb_replay.filter.tune.
+    speed_squared`, per segment), interpolated to the rows (``baro_correction_m``) and
+    added at the fixes (``fix_baro_m``). ``baro_alt_m`` stays as logged.
+    """
+    from .filter.tune import speed_squared
+
+    if speed_term_s2_per_m == 0.0 or flight.n_fixes < 2:
+        return flight
+    at_fix = np.zeros(flight.n_fixes)
+    at_row = np.zeros(flight.n_rows)
+    row_t_s, fix_t_s = flight.t_s, flight.fix_t_s
+    for rows, fixes in flight.segment_bounds():
+        t_fix = fix_t_s[fixes]
+        if t_fix.size == 0:
+            continue
+        v2 = speed_squared(t_fix, flight.fix_dl_m[fixes])
+        at_fix[fixes] = v2
+        at_row[rows] = np.interp(row_t_s[rows], t_fix, v2)
+    return dataclasses.replace(
+        flight,
+        fix_baro_m=flight.fix_baro_m + speed_term_s2_per_m * at_fix,
+        baro_correction_m=speed_term_s2_per_m * at_row,
     )
 
 
@@ -599,7 +634,7 @@ class FlightRows:
             f.fix_dt_s[k],
             f.fix_dl_m[k],
             (f.t_ns[lo:hi] - base_ns).astype(np.float64) * 1e-9,
-            f.baro_alt_m[lo:hi] + f.baro_datum_m,
+            f.filter_baro_between(lo, hi),
         )
         return part.estimates.rows(self._params, grid, used), int(k.start)
 
@@ -752,6 +787,7 @@ def replay(
         )
         theta = tuning.theta
         flight = delay_gps(flight, theta.gps_delay_s - config.alignment.gps_delay_s)
+        flight = correct_speed(flight, theta.speed_term_s2_per_m)
         flight = scale_gps_variance(flight, theta.gps_scale)
         params = apply_theta(make_params(config, flight.h0_m), theta)
         timings["tune_s"] = time.perf_counter() - t

@@ -369,6 +369,9 @@ OUTPUT_COLUMNS: tuple[ColumnSpec, ...] = (
 # Optional columns of the estimators beside the ZSB (``--smooth``, ``--compare kf2,imm``) and
 # of an autopilot's own estimate carried by the log; after the contract columns and the truth.
 ESTIMATOR_COLUMNS: tuple[ColumnSpec, ...] = (
+    ColumnSpec(
+        "baro_correction_m", "float64", True, "m", "speed term c V^2 tuning added to the baro"
+    ),
     ColumnSpec("a_smooth", "float64", True, "-", "RTS-smoothed a (--smooth)"),
     ColumnSpec("a_var_smooth", "float64", True, "-", "its variance"),
     ColumnSpec("b_smooth_m", "float64", True, "m", "smoothed b"),

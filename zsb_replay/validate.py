@@ -45,7 +45,7 @@ from .filter.outage import (
     score_bridging,
     window_mask,
 )
-from .filter.tune import TuneData, TuneResult, apply_theta
+from .filter.tune import TuneData, TuneResult, apply_theta, speed_term_text
 from .pipeline import (
     default_theta,
     longest_segment,
@@ -148,6 +148,7 @@ def _theta_text(t: TuneResult) -> str:
     return (
         f"q_b x{th.q_b_scale:.3g}, q_a x{th.q_a_scale:.3g}, GPS var x{th.gps_scale:.3g}, "
         f"tau {th.gps_tau_s:.3g} s, share {th.gps_share:.2f}, delay {th.gps_delay_s:.2f} s"
+        + speed_term_text(th.speed_term_s2_per_m)
     )
 
 
@@ -323,7 +324,8 @@ def validate_result(
     again from the configured values and tunes on the fixes outside its windows only.
     """
     config = result.config
-    flight = longest_segment(result.flight)
+    # The replay's speed term is tuning's; the validation tunes again from the log's baro.
+    flight = dataclasses.replace(longest_segment(result.flight), baro_correction_m=None)
     data = tune_data(flight, config)
     if result.tuning is not None:  # the replay's flight carries the tuned GPS variance
         theta = result.tuning.theta

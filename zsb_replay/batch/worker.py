@@ -118,7 +118,15 @@ FIGURE_COLUMNS: dict[str, tuple[str, str]] = {
     ),
     **{
         f"tune_{name}": ("float", f"tuning: the fitted {name}")
-        for name in ("q_b_scale", "q_a_scale", "gps_scale", "gps_tau_s", "gps_share", "gps_delay_s")
+        for name in (
+            "q_b_scale",
+            "q_a_scale",
+            "gps_scale",
+            "gps_tau_s",
+            "gps_share",
+            "gps_delay_s",
+            "speed_term_s2_per_m",
+        )
     },
     "tune_loglik": ("float", "tuning: log-likelihood of the fitted theta"),
     "tune_loglik_default": ("float", "tuning: log-likelihood of the default theta"),

@@ -9,7 +9,11 @@ theta = (q_b scale, q_a scale, GPS noise scale, tau, correlated share, GPS delay
   (``q_b_per_s`` and ``q_b_per_m``; ``q_a_per_s`` and ``q_a_per_m``) and every fix's R_ref;
 * tau and the share are ``gps_tau_s`` and ``gps_share`` of §8;
 * the delay is the GPS altitude latency (s): a fix stamped t measured the height at
-  t - delay, so the baro is taken there.
+  t - delay, so the baro is taken there;
+* the speed term c (s^2/m) is a static-pressure error that grows with the square of the
+  speed (a cockpit's or a logger case's pressure): c V^2 is added to the baro, V the
+  ground speed from the fixes' positions. Like the delay it is measured by a regression
+  (:func:`speed_estimate`), not searched.
 
 Two objectives, both computed by running the filter (:func:`run_zsb_filter`, so a compiled
 kernel speeds them up):
@@ -57,6 +61,7 @@ __all__ = [
     "DelayEstimate",
     "Moments",
     "SearchResult",
+    "SpeedEstimate",
     "Theta",
     "TuneData",
     "TuneResult",
@@ -72,6 +77,9 @@ __all__ = [
     "likelihood_and_nis",
     "log_likelihood",
     "moment_theta",
+    "speed_estimate",
+    "speed_squared",
+    "speed_term_text",
     "tune",
 ]
 
@@ -112,6 +120,7 @@ class Theta:
         gps_tau_s: Time constant of the correlated GPS error (s).
         gps_share: Correlated share of the GPS variance, in [0, 1).
         gps_delay_s: GPS altitude latency (s).
+        speed_term_s2_per_m: c of the baro's speed term c V^2 (m per (m/s)^2).
     """
 
     q_b_scale: float = 1.0
@@ -120,6 +129,7 @@ class Theta:
     gps_tau_s: float = 60.0
     gps_share: float = 0.5
     gps_delay_s: float = 0.0
+    speed_term_s2_per_m: float = 0.0
 
     def to_unit(self, names: Sequence[str]) -> F64:
         """The named components mapped onto [0, 1] over their bounds (log where logged)."""
@@ -134,6 +144,13 @@ class Theta:
     def to_dict(self) -> dict[str, float]:
         """The components by name."""
         return dataclasses.asdict(self)
+
+
+def speed_term_text(speed_term_s2_per_m: float | None) -> str:
+    """``, speed term c V^2 with c = ... s^2/m`` where tuning applied one, else ""."""
+    if not speed_term_s2_per_m:
+        return ""
+    return f", speed term c V^2 with c = {speed_term_s2_per_m:.3g} s^2/m"
 
 
 def _to_unit(name: str, value: float) -> float:
@@ -166,6 +183,8 @@ class TuneData:
         base_delay_s: The GPS delay the fix times were aligned with (s).
         smooth_baro_m: The baro's centred 1 s running mean (m), derived: the baro that
             :meth:`series` interpolates to shifted times.
+        speed2_m2_s2: The squared ground speed at the fixes ((m/s)^2), derived
+            (:func:`speed_squared`).
     """
 
     row_t_s: F64
@@ -176,10 +195,12 @@ class TuneData:
     fix_dl_m: F64
     base_delay_s: float = 0.0
     smoothed: InitVar[F64 | None] = None
+    speed2: InitVar[F64 | None] = None
 
     smooth_baro_m: F64 = field(init=False, repr=False)
+    speed2_m2_s2: F64 = field(init=False, repr=False)
 
-    def __post_init__(self, smoothed: F64 | None) -> None:
+    def __post_init__(self, smoothed: F64 | None, speed2: F64 | None) -> None:
         # The baro's centred 1 s running mean (m): interpolating the raw samples to shifted
         # times would change the baro noise with the shift's phase (half the variance
         # midway between two samples), which makes the likelihood ripple in the delay.
@@ -187,12 +208,19 @@ class TuneData:
         if smoothed is None:
             smoothed = _running_mean(self.row_t_s, self.row_baro_m, 1.0)
         object.__setattr__(self, "smooth_baro_m", smoothed)
+        # ``speed2``: that of the same fixes before decimation (summed distances over longer
+        # intervals would smooth it differently).
+        if speed2 is None:
+            speed2 = speed_squared(self.fix_t_s, self.fix_dl_m)
+        object.__setattr__(self, "speed2_m2_s2", speed2)
 
     def series(self, theta: Theta) -> FixSeries:
         """The fixes under theta: baro at the delayed time, R_ref scaled."""
         t = self.fix_t_s + (self.base_delay_s - theta.gps_delay_s)
         t = np.clip(t, self.row_t_s[0], self.row_t_s[-1])
         baro = np.interp(t, self.row_t_s, self.smooth_baro_m)
+        if theta.speed_term_s2_per_m != 0.0:
+            baro = baro + theta.speed_term_s2_per_m * self.speed2_m2_s2
         return FixSeries(
             self.fix_t_s, baro, self.fix_gps_m, self.fix_var_m2 * theta.gps_scale, self.fix_dl_m
         )
@@ -209,6 +237,7 @@ class TuneData:
         return TuneData(
             self.row_t_s, self.row_baro_m, self.fix_t_s[idx], self.fix_gps_m[idx],
             self.fix_var_m2[idx], dl, self.base_delay_s, self.smooth_baro_m,
+            self.speed2_m2_s2[idx],
         )  # fmt: skip
 
 
@@ -439,18 +468,107 @@ def delay_estimate(
     if t.size < 20:
         return DelayEstimate(delay, math.nan, 0, data.base_delay_s)
     v, y = _rate_and_difference(data, delay)
-    block = np.floor((t - t[0]) / DELAY_BLOCK_S).astype(np.int64)
-    vv = np.bincount(block, weights=v * v)
-    yv = np.bincount(block, weights=y * v)
+    stderr, blocks = _block_spread(t, v, -y, MIN_DELAY_RATE_M_S)
+    return DelayEstimate(delay, stderr, blocks, data.base_delay_s)
+
+
+def _block_spread(t_s: F64, x: F64, r: F64, min_rms: float) -> tuple[float, int]:
+    """The standard error of a regression slope from its spread over blocks.
+
+    Each block of :data:`DELAY_BLOCK_S` with at least 5 fixes and an RMS of x of at least
+    ``min_rms`` gives its own slope sum(r x) / sum(x^2); the standard error is their
+    standard deviation over the square root of their number (NaN with fewer than
+    :data:`DELAY_MIN_BLOCKS`).
+
+    Returns:
+        (the standard error, the blocks that counted).
+    """
+    block = np.floor((t_s - t_s[0]) / DELAY_BLOCK_S).astype(np.int64)
+    xx = np.bincount(block, weights=x * x)
+    rx = np.bincount(block, weights=r * x)
     n = np.bincount(block)
-    moving = (n >= 5) & (vv > 0.0)
-    moving[moving] &= np.sqrt(vv[moving] / n[moving]) >= MIN_DELAY_RATE_M_S
-    own = -yv[moving] / vv[moving]
+    moving = (n >= 5) & (xx > 0.0)
+    moving[moving] &= np.sqrt(xx[moving] / n[moving]) >= min_rms
+    own = rx[moving] / xx[moving]
     blocks = int(own.size)
     if blocks < DELAY_MIN_BLOCKS:
-        return DelayEstimate(delay, math.nan, blocks, data.base_delay_s)
-    stderr = float(np.std(own, ddof=1)) / math.sqrt(blocks)
-    return DelayEstimate(delay, stderr, blocks, data.base_delay_s)
+        return math.nan, blocks
+    return float(np.std(own, ddof=1)) / math.sqrt(blocks), blocks
+
+
+#: The ground speed's running mean over this span (s) before it is squared (position
+#: noise, and a circling glider's ground speed swinging with the wind).
+SPEED_SMOOTH_S = 20.0
+#: A flight (or block) whose high-passed squared speed has an RMS below this ((m/s)^2)
+#: says nothing about a speed term.
+MIN_SPEED2_RMS_M2_S2 = 20.0
+
+
+def speed_squared(fix_t_s: F64, fix_dl_m: F64) -> F64:
+    """The squared ground speed at each fix ((m/s)^2).
+
+    The speed into each fix (its horizontal distance from the previous one over the time
+    between them; the first fix takes the second's), its :data:`SPEED_SMOOTH_S` running
+    mean, squared. Zero with fewer than two fixes or without positions (``fix_dl_m`` 0).
+    """
+    n = fix_t_s.shape[0]
+    if n < 2:
+        return np.zeros(n)
+    dt = np.diff(fix_t_s)
+    speed = np.zeros(n)
+    speed[1:] = np.divide(fix_dl_m[1:], dt, out=np.zeros(n - 1), where=dt > 0.0)
+    speed[0] = speed[1]
+    out: F64 = _running_mean(fix_t_s, speed, SPEED_SMOOTH_S) ** 2
+    return out
+
+
+@dataclass(frozen=True)
+class SpeedEstimate:
+    """The baro's speed term the fixes show (:func:`speed_estimate`).
+
+    Attributes:
+        coef_s2_per_m: c of c V^2 (m per (m/s)^2): GPS - baro grows by c per (m/s)^2.
+        stderr_s2_per_m: Its standard error from the spread of the blocks' own c (NaN
+            with fewer than :data:`DELAY_MIN_BLOCKS` blocks).
+        blocks: Blocks of :data:`DELAY_BLOCK_S` whose squared speed varies enough.
+    """
+
+    coef_s2_per_m: float
+    stderr_s2_per_m: float
+    blocks: int
+
+    @property
+    def significant(self) -> bool:
+        """Whether c differs from 0 by :data:`DELAY_SIGNIFICANCE` standard errors."""
+        if self.blocks < DELAY_MIN_BLOCKS or not math.isfinite(self.stderr_s2_per_m):
+            return False
+        return abs(self.coef_s2_per_m) >= DELAY_SIGNIFICANCE * self.stderr_s2_per_m
+
+
+def speed_estimate(data: TuneData, delay_s: float) -> SpeedEstimate:
+    """The static-pressure speed term the fixes show, with the baro taken at ``delay_s``.
+
+    A baro whose pressure port sees a share of the dynamic pressure (a cockpit, a logger's
+    case, a static source's position error) reads off by about C_p V^2 / (2 g): the
+    GPS-minus-baro difference then grows with the squared speed. y (GPS - baro) is
+    regressed on the baro's vertical rate v and the squared ground speed s together, all
+    three high-passed (300 s running means removed: the bias, the scale-factor term and
+    the wind's slow change go); the rate's slope takes up what is left of a delay. The
+    standard error is :func:`_block_spread`'s over the blocks, of y less the rate's part.
+    Ground speed stands in for airspeed: the wind's share of it changes slowly and is
+    high-passed away. No term (0, NaN, 0 blocks) with fewer than 20 fixes or a squared
+    speed that varies less than :data:`MIN_SPEED2_RMS_M2_S2` (no positions, a hover).
+    """
+    t = data.fix_t_s
+    if t.size < 20:
+        return SpeedEstimate(0.0, math.nan, 0)
+    s = _high_pass(t, data.speed2_m2_s2)
+    if not math.sqrt(float(np.mean(s * s))) >= MIN_SPEED2_RMS_M2_S2:
+        return SpeedEstimate(0.0, math.nan, 0)
+    v, y = _rate_and_difference(data, delay_s)
+    (slope_v, coef), *_ = np.linalg.lstsq(np.column_stack([v, s]), y, rcond=None)
+    stderr, blocks = _block_spread(t, s, y - slope_v * v, MIN_SPEED2_RMS_M2_S2)
+    return SpeedEstimate(float(coef), stderr, blocks)
 
 
 @dataclass(frozen=True)
@@ -763,6 +881,13 @@ class TuneResult:
             likelihood's search keeps the configured delay.
         cv_rms_configured_delay_m: The defaults' CV RMS at the configured delay (m), NaN
             when the measured delay was not significant or not cross-validated.
+        speed_term_s2_per_m: The speed term c the fixes show (:func:`speed_estimate`),
+            m per (m/s)^2; 0 when not measured.
+        speed_stderr_s2_per_m: Its standard error, NaN when not measured or too few blocks.
+        speed_applied: Whether c was given to every candidate: significant, and (``cv``,
+            ``ml-cv``) the defaults bridge ``cv_margin`` better with it.
+        cv_rms_without_speed_m: The defaults' CV RMS without the speed term (m), NaN when
+            c was not significant or not cross-validated.
         warnings: Fits that ran into a bound, one line each.
         choice: Which theta won: ``default``, ``ml``, ``midpoint`` or ``cv``.
         nis_mean_default: The default's NIS mean on the tuning fixes (NaN with too few).
@@ -785,6 +910,10 @@ class TuneResult:
     delay_stderr_s: float = math.nan
     delay_applied: bool = False
     cv_rms_configured_delay_m: float = math.nan
+    speed_term_s2_per_m: float = 0.0
+    speed_stderr_s2_per_m: float = math.nan
+    speed_applied: bool = False
+    cv_rms_without_speed_m: float = math.nan
     warnings: list[str] = field(default_factory=list)
     choice: str = "default"
     nis_mean_default: float = math.nan
@@ -811,6 +940,10 @@ class TuneResult:
             "delay_stderr_s": clean(self.delay_stderr_s),
             "delay_applied": self.delay_applied,
             "cv_rms_configured_delay_m": clean(self.cv_rms_configured_delay_m),
+            "speed_term_s2_per_m": self.speed_term_s2_per_m,
+            "speed_stderr_s2_per_m": clean(self.speed_stderr_s2_per_m),
+            "speed_applied": self.speed_applied,
+            "cv_rms_without_speed_m": clean(self.cv_rms_without_speed_m),
             "warnings": list(self.warnings),
             "nis_mean_default": clean(self.nis_mean_default),
         }
@@ -832,6 +965,7 @@ def tune(
     cv_folds: int = 2,
     moments_candidate: bool = True,
     measure_delay: bool = False,
+    measure_speed: bool = False,
     kernel: str = "auto",
 ) -> TuneResult:
     """Choose theta for one flight (see the module docstring for the methods).
@@ -860,6 +994,9 @@ def tune(
             (:func:`delay_estimate`) even when ``gps_delay_s`` is not in ``names`` (a
             baro too sparse for the likelihood to fit it). Either way, a significant
             delay is given to every candidate, the defaults included.
+        measure_speed: Measure the baro's speed term (:func:`speed_estimate`) at the
+            delay chosen; a significant one that bridges better (as the delay) is given to
+            every candidate.
         kernel: Kernel of the ZSB loop.
 
     Returns:
@@ -909,15 +1046,33 @@ def tune(
     # cross-validate) bridges the internal outages cv_margin better than the configured
     # delay: a latency of the logger is corrected whatever noise levels then win, but a
     # correlation with the vertical rate that is not a latency must not be.
-    applied, cv_configured = significant, math.nan
-    if significant and method != "ml":
-        cv_configured = cv_of(default)
-        cv_d0 = cv_of(dataclasses.replace(default, gps_delay_s=d0))
-        applied = math.isfinite(cv_d0) and (
-            not math.isfinite(cv_configured) or cv_d0 < cv_configured * (1.0 - cv_margin)
-        )
-    if applied:
-        default = dataclasses.replace(default, gps_delay_s=d0)
+    def bridges_better(before: Theta, after: Theta) -> tuple[bool, float]:
+        """Whether ``after`` bridges cv_margin better, and ``before``'s CV RMS (m).
+
+        The likelihood alone has no outages to ask: yes, and NaN.
+        """
+        if method == "ml":
+            return True, math.nan
+        old, new = cv_of(before), cv_of(after)
+        better = math.isfinite(new) and (not math.isfinite(old) or new < old * (1.0 - cv_margin))
+        return better, old
+
+    applied, cv_configured = False, math.nan
+    if significant:
+        at_d0 = dataclasses.replace(default, gps_delay_s=d0)
+        applied, cv_configured = bridges_better(default, at_d0)
+        if applied:
+            default = at_d0
+    # The speed term likewise, at the delay just chosen.
+    speed = SpeedEstimate(0.0, math.nan, 0)
+    speed_applied, cv_without_speed = False, math.nan
+    if measure_speed:
+        speed = speed_estimate(small, default.gps_delay_s)
+        if speed.significant:
+            with_speed = dataclasses.replace(default, speed_term_s2_per_m=speed.coef_s2_per_m)
+            speed_applied, cv_without_speed = bridges_better(default, with_speed)
+            if speed_applied:
+                default = with_speed
     # The likelihood's delay search (when it has one) starts from the regression's value.
     start = dataclasses.replace(default, gps_delay_s=d0) if "gps_delay_s" in names else default
     ll_default, nis_default = ll_nis_of(default)
@@ -926,6 +1081,10 @@ def tune(
     result.n_fixes = small.fix_t_s.size
     result.delay_start_s, result.delay_stderr_s, result.delay_applied = d0, stderr, applied
     result.cv_rms_configured_delay_m = cv_configured
+    result.speed_term_s2_per_m = speed.coef_s2_per_m
+    result.speed_stderr_s2_per_m = speed.stderr_s2_per_m
+    result.speed_applied = speed_applied
+    result.cv_rms_without_speed_m = cv_without_speed
     if method in ("ml", "ml-cv"):
         found = compass_search(
             lambda u: -ll_of(start.with_unit(names, u)),

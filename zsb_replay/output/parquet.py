@@ -161,6 +161,8 @@ def build_table(
     assert list(columns) == [c.name for c in OUTPUT_COLUMNS]
     known = [c.name for c in (*AUX_COLUMNS, *ESTIMATOR_COLUMNS)]
     extra: dict[str, F64] = {name: values[sl] for name, values in flight.aux.items()}
+    if flight.baro_correction_m is not None:
+        extra["baro_correction_m"] = flight.baro_correction_m[sl]
     if "smooth" in est:
         sm = est["smooth"]
         extra.update(

@@ -12,6 +12,8 @@ import math
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
+from ..filter.tune import speed_term_text
+
 if TYPE_CHECKING:
     from matplotlib.axes import Axes
 
@@ -93,7 +95,8 @@ def tuning_rows(meta: dict[str, Any]) -> list[tuple[str, str]]:
                 f"q_b x{_num(th.get('q_b_scale'), '.3g')}, q_a x{_num(th.get('q_a_scale'), '.3g')}"
                 f", GPS variance x{_num(th.get('gps_scale'), '.3g')}, tau "
                 f"{_num(th.get('gps_tau_s'), '.3g')} s, share {_num(th.get('gps_share'), '.2f')}, "
-                f"delay {_num(th.get('gps_delay_s'), '.2f')} s; log-likelihood "
+                f"delay {_num(th.get('gps_delay_s'), '.2f')} s"
+                f"{speed_term_text(th.get('speed_term_s2_per_m'))}; log-likelihood "
                 f"{_num(tuning.get('loglik'), '.1f')} (default "
                 f"{_num(tuning.get('loglik_default'), '.1f')}); cross-validation RMS "
                 f"{_num(tuning.get('cv_rms_m'), '.2f')} m (default "
