@@ -8,7 +8,8 @@ offset's RMS against the withheld GPS, and the RMS left by least-squares fits of
 (GPS - baro) per window on [1, t], [1, t, baro height], [1, t, t^2, baro height] and
 [1, t, baro height, baro vertical rate]: a bias that is a line (or a quadratic) in time,
 with and without a scale factor on the baro height, and with a GPS delay (the rate's
-coefficient is minus the delay, fitted per window as tuning fits one per flight). The fits see the answer, so no estimator of the baro's error (a bias and a scale
+coefficient is minus the delay, fitted per window as tuning fits one per flight), and with
+the baro's speed term as well (the squared ground speed's coefficient, c of c V^2). The fits see the answer, so no estimator of the baro's error (a bias and a scale
 factor) that does not see it can be expected below them: they bound what bridging can
 reach against GPS that has its own error. Prints one line per log and the mean of the
 ratios to the offset.
@@ -31,6 +32,7 @@ FITS = {
     "line + scale": ("t", "z"),
     "quadratic + scale": ("t", "t2", "z"),
     "line + scale + delay": ("t", "z", "v"),
+    "line + scale + delay + speed": ("t", "z", "v", "s"),
 }
 
 
@@ -54,7 +56,8 @@ def bridging_floor(path: str, count: int, width_s: float) -> dict[str, float]:
             np.interp(at + 1.0, data.row_t_s, data.row_baro_m)
             - np.interp(at - 1.0, data.row_t_s, data.row_baro_m)
         )
-        cols = {"t": t, "t2": t * t, "z": z, "v": v}
+        # The squared ground speed ((m/s)^2): its coefficient is the baro's speed term.
+        cols = {"t": t, "t2": t * t, "z": z, "v": v, "s": data.speed2_m2_s2[m]}
         errors["offset"].append(offset[m] - base.z_ref_m[m])
         for name, terms in FITS.items():
             x = np.column_stack([np.ones_like(t), *(cols[c] for c in terms)])

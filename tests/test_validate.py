@@ -314,7 +314,7 @@ def test_oracle_bridging_floor_is_nested_and_scores_the_validate_windows(sim_log
     # accuracy"): its fits are nested least squares, so each leaves no more than the last.
     rms = load_benchmark("oracle_bridging").bridging_floor(str(sim_log), 3, 100.0)
     assert rms["quadratic + scale"] <= rms["line + scale"] <= rms["line"]
-    assert rms["line + scale + delay"] <= rms["line + scale"]
+    assert rms["line + scale + delay + speed"] <= rms["line + scale + delay"] <= rms["line + scale"]
     assert 0.0 < rms["line"] < rms["offset"]  # a climbing flight: the offset misses the slope
     val = validate_flight(_flight(sim_log, Config()), Config(), count=3, width_s=100.0, tune=False)
     assert rms["offset"] == pytest.approx(val.scores["offset"].rms_m, rel=1e-12)
