@@ -72,6 +72,7 @@ MODULES: dict[str, tuple[str | list[str], list[str]]] = {
         "zsb_replay/filter/tune.py",
         [
             "tests/test_tune_parts.py",
+            "tests/test_speed_term.py",
             "tests/test_tune.py",
             "tests/test_validate.py",
             "tests/test_outage.py",
