@@ -94,7 +94,7 @@ def test_the_speed_estimate_recovers_a_planted_term(c: float) -> None:
 def test_no_term_without_one_and_none_without_positions_or_fixes() -> None:
     data = _with_speed_term(synthetic(Q_B_DEFAULT, seed=2, duration_s=3600.0), 0.0)
     est = speed_estimate(data, 0.0)
-    assert est.blocks == 12 and abs(est.coef_s2_per_m) < 3.0 * est.stderr_s2_per_m
+    assert est.blocks == 12 and abs(est.coef_s2_per_m) < 2.0 * est.stderr_s2_per_m
     assert not est.significant
     still = dataclasses.replace(data, fix_dl_m=np.zeros(data.fix_t_s.size))
     assert speed_estimate(still, 0.0) == SpeedEstimate(0.0, math.nan, 0) or (
@@ -109,14 +109,14 @@ def test_no_term_without_one_and_none_without_positions_or_fixes() -> None:
 @pytest.mark.parametrize(
     ("coef", "stderr", "blocks", "significant"),
     [
-        (0.75, 0.25, 4, True),  # exactly 3 standard errors
-        (-0.75, 0.25, 4, True),
-        (0.74, 0.25, 4, False),
-        (0.75, 0.25, 3, False),
-        (0.75, math.nan, 9, False),
+        (0.5, 0.25, 4, True),  # exactly 2 standard errors
+        (-0.5, 0.25, 4, True),
+        (0.49, 0.25, 4, False),
+        (0.5, 0.25, 3, False),
+        (0.5, math.nan, 9, False),
     ],
 )
-def test_a_speed_term_is_significant_three_standard_errors_from_zero(
+def test_a_speed_term_is_significant_two_standard_errors_from_zero(
     coef: float, stderr: float, blocks: int, significant: bool
 ) -> None:
     assert SpeedEstimate(coef, stderr, blocks).significant is significant

@@ -560,15 +560,16 @@ def test_blocks_that_are_level_or_nearly_empty_give_no_standard_error() -> None:
 @pytest.mark.parametrize(
     ("delay_s", "stderr_s", "blocks", "base_s", "significant"),
     [
-        (0.75, 0.25, 4, 0.0, True),  # exactly 3 standard errors
-        (0.74, 0.25, 4, 0.0, False),
-        (0.75, 0.25, 3, 0.0, False),  # too few blocks
-        (0.75, math.nan, 9, 0.0, False),
-        (0.75, 0.125, 9, 0.5, False),  # 0.25 s from the configured delay: 2 errors
+        (0.5, 0.25, 4, 0.0, True),  # exactly 2 standard errors
+        (0.49, 0.25, 4, 0.0, False),
+        (0.5, 0.25, 3, 0.0, False),  # too few blocks
+        (0.5, math.nan, 9, 0.0, False),
+        (0.75, 0.125, 9, 0.5, True),  # 0.25 s from the configured delay: 2 errors
+        (0.75, 0.125, 9, 0.51, False),
         (-0.5, 0.125, 9, 0.0, True),
     ],
 )
-def test_a_delay_is_significant_three_standard_errors_from_the_configured_one(
+def test_a_delay_is_significant_two_standard_errors_from_the_configured_one(
     delay_s: float, stderr_s: float, blocks: int, base_s: float, significant: bool
 ) -> None:
     assert DelayEstimate(delay_s, stderr_s, blocks, base_s).significant is significant

@@ -418,9 +418,11 @@ MIN_DELAY_RATE_M_S = 0.2
 DELAY_BLOCK_S = 300.0
 #: ...of which at least this many must show vertical motion...
 DELAY_MIN_BLOCKS = 4
-#: ...and the delay is applied when it differs from the configured one by this many
-#: standard errors.
-DELAY_SIGNIFICANCE = 3.0
+#: ...and the delay (or the speed term) is a candidate when it differs from the configured
+#: one (from 0) by this many standard errors: the usual 95 % screen. Whether it is then
+#: applied is the internal outages' to say (``cv_margin``); at 3 errors the speed term of
+#: one real glider (2.3 errors) never reached them (README, "Tuning").
+DELAY_SIGNIFICANCE = 2.0
 
 
 @dataclass(frozen=True)
