@@ -246,7 +246,8 @@ def apply_theta(params: ZsbParams, theta: Theta, base: ZsbParams | None = None) 
 
     Args:
         params: The parameters to change.
-        theta: The tuned quantities (the delay and GPS scale act on the data, not here).
+        theta: The tuned quantities (the delay, GPS scale and speed term act on the data,
+            not here).
         base: Whose q values the scales multiply (default ``params``).
     """
     ref = base or params
