@@ -28,8 +28,12 @@ from zsb_replay.filter.tune import (
     SpeedEstimate,
     Theta,
     TuneData,
+    _block_spread,
+    _high_pass,
+    _rate_and_difference,
     speed_estimate,
     speed_squared,
+    speed_term_text,
     tune,
 )
 from zsb_replay.filter.zsb import ZsbParams
@@ -69,6 +73,7 @@ def test_the_squared_speed_is_the_distance_rate_averaged_over_20_s() -> None:
     got = speed_squared(t, dl)
     assert got == pytest.approx(_ref_speed_squared(t, dl), rel=1e-12)
     assert speed_squared(t[:1], dl[:1]).tolist() == [0.0]
+    assert speed_squared(np.array([0.0, 4.0]), np.array([0.0, 100.0])).tolist() == [625.0] * 2
     assert speed_squared(t, np.zeros(t.size)).tolist() == [0.0] * t.size
 
 
@@ -76,8 +81,9 @@ def test_tune_data_adds_the_speed_term_and_decimation_keeps_the_full_rate_speed(
     data = _with_speed_term(synthetic(Q_B_DEFAULT, duration_s=1200.0), C_TRUE)
     assert data.speed2_m2_s2 == pytest.approx(speed_squared(data.fix_t_s, data.fix_dl_m))
     plain = data.series(Theta())
-    corrected = data.series(Theta(speed_term_s2_per_m=C_TRUE))
-    assert corrected.z_baro_m - plain.z_baro_m == pytest.approx(C_TRUE * data.speed2_m2_s2)
+    for c in (C_TRUE, 1.0):
+        corrected = data.series(Theta(speed_term_s2_per_m=c))
+        assert corrected.z_baro_m - plain.z_baro_m == pytest.approx(c * data.speed2_m2_s2)
     small = data.decimated(100)
     idx = np.arange(0, data.fix_t_s.size, math.ceil(data.fix_t_s.size / 100))
     assert small.speed2_m2_s2 == pytest.approx(data.speed2_m2_s2[idx], rel=1e-12)
@@ -89,6 +95,32 @@ def test_the_speed_estimate_recovers_a_planted_term(c: float) -> None:
     est = speed_estimate(data, 0.0)
     assert est.coef_s2_per_m == pytest.approx(c, rel=0.1)
     assert est.blocks == 12 and est.stderr_s2_per_m < abs(c) / 5 and est.significant
+
+
+def test_the_speed_estimate_is_its_formula() -> None:
+    """Plain least squares on [v, s] (all high-passed), the error over the blocks of y less
+    the rate's part; 20 fixes are enough to estimate c (too few blocks for an error)."""
+    data = _with_speed_term(synthetic(Q_B_DEFAULT, seed=5, duration_s=3600.0), C_TRUE)
+    v, y = _rate_and_difference(data, 0.4)
+    s = _high_pass(data.fix_t_s, data.speed2_m2_s2)
+    x = np.column_stack([v, s])
+    slope_v, c = np.linalg.solve(x.T @ x, x.T @ y)
+    est = speed_estimate(data, 0.4)
+    assert est.coef_s2_per_m == pytest.approx(c, rel=1e-9)
+    ref = _block_spread(data.fix_t_s, s, y - slope_v * v, 20.0)
+    assert (est.stderr_s2_per_m, est.blocks) == (pytest.approx(ref[0], rel=1e-9), ref[1])
+    # The rate's slope matters: without it the blocks' spread is another.
+    assert _block_spread(data.fix_t_s, s, y, 20.0)[0] != pytest.approx(ref[0], rel=1e-3)
+    first = data.fix_t_s < 120.0  # 119 fixes, every 6th: 20 fixes over 2 min
+    twenty = speed_estimate(data.decimated(20, first), 0.0)
+    assert data.decimated(20, first).fix_t_s.size == 20
+    assert twenty.coef_s2_per_m == pytest.approx(C_TRUE, rel=0.3) and twenty.blocks == 1
+    assert math.isnan(twenty.stderr_s2_per_m)
+
+
+def test_the_text_names_an_applied_term_only() -> None:
+    assert speed_term_text(0.0) == "" and speed_term_text(None) == ""
+    assert speed_term_text(-0.00243) == ", speed term c V^2 with c = -0.00243 s^2/m"
 
 
 def test_no_term_without_one_and_none_without_positions_or_fixes() -> None:
@@ -122,7 +154,7 @@ def test_a_speed_term_is_significant_two_standard_errors_from_zero(
     assert SpeedEstimate(coef, stderr, blocks).significant is significant
 
 
-@pytest.mark.parametrize(("gain", "applied"), [(0.10, True), (0.03, False)])
+@pytest.mark.parametrize(("gain", "applied"), [(0.10, True), (0.05, False), (0.03, False)])
 def test_a_speed_term_must_bridge_the_internal_outages_better(
     monkeypatch: pytest.MonkeyPatch, gain: float, applied: bool
 ) -> None:

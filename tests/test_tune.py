@@ -325,7 +325,7 @@ def test_tune_flight_starts_from_white_gps_and_measures_the_delay_on_any_baro(
     assert all(c["theta"]["gps_delay_s"] == 0.0 for c in off.candidates)
 
 
-@pytest.mark.parametrize(("gain", "applied"), [(0.10, True), (0.03, False)])
+@pytest.mark.parametrize(("gain", "applied"), [(0.10, True), (0.05, False), (0.03, False)])
 def test_a_measured_delay_must_bridge_the_internal_outages_better(
     monkeypatch: pytest.MonkeyPatch, gain: float, applied: bool
 ) -> None:

@@ -591,6 +591,51 @@ def test_blocks_of_five_fixes_count_and_the_range_is_the_callers() -> None:
     assert delay_estimate(late, hi_s=3.0).delay_s == pytest.approx(2.6, abs=0.15)
 
 
+def test_the_likelihood_searches_from_the_measured_delay_even_when_it_is_not_applied() -> None:
+    # 900 s: three 300 s blocks, no standard error, so the delay is not significant and the
+    # default keeps the configured 0 s; the search still starts at the regression's value.
+    data = synthetic(Q_B_DEFAULT, delay_s=0.8, duration_s=900.0)
+    out = tune(_params(), data, Theta(gps_share=0.0), method="ml", names=("gps_delay_s",),
+               max_evals=1)  # fmt: skip
+    assert not out.delay_applied and out.default.gps_delay_s == 0.0
+    assert out.delay_start_s == pytest.approx(0.8, abs=0.15)
+    assert out.choice == "ml" and out.theta.gps_delay_s == out.delay_start_s
+
+
+@pytest.mark.parametrize(("peak", "moves"), [(100.0, True), (0.5, False)])
+def test_the_likelihood_search_stops_for_gains_under_a_tenth(
+    monkeypatch: pytest.MonkeyPatch, peak: float, moves: bool
+) -> None:
+    # A log-likelihood peaked at u = 0.7, 0.01 * peak below its top at the start (u = 0.5):
+    # at peak 100 a step gains up to 1, and the search moves; at peak 0.5 no step can gain
+    # more than 0.005, under the 0.1 the search needs, so it stays at the default.
+    monkeypatch.setattr(
+        tune_mod,
+        "likelihood_and_nis",
+        lambda p, f, k="auto": (-peak * (_u_of(p) - 0.7) ** 2 / 0.04 * 0.01, math.nan),
+    )
+    data = synthetic(Q_B_DEFAULT, duration_s=600.0)
+    out = tune(_params(), data, Theta(gps_share=0.0), method="ml", names=("q_b_scale",),
+               max_evals=30)  # fmt: skip
+    assert (out.choice == "ml") is moves
+
+
+def test_no_measured_delay_warning_for_a_configured_or_a_searched_delay() -> None:
+    # The configured delay on the bound, nothing measured: no warning of a measured delay.
+    data = synthetic(Q_B_DEFAULT, duration_s=1800.0)
+    out = tune(_params(), data, Theta(gps_share=0.0, gps_delay_s=2.0), method="ml",
+               names=("q_b_scale",), max_evals=1)  # fmt: skip
+    assert not out.delay_applied and out.warnings == []
+    # A searched delay on its bound is the likelihood's to warn about, once.
+    late = synthetic(Q_B_DEFAULT, delay_s=2.6, duration_s=1800.0)
+    out = tune(_params(), late, Theta(gps_share=0.0), method="ml", names=("gps_delay_s",),
+               max_evals=2)  # fmt: skip
+    assert out.delay_applied and out.theta.gps_delay_s == 2.0
+    assert [w.split(" ran into")[0] for w in out.warnings] == [
+        "tuning: the maximum-likelihood gps_delay_s"
+    ]
+
+
 def test_a_measured_delay_on_its_bound_is_warned_about() -> None:
     data = synthetic(Q_B_DEFAULT, delay_s=-3.6, duration_s=1800.0)
     out = tune(_params(), data, Theta(gps_share=0.0), method="ml", names=("q_b_scale",),
