@@ -446,9 +446,18 @@ class DelayEstimate:
     @property
     def significant(self) -> bool:
         """Whether the delay differs from ``base_s`` by :data:`DELAY_SIGNIFICANCE` errors."""
-        if self.blocks < DELAY_MIN_BLOCKS or not math.isfinite(self.stderr_s):
-            return False
-        return abs(self.delay_s - self.base_s) >= DELAY_SIGNIFICANCE * self.stderr_s
+        return _significant(self.delay_s - self.base_s, self.stderr_s, self.blocks)
+
+
+def _significant(offset: float, stderr: float, blocks: int) -> bool:
+    """Whether ``offset`` is :data:`DELAY_SIGNIFICANCE` standard errors from 0.
+
+    The error must come from at least :data:`DELAY_MIN_BLOCKS` blocks. The one screen of
+    the delay and the speed term.
+    """
+    if blocks < DELAY_MIN_BLOCKS or not math.isfinite(stderr):
+        return False
+    return abs(offset) >= DELAY_SIGNIFICANCE * stderr
 
 
 def delay_estimate(
@@ -543,9 +552,7 @@ class SpeedEstimate:
     @property
     def significant(self) -> bool:
         """Whether c differs from 0 by :data:`DELAY_SIGNIFICANCE` standard errors."""
-        if self.blocks < DELAY_MIN_BLOCKS or not math.isfinite(self.stderr_s2_per_m):
-            return False
-        return abs(self.coef_s2_per_m) >= DELAY_SIGNIFICANCE * self.stderr_s2_per_m
+        return _significant(self.coef_s2_per_m, self.stderr_s2_per_m, self.blocks)
 
 
 def speed_estimate(data: TuneData, delay_s: float) -> SpeedEstimate:
