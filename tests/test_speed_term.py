@@ -243,10 +243,16 @@ def test_the_replay_learns_a_planted_speed_term_and_writes_its_column(tmp_path: 
             # V between 20 and 45 m/s (its 20 s mean: a little inside)
             assert float(table.baro_correction_m.min()) > c * 19.0**2
             assert float(table.baro_correction_m.max()) < c * 46.0**2
-            # The logged baro is kept.
+            # The logged baro is kept; the height is that of the corrected baro (the
+            # output schema's h0 + (baro + correction - h0 - b) / (1 + a)).
             assert table.baro_alt_m.to_numpy() == pytest.approx(
                 pd.read_csv(log).baro_alt_m.to_numpy()
             )
+            h0 = json.loads(pq.read_schema(out).metadata[b"zsb_replay"])["h0_m"]
+            rows = table.dropna(subset=["h_zsb_m"])
+            z = rows.baro_alt_m + rows.baro_correction_m
+            expected = h0 + (z - h0 - rows.b_zsb_m) / (1.0 + rows.a_zsb)
+            assert rows.h_zsb_m.to_numpy() == pytest.approx(expected.to_numpy(), abs=1e-6)
         else:
             assert "baro_correction_m" not in table.columns
             assert not tuning["speed_applied"] and tuning["speed_term_s2_per_m"] == 0.0
@@ -265,3 +271,25 @@ def test_the_speed_term_bridges_outages_the_uncorrected_baro_cannot(tmp_path: Pa
         rms[label] = val["estimators"]["smooth"]["rms_m"]
     # The baro swings by 9.8 m with the speed: uncorrected, each outage keeps that swing.
     assert rms["on"] < 0.6 * rms["off"]
+
+
+def test_run_validate_tunes_again_from_the_logged_baro(tmp_path: Path) -> None:
+    """``run --validate`` starts from the log's baro, not the replay's corrected one: the
+    same figures as ``validate`` (a speed term added twice would change them)."""
+    log = _glider_csv(tmp_path / "glider.csv", C_TRUE)
+    runner = CliRunner()
+    out = tmp_path / "v.parquet"
+    res = runner.invoke(main, ["run", str(log), "-o", str(out), "--smooth", "--validate",
+                               "--validate-windows", "3", "--validate-window-s", "300"])  # fmt: skip
+    assert res.exit_code == 0, res.output
+    meta = json.loads(pq.read_schema(out).metadata[b"zsb_replay"])
+    assert meta["tuning"]["speed_applied"]
+    stored = meta["validation"]
+    res = runner.invoke(main, ["validate", str(log), "--windows", "3", "--window-s", "300",
+                               "--json"])  # fmt: skip
+    assert res.exit_code == 0, res.output
+    alone = json.loads(res.stdout)
+    assert stored["tuning"]["theta"] == alone["tuning"]["theta"]
+    assert stored["estimators"]["smooth"]["rms_m"] == pytest.approx(
+        alone["estimators"]["smooth"]["rms_m"], rel=1e-9
+    )
