@@ -279,8 +279,8 @@ def test_run_validate_tunes_again_from_the_logged_baro(tmp_path: Path) -> None:
     log = _glider_csv(tmp_path / "glider.csv", C_TRUE)
     runner = CliRunner()
     out = tmp_path / "v.parquet"
-    res = runner.invoke(main, ["run", str(log), "-o", str(out), "--smooth", "--validate",
-                               "--validate-windows", "3", "--validate-window-s", "300"])  # fmt: skip
+    args = ["run", str(log), "-o", str(out), "--smooth", "--validate"]
+    res = runner.invoke(main, [*args, "--validate-windows", "3", "--validate-window-s", "300"])
     assert res.exit_code == 0, res.output
     meta = json.loads(pq.read_schema(out).metadata[b"zsb_replay"])
     assert meta["tuning"]["speed_applied"]
