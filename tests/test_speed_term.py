@@ -34,6 +34,7 @@ from zsb_replay.filter.tune import (
     speed_estimate,
     speed_squared,
     speed_term_text,
+    theta_text,
     tune,
 )
 from zsb_replay.filter.zsb import ZsbParams
@@ -121,6 +122,11 @@ def test_the_speed_estimate_is_its_formula() -> None:
 def test_the_text_names_an_applied_term_only() -> None:
     assert speed_term_text(0.0) == "" and speed_term_text(None) == ""
     assert speed_term_text(-0.00243) == ", speed term c V^2 with c = -0.00243 s^2/m"
+    theta = Theta(0.0775, 0.0775, 1.18, 80.1, 0.73, -0.52)
+    line = "q_b x0.0775, q_a x0.0775, GPS var x1.18, tau 80.1 s, share 0.73, delay -0.52 s"
+    assert theta_text(theta) == line
+    with_term = dataclasses.replace(theta, speed_term_s2_per_m=-0.00243)
+    assert theta_text(with_term) == line + ", speed term c V^2 with c = -0.00243 s^2/m"
 
 
 def test_no_term_without_one_and_none_without_positions_or_fixes() -> None:

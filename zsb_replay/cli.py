@@ -242,19 +242,14 @@ def run(
 
 def _tuning_text(result: Any) -> str:
     """``; tuned (ml-cv): ...`` for the success line, or "" without tuning."""
-    from .filter.tune import speed_term_text
+    from .filter.tune import theta_text
 
     tuning = result.tuning
     if tuning is None:
         return ""
-    th = tuning.theta
     return (
-        f"; tuned ({tuning.method}, {tuning.choice}): q_b x{th.q_b_scale:.3g}, "
-        f"q_a x{th.q_a_scale:.3g}, "
-        f"GPS var x{th.gps_scale:.3g}, tau {th.gps_tau_s:.3g} s, share {th.gps_share:.2f}, "
-        f"delay {th.gps_delay_s:.2f} s{speed_term_text(th.speed_term_s2_per_m)}, "
-        f"log L {tuning.loglik:.1f} "
-        f"(default {tuning.loglik_default:.1f})"
+        f"; tuned ({tuning.method}, {tuning.choice}): {theta_text(tuning.theta)}, "
+        f"log L {tuning.loglik:.1f} (default {tuning.loglik_default:.1f})"
     )
 
 

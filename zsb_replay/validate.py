@@ -45,7 +45,7 @@ from .filter.outage import (
     score_bridging,
     window_mask,
 )
-from .filter.tune import TuneData, TuneResult, apply_theta, speed_term_text
+from .filter.tune import TuneData, TuneResult, apply_theta, theta_text
 from .pipeline import (
     default_theta,
     longest_segment,
@@ -132,7 +132,7 @@ class Validation:
         if self.tuning is not None:
             t = self.tuning
             lines.append(
-                f"tuning ({t.method}, chose {t.choice}) on the other fixes: {_theta_text(t)}"
+                f"tuning ({t.method}, chose {t.choice}) on the other fixes: {theta_text(t.theta)}"
             )
         head = f"{'estimator':<12}{'rms_m':>8}{'max_m':>8}{'cover_2sigma':>14}"
         lines.append(f"{head}  window rms (m)")
@@ -141,15 +141,6 @@ class Validation:
             per = " ".join("-" if math.isnan(x) else f"{x:.2f}" for x in s.window_rms_m)
             lines.append(f"{name:<12}{s.rms_m:>8.2f}{s.max_abs_m:>8.2f}{cover:>14}  {per}")
         return "\n".join(lines)
-
-
-def _theta_text(t: TuneResult) -> str:
-    th = t.theta
-    return (
-        f"q_b x{th.q_b_scale:.3g}, q_a x{th.q_a_scale:.3g}, GPS var x{th.gps_scale:.3g}, "
-        f"tau {th.gps_tau_s:.3g} s, share {th.gps_share:.2f}, delay {th.gps_delay_s:.2f} s"
-        + speed_term_text(th.speed_term_s2_per_m)
-    )
 
 
 def validate_flight(

@@ -80,6 +80,7 @@ __all__ = [
     "speed_estimate",
     "speed_squared",
     "speed_term_text",
+    "theta_text",
     "tune",
 ]
 
@@ -144,6 +145,16 @@ class Theta:
     def to_dict(self) -> dict[str, float]:
         """The components by name."""
         return dataclasses.asdict(self)
+
+
+def theta_text(theta: Theta) -> str:
+    """Theta in one line, as the success line and ``validate`` print it."""
+    return (
+        f"q_b x{theta.q_b_scale:.3g}, q_a x{theta.q_a_scale:.3g}, "
+        f"GPS var x{theta.gps_scale:.3g}, tau {theta.gps_tau_s:.3g} s, "
+        f"share {theta.gps_share:.2f}, delay {theta.gps_delay_s:.2f} s"
+        + speed_term_text(theta.speed_term_s2_per_m)
+    )
 
 
 def speed_term_text(speed_term_s2_per_m: float | None) -> str:
